@@ -1,0 +1,21 @@
+//! One file per `mpsim` subcommand: its clap arguments and the function that runs it. `main.rs`
+//! only parses and dispatches.
+
+use clap::{Parser, Subcommand};
+
+#[derive(Parser, Debug)]
+#[command(name = "mpsim", version, about = "Learned multi-patch similarity and plane-sweep multi-view stereo")]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+}
+
+impl Cli {
+    pub fn run(self) -> anyhow::Result<()> {
+        match self.command {}
+    }
+}

@@ -1,0 +1,4 @@
+//! File formats: atomic writes, PFM depth maps, PLY point clouds, PNG visualisations.
+
+pub mod atomic;
+pub mod pfm;

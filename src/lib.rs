@@ -1,0 +1,19 @@
+//! mpsim — learned multi-patch similarity (Hartmann et al., ICCV 2017) and classic plane-sweep
+//! multi-view stereo, in pure Rust.
+//!
+//! Pipeline: [`readers`] load a calibrated [`scene::Scene`]; [`sweep`] scores depth planes with
+//! a [`sweep::cost::PlaneCost`] and picks the best per pixel; `eval` compares with ground truth.
+
+pub mod camera;
+pub mod commands;
+pub mod depth_map;
+pub mod error;
+pub mod gray_image;
+pub mod io;
+pub mod readers;
+pub mod scene;
+pub mod scene_check;
+pub mod sweep;
+pub mod view_selection;
+
+pub use error::{Error, Result};

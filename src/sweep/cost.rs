@@ -1,0 +1,30 @@
+//! The one interface between the sweep and a similarity: score a batch of whole planes for every
+//! reference pixel. Pairwise costs (SAD, ZNCC + consensus) and the learned n-view network both
+//! implement it, so swapping them never touches the sweep.
+
+use crate::error::Result;
+use crate::scene::View;
+use crate::sweep::depth_planes::DepthPlanes;
+use std::ops::Range;
+
+/// The views of one depth map: the reference and its selected sources.
+pub struct SweepViews<'a> {
+    pub reference: &'a View,
+    pub sources: Vec<&'a View>,
+}
+
+pub trait PlaneCost: Sync {
+    /// Short name for logs and tables ("zncc-7", "learned", ...).
+    fn name(&self) -> String;
+
+    /// How many planes one call should receive for efficiency (the learned cost batches many;
+    /// pairwise costs are happy with one and the sweep parallelises inside a plane).
+    fn planes_per_call(&self) -> usize {
+        1
+    }
+
+    /// Writes the cost of planes `planes` into `out`, plane-major: `out[(p − planes.start)·W·H + y·W + x]`
+    /// with W×H the reference size. Lower is better; `f32::INFINITY` where no score exists
+    /// (e.g. every source sample fell outside its image).
+    fn cost_planes(&self, views: &SweepViews, depth_planes: &DepthPlanes, planes: Range<usize>, out: &mut [f32]) -> Result<()>;
+}
