@@ -26,19 +26,35 @@ impl Camera {
     /// Checks that the numbers are finite, K is a sane intrinsic matrix and R is a rotation.
     /// Returns a human-readable reason on failure (the caller adds the file name).
     pub fn validate(&self) -> Result<(), String> {
-        let finite = self.k.iter().chain(self.r.iter()).chain(self.t.iter()).all(|v| v.is_finite());
+        let finite = self
+            .k
+            .iter()
+            .chain(self.r.iter())
+            .chain(self.t.iter())
+            .all(|v| v.is_finite());
         if !finite {
             return Err("camera has non-finite values".into());
         }
         if self.k[(0, 0)] <= 0.0 || self.k[(1, 1)] <= 0.0 {
-            return Err(format!("focal lengths must be positive, got fx={} fy={}", self.k[(0, 0)], self.k[(1, 1)]));
+            return Err(format!(
+                "focal lengths must be positive, got fx={} fy={}",
+                self.k[(0, 0)],
+                self.k[(1, 1)]
+            ));
         }
-        if (self.k[(2, 2)] - 1.0).abs() > 1e-9 || self.k[(2, 0)] != 0.0 || self.k[(2, 1)] != 0.0 || self.k[(1, 0)] != 0.0 {
+        if (self.k[(2, 2)] - 1.0).abs() > 1e-9
+            || self.k[(2, 0)] != 0.0
+            || self.k[(2, 1)] != 0.0
+            || self.k[(1, 0)] != 0.0
+        {
             return Err("K must be upper triangular with K[2][2] = 1".into());
         }
         let orth = (self.r.transpose() * self.r - Matrix3::identity()).abs().max();
         if orth > 1e-4 || self.r.determinant() < 0.0 {
-            return Err(format!("R is not a rotation (|RᵀR − I| = {orth:.2e}, det = {:.4})", self.r.determinant()));
+            return Err(format!(
+                "R is not a rotation (|RᵀR − I| = {orth:.2e}, det = {:.4})",
+                self.r.determinant()
+            ));
         }
         if self.width == 0 || self.height == 0 {
             return Err("image size is zero".into());
@@ -92,7 +108,13 @@ impl Camera {
         k[(1, 1)] *= s;
         k[(0, 2)] = (k[(0, 2)] + 0.5) * s - 0.5;
         k[(1, 2)] = (k[(1, 2)] + 0.5) * s - 0.5;
-        Camera { k, r: self.r, t: self.t, width, height }
+        Camera {
+            k,
+            r: self.r,
+            t: self.t,
+            width,
+            height,
+        }
     }
 
     /// Decomposes P = K [R | t] (RQ decomposition of the left 3×3 block), normalising K so

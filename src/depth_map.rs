@@ -10,7 +10,11 @@ pub struct DepthMap {
 
 impl DepthMap {
     pub fn new(width: usize, height: usize) -> Self {
-        DepthMap { width, height, data: vec![0.0; width * height] }
+        DepthMap {
+            width,
+            height,
+            data: vec![0.0; width * height],
+        }
     }
 
     pub fn from_vec(width: usize, height: usize, data: Vec<f32>) -> Self {

@@ -14,11 +14,7 @@ pub enum Error {
     },
     /// The file was read but its contents are malformed (`line` is 1-based, 0 if unknown).
     #[error("{path}{}: {msg}", if *.line > 0 { format!(":{}", .line) } else { String::new() })]
-    Parse {
-        path: PathBuf,
-        line: usize,
-        msg: String,
-    },
+    Parse { path: PathBuf, line: usize, msg: String },
     /// The data parsed but is unusable (NaN, empty cloud, sizes that disagree, ...).
     #[error("{path}: {msg}")]
     Invalid { path: PathBuf, msg: String },

@@ -12,7 +12,11 @@ pub struct GrayImage {
 
 impl GrayImage {
     pub fn new(width: usize, height: usize) -> Self {
-        GrayImage { width, height, data: vec![0.0; width * height] }
+        GrayImage {
+            width,
+            height,
+            data: vec![0.0; width * height],
+        }
     }
 
     pub fn from_vec(width: usize, height: usize, data: Vec<f32>) -> Self {
@@ -52,7 +56,11 @@ impl GrayImage {
             .pixels()
             .map(|p| 0.299 * p[0] as f32 + 0.587 * p[1] as f32 + 0.114 * p[2] as f32)
             .collect();
-        GrayImage { width: w as usize, height: h as usize, data }
+        GrayImage {
+            width: w as usize,
+            height: h as usize,
+            data,
+        }
     }
 
     /// Resamples by `s` with area averaging for s < 1 (bilinear otherwise), consistent with
@@ -70,8 +78,11 @@ impl GrayImage {
                 out.data[y * w + x] = if s < 1.0 {
                     area_mean(self, sx0, sx1, sy0, sy1)
                 } else {
-                    self.sample(((sx0 + sx1) * 0.5 - 0.5).clamp(0.0, (self.width - 1) as f64), ((sy0 + sy1) * 0.5 - 0.5).clamp(0.0, (self.height - 1) as f64))
-                        .unwrap_or(0.0)
+                    self.sample(
+                        ((sx0 + sx1) * 0.5 - 0.5).clamp(0.0, (self.width - 1) as f64),
+                        ((sy0 + sy1) * 0.5 - 0.5).clamp(0.0, (self.height - 1) as f64),
+                    )
+                    .unwrap_or(0.0)
                 };
             }
         }
@@ -131,7 +142,11 @@ mod tests {
 
     #[test]
     fn bilinear_is_exact_on_a_linear_ramp_and_invalid_outside() {
-        let img = GrayImage::from_vec(4, 3, (0..12).map(|i| (i % 4) as f32 * 2.0 + (i / 4) as f32 * 10.0).collect());
+        let img = GrayImage::from_vec(
+            4,
+            3,
+            (0..12).map(|i| (i % 4) as f32 * 2.0 + (i / 4) as f32 * 10.0).collect(),
+        );
         assert!((img.sample(1.25, 0.5).unwrap() - (2.5 + 5.0)).abs() < 1e-5);
         assert!((img.sample(3.0, 2.0).unwrap() - 26.0).abs() < 1e-5);
         assert!(img.sample(-0.01, 1.0).is_none());

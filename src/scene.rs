@@ -73,7 +73,12 @@ impl Scene {
     pub fn view_names(&self) -> String {
         let names: Vec<&str> = self.views.iter().map(|v| v.name.as_str()).collect();
         if names.len() > 12 {
-            format!("{} … {} ({} views)", names[..6].join(", "), names[names.len() - 3..].join(", "), names.len())
+            format!(
+                "{} … {} ({} views)",
+                names[..6].join(", "),
+                names[names.len() - 3..].join(", "),
+                names.len()
+            )
         } else {
             names.join(", ")
         }

@@ -17,7 +17,12 @@ pub struct WarpAgreement {
 
 /// Warps view `src` onto view `reference` using `reference`'s GT depth (or `depth` if given).
 /// Returns `None` when there is no GT depth or no pixel lands inside the source.
-pub fn gt_warp_agreement(scene: &Scene, reference: usize, src: usize, depth: Option<&DepthMap>) -> Option<WarpAgreement> {
+pub fn gt_warp_agreement(
+    scene: &Scene,
+    reference: usize,
+    src: usize,
+    depth: Option<&DepthMap>,
+) -> Option<WarpAgreement> {
     let r = &scene.views[reference];
     let s = &scene.views[src];
     let gt = depth.or(r.gt_depth.as_ref())?;
@@ -41,5 +46,9 @@ pub fn gt_warp_agreement(scene: &Scene, reference: usize, src: usize, depth: Opt
             }
         }
     }
-    (n > 0).then(|| WarpAgreement { mae_warped: warped / n as f64, mae_identity: ident / n as f64, pixels: n })
+    (n > 0).then(|| WarpAgreement {
+        mae_warped: warped / n as f64,
+        mae_identity: ident / n as f64,
+        pixels: n,
+    })
 }

@@ -15,12 +15,20 @@ pub struct ViewSelectionOptions {
 
 impl Default for ViewSelectionOptions {
     fn default() -> Self {
-        ViewSelectionOptions { min_baseline_ratio: 0.05, max_axis_angle_deg: 80.0 }
+        ViewSelectionOptions {
+            min_baseline_ratio: 0.05,
+            max_axis_angle_deg: 80.0,
+        }
     }
 }
 
 /// Indices of the `count` selected source views for `reference`, nearest first.
-pub fn select_sources(scene: &Scene, reference: usize, count: usize, opts: &ViewSelectionOptions) -> Result<Vec<usize>> {
+pub fn select_sources(
+    scene: &Scene,
+    reference: usize,
+    count: usize,
+    opts: &ViewSelectionOptions,
+) -> Result<Vec<usize>> {
     let r = &scene.views[reference].camera;
     let c0 = r.center();
     let mut dists: Vec<(usize, f64, f64)> = scene
@@ -34,7 +42,10 @@ pub fn select_sources(scene: &Scene, reference: usize, count: usize, opts: &View
         })
         .collect();
     if dists.is_empty() {
-        return Err(Error::invalid(&scene.root, "scene has a single view; the sweep needs at least one source"));
+        return Err(Error::invalid(
+            &scene.root,
+            "scene has a single view; the sweep needs at least one source",
+        ));
     }
     let mut sorted: Vec<f64> = dists.iter().map(|d| d.1).collect();
     sorted.sort_by(f64::total_cmp);
@@ -45,7 +56,11 @@ pub fn select_sources(scene: &Scene, reference: usize, count: usize, opts: &View
     if dists.len() < count {
         return Err(Error::invalid(
             &scene.root,
-            format!("reference '{}' has only {} usable source views, {count} requested", scene.views[reference].name, dists.len()),
+            format!(
+                "reference '{}' has only {} usable source views, {count} requested",
+                scene.views[reference].name,
+                dists.len()
+            ),
         ));
     }
     Ok(dists.into_iter().take(count).map(|d| d.0).collect())
@@ -58,7 +73,11 @@ pub fn sources_by_name(scene: &Scene, reference: usize, names: &[String]) -> Res
         .map(|n| match scene.view_index(n) {
             Some(i) if i == reference => Err(Error::config(format!("source view '{n}' is the reference"))),
             Some(i) => Ok(i),
-            None => Err(Error::config(format!("no view named '{n}' in {}; views are {}", scene.root.display(), scene.view_names()))),
+            None => Err(Error::config(format!(
+                "no view named '{n}' in {}; views are {}",
+                scene.root.display(),
+                scene.view_names()
+            ))),
         })
         .collect()
 }

@@ -14,7 +14,10 @@ fn art_gt_warp_agrees_photometrically() {
         let s = scene.view_index(src).unwrap();
         let a = gt_warp_agreement(&scene, r, s, None).unwrap();
         assert!(a.pixels > 500_000, "{a:?}");
-        assert!(a.mae_warped < 12.0 && a.mae_identity > 2.0 * a.mae_warped, "view 1 → {src}: {a:?}");
+        assert!(
+            a.mae_warped < 12.0 && a.mae_identity > 2.0 * a.mae_warped,
+            "view 1 → {src}: {a:?}"
+        );
     }
     // View 5 has its own GT, warped back to view 1.
     let r5 = scene.view_index("5").unwrap();
@@ -24,7 +27,12 @@ fn art_gt_warp_agrees_photometrically() {
 
 #[test]
 fn half_scale_scene_still_agrees() {
-    let scene = load_scene(&common::shared_data().join("middlebury2005/Dolls"), Some("middlebury2005")).unwrap().scaled(0.5);
+    let scene = load_scene(
+        &common::shared_data().join("middlebury2005/Dolls"),
+        Some("middlebury2005"),
+    )
+    .unwrap()
+    .scaled(0.5);
     let r = scene.view_index("1").unwrap();
     assert_eq!(scene.views[r].image.width, 695);
     let a = gt_warp_agreement(&scene, r, scene.view_index("3").unwrap(), None).unwrap();
@@ -33,8 +41,15 @@ fn half_scale_scene_still_agrees() {
 
 #[test]
 fn unknown_format_and_missing_folder_are_named() {
-    let e = load_scene(std::path::Path::new("/nonexistent/scene"), None).unwrap_err().to_string();
+    let e = load_scene(std::path::Path::new("/nonexistent/scene"), None)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("/nonexistent/scene") && e.contains("does not exist"), "{e}");
-    let e = load_scene(&common::shared_data().join("middlebury2005/Art"), Some("nope")).unwrap_err().to_string();
-    assert!(e.contains("unknown scene format 'nope'") && e.contains("middlebury2005"), "{e}");
+    let e = load_scene(&common::shared_data().join("middlebury2005/Art"), Some("nope"))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("unknown scene format 'nope'") && e.contains("middlebury2005"),
+        "{e}"
+    );
 }

@@ -2,4 +2,6 @@
 //! balanced positive/negative tuple sampling. Knows nalgebra types only, not mpsim's, so mpsim
 //! can depend on it without a cycle.
 
+pub mod atomic;
+pub mod ply;
 pub mod sample;

@@ -4,15 +4,18 @@
 use clap::{Parser, Subcommand};
 
 #[derive(Parser, Debug)]
-#[command(name = "mpsim", version, about = "Learned multi-patch similarity and plane-sweep multi-view stereo")]
+#[command(
+    name = "mpsim",
+    version,
+    about = "Learned multi-patch similarity and plane-sweep multi-view stereo"
+)]
 pub struct Cli {
     #[command(subcommand)]
     pub command: Command,
 }
 
 #[derive(Subcommand, Debug)]
-pub enum Command {
-}
+pub enum Command {}
 
 impl Cli {
     pub fn run(self) -> anyhow::Result<()> {

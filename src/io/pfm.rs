@@ -43,21 +43,41 @@ pub fn read_pfm(path: &Path) -> Result<DepthMap> {
         return Err(Error::parse(path, 1, "truncated PFM header"));
     }
     if tokens[0] != "Pf" {
-        return Err(Error::parse(path, 1, format!("expected greyscale PFM magic 'Pf', found '{}'", tokens[0])));
+        return Err(Error::parse(
+            path,
+            1,
+            format!("expected greyscale PFM magic 'Pf', found '{}'", tokens[0]),
+        ));
     }
-    let w: usize = tokens[1].parse().map_err(|_| Error::parse(path, 2, format!("bad width '{}'", tokens[1])))?;
-    let h: usize = tokens[2].parse().map_err(|_| Error::parse(path, 2, format!("bad height '{}'", tokens[2])))?;
-    let scale: f64 = tokens[3].parse().map_err(|_| Error::parse(path, 3, format!("bad scale '{}'", tokens[3])))?;
+    let w: usize = tokens[1]
+        .parse()
+        .map_err(|_| Error::parse(path, 2, format!("bad width '{}'", tokens[1])))?;
+    let h: usize = tokens[2]
+        .parse()
+        .map_err(|_| Error::parse(path, 2, format!("bad height '{}'", tokens[2])))?;
+    let scale: f64 = tokens[3]
+        .parse()
+        .map_err(|_| Error::parse(path, 3, format!("bad scale '{}'", tokens[3])))?;
     let data_start = pos + 1;
     let need = w * h * 4;
     if bytes.len() < data_start + need {
-        return Err(Error::invalid(path, format!("PFM {w}×{h} needs {need} data bytes, file has {}", bytes.len().saturating_sub(data_start))));
+        return Err(Error::invalid(
+            path,
+            format!(
+                "PFM {w}×{h} needs {need} data bytes, file has {}",
+                bytes.len().saturating_sub(data_start)
+            ),
+        ));
     }
     let little = scale < 0.0;
     let mut out = DepthMap::new(w, h);
     for (i, chunk) in bytes[data_start..data_start + need].chunks_exact(4).enumerate() {
         let b = [chunk[0], chunk[1], chunk[2], chunk[3]];
-        let v = if little { f32::from_le_bytes(b) } else { f32::from_be_bytes(b) };
+        let v = if little {
+            f32::from_le_bytes(b)
+        } else {
+            f32::from_be_bytes(b)
+        };
         let (x, y_from_bottom) = (i % w, i / w);
         out.data[(h - 1 - y_from_bottom) * w + x] = v;
     }

@@ -26,7 +26,13 @@ pub fn load(dir: &Path) -> Result<Scene> {
     let dmin_path = dir.join("dmin.txt");
     let dmin = match parse_numbers(&dmin_path, &read_text(&dmin_path)?)?.as_slice() {
         [d] if *d >= 0.0 => *d,
-        other => return Err(Error::parse(&dmin_path, 1, format!("expected one non-negative number, found {other:?}"))),
+        other => {
+            return Err(Error::parse(
+                &dmin_path,
+                1,
+                format!("expected one non-negative number, found {other:?}"),
+            ));
+        }
     };
     let mut views = Vec::new();
     for k in 0..7 {
@@ -42,7 +48,10 @@ pub fn load(dir: &Path) -> Result<Scene> {
         if let Some(first) = views.first().map(|v: &View| (v.image.width, v.image.height))
             && first != (w, h)
         {
-            return Err(Error::invalid(&path, format!("image is {w}×{h}, other views are {}×{}", first.0, first.1)));
+            return Err(Error::invalid(
+                &path,
+                format!("image is {w}×{h}, other views are {}×{}", first.0, first.1),
+            ));
         }
         let shift = dmin * (k as f64 - 1.0) / 4.0;
         let cx = (w as f64 - 1.0) / 2.0 + shift;
@@ -53,16 +62,30 @@ pub fn load(dir: &Path) -> Result<Scene> {
         let gt_depth = match k {
             1 | 5 => {
                 let disp_path = dir.join(format!("disp{k}.png"));
-                if disp_path.is_file() { Some(load_disparity_as_depth(&disp_path, dmin, w, h)?) } else { None }
+                if disp_path.is_file() {
+                    Some(load_disparity_as_depth(&disp_path, dmin, w, h)?)
+                } else {
+                    None
+                }
             }
             _ => None,
         };
-        views.push(View { name: k.to_string(), path, image, rgb, camera, gt_depth });
+        views.push(View {
+            name: k.to_string(),
+            path,
+            image,
+            rgb,
+            camera,
+            gt_depth,
+        });
     }
     let depth_range = DepthRange::new(depth_from_disparity(255.0, dmin), depth_from_disparity(0.0, dmin))
         .map_err(|m| Error::invalid(&dmin_path, m))?;
     Ok(Scene {
-        name: dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default(),
+        name: dir
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default(),
         root: dir.to_path_buf(),
         format: "middlebury2005".into(),
         unit: "mm".into(),
@@ -84,11 +107,20 @@ fn load_disparity_as_depth(path: &Path, dmin: f64, w: usize, h: usize) -> Result
         .map_err(|e| Error::image(path, e))?
         .to_luma8();
     if (img.width() as usize, img.height() as usize) != (w, h) {
-        return Err(Error::invalid(path, format!("disparity map is {}×{}, views are {w}×{h}", img.width(), img.height())));
+        return Err(Error::invalid(
+            path,
+            format!("disparity map is {}×{}, views are {w}×{h}", img.width(), img.height()),
+        ));
     }
     let data = img
         .pixels()
-        .map(|p| if p[0] == 0 { 0.0 } else { depth_from_disparity(p[0] as f64, dmin) as f32 })
+        .map(|p| {
+            if p[0] == 0 {
+                0.0
+            } else {
+                depth_from_disparity(p[0] as f64, dmin) as f32
+            }
+        })
         .collect();
     Ok(DepthMap::from_vec(w, h, data))
 }

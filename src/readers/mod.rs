@@ -26,7 +26,10 @@ impl Format {
     pub fn parse(s: &str) -> Result<Format> {
         Format::ALL.iter().copied().find(|f| f.name() == s).ok_or_else(|| {
             let names: Vec<&str> = Format::ALL.iter().map(|f| f.name()).collect();
-            Error::config(format!("unknown scene format '{s}'; known formats: {}", names.join(", ")))
+            Error::config(format!(
+                "unknown scene format '{s}'; known formats: {}",
+                names.join(", ")
+            ))
         })
     }
 
@@ -51,7 +54,13 @@ pub fn detect(dir: &Path) -> Result<Format> {
     }
     Format::ALL.iter().copied().find(|f| f.matches(dir)).ok_or_else(|| {
         let names: Vec<&str> = Format::ALL.iter().map(|f| f.name()).collect();
-        Error::invalid(dir, format!("no known scene layout found (looked for: {}); name one with --format", names.join(", ")))
+        Error::invalid(
+            dir,
+            format!(
+                "no known scene layout found (looked for: {}); name one with --format",
+                names.join(", ")
+            ),
+        )
     })
 }
 
@@ -78,7 +87,9 @@ pub(crate) fn parse_numbers(path: &Path, text: &str) -> Result<Vec<f64>> {
     let mut out = Vec::new();
     for (i, line) in text.lines().enumerate() {
         for tok in line.split_whitespace() {
-            let v: f64 = tok.parse().map_err(|_| Error::parse(path, i + 1, format!("'{tok}' is not a number")))?;
+            let v: f64 = tok
+                .parse()
+                .map_err(|_| Error::parse(path, i + 1, format!("'{tok}' is not a number")))?;
             if !v.is_finite() {
                 return Err(Error::parse(path, i + 1, format!("non-finite value '{tok}'")));
             }

@@ -26,5 +26,11 @@ pub trait PlaneCost: Sync {
     /// Writes the cost of planes `planes` into `out`, plane-major: `out[(p − planes.start)·W·H + y·W + x]`
     /// with W×H the reference size. Lower is better; `f32::INFINITY` where no score exists
     /// (e.g. every source sample fell outside its image).
-    fn cost_planes(&self, views: &SweepViews, depth_planes: &DepthPlanes, planes: Range<usize>, out: &mut [f32]) -> Result<()>;
+    fn cost_planes(
+        &self,
+        views: &SweepViews,
+        depth_planes: &DepthPlanes,
+        planes: Range<usize>,
+        out: &mut [f32],
+    ) -> Result<()>;
 }

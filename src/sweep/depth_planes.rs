@@ -16,7 +16,11 @@ impl DepthPlanes {
         if count < 2 {
             return Err(format!("need at least 2 depth planes, got {count}"));
         }
-        Ok(DepthPlanes { inv_near: 1.0 / range.min, inv_far: 1.0 / range.max, count })
+        Ok(DepthPlanes {
+            inv_near: 1.0 / range.min,
+            inv_far: 1.0 / range.max,
+            count,
+        })
     }
 
     pub fn len(&self) -> usize {
@@ -53,7 +57,10 @@ impl DepthPlanes {
     }
 
     pub fn range(&self) -> DepthRange {
-        DepthRange { min: 1.0 / self.inv_near, max: 1.0 / self.inv_far }
+        DepthRange {
+            min: 1.0 / self.inv_near,
+            max: 1.0 / self.inv_far,
+        }
     }
 }
 

@@ -8,7 +8,11 @@ pub fn shared_data() -> PathBuf {
     let dir = std::env::var_os("MPSIM_SHARED_DATA")
         .map(PathBuf::from)
         .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data"));
-    assert!(dir.join("README.md").is_file(), "real test data not found at {} (set MPSIM_SHARED_DATA)", dir.display());
+    assert!(
+        dir.join("README.md").is_file(),
+        "real test data not found at {} (set MPSIM_SHARED_DATA)",
+        dir.display()
+    );
     dir
 }
 
