@@ -19,6 +19,9 @@ pub struct View {
     pub camera: Camera,
     /// Ground-truth depth (camera z, scene unit) at this view's resolution, 0 = unknown.
     pub gt_depth: Option<DepthMap>,
+    /// This view's own depth range when the format gives one per view (MVSNet cam files);
+    /// it takes precedence over the scene's range when the view is the reference.
+    pub depth_range: Option<DepthRange>,
 }
 
 /// Inclusive depth interval (camera z) that the sweep explores.
@@ -61,6 +64,9 @@ pub struct Scene {
     /// The range the data defines (e.g. Middlebury's disparity 0–255); `--depth-range` overrides.
     pub depth_range: Option<DepthRange>,
     pub gt_files: GroundTruthFiles,
+    /// Per-view ordered source candidates when the format ships them (MVSNet `pair.txt`);
+    /// empty otherwise. View selection prefers them over camera-centre distance.
+    pub pairs: Vec<Vec<usize>>,
 }
 
 impl Scene {
@@ -101,6 +107,7 @@ impl Scene {
                     rgb: scale_rgb(&v.rgb, s),
                     camera,
                     gt_depth: v.gt_depth.as_ref().map(|d| d.scaled(s)),
+                    depth_range: v.depth_range,
                     image,
                 }
             })

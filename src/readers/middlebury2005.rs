@@ -92,6 +92,7 @@ pub fn load(dir: &Path) -> Result<Scene> {
         views,
         depth_range: Some(depth_range),
         gt_files: GroundTruthFiles::default(),
+        pairs: Vec::new(),
     })
 }
 
