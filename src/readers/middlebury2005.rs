@@ -77,6 +77,7 @@ pub fn load(dir: &Path) -> Result<Scene> {
             rgb,
             camera,
             gt_depth,
+            depth_range: None,
         });
     }
     let depth_range = DepthRange::new(depth_from_disparity(255.0, dmin), depth_from_disparity(0.0, dmin))
