@@ -6,6 +6,7 @@
 
 pub mod camera;
 pub mod commands;
+pub mod config;
 pub mod depth_map;
 pub mod error;
 pub mod gray_image;

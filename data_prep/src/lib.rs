@@ -3,5 +3,6 @@
 //! can depend on it without a cycle.
 
 pub mod atomic;
+pub mod index;
 pub mod ply;
 pub mod sample;

@@ -1,0 +1,158 @@
+//! The training configuration (`configs/*.toml`), shared by `mpsim prep` and `mpsim train`.
+//! Paths are relative to the working directory `mpsim` runs in (the repository root for the
+//! shipped configs). Every section validates itself; errors name the config file.
+
+use crate::error::{Error, Result};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainingConfig {
+    /// Run name; the default run folder is `runs/<name>`.
+    pub name: String,
+    pub data: DataConfig,
+    /// Network widths and fusion (owned by `learned::model`).
+    #[serde(default)]
+    pub model: toml::Table,
+    /// Optimiser and schedule (owned by `learned::training`).
+    #[serde(default)]
+    pub train: toml::Table,
+}
+
+/// One scene folder (any supported layout) and the reference views to sample from it.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SceneEntry {
+    pub path: PathBuf,
+    /// Reader name (`--format`); detected when absent.
+    #[serde(default)]
+    pub format: Option<String>,
+    /// Reference view names; empty = every view that has ground truth (or every view when the
+    /// ground truth is a point cloud).
+    #[serde(default)]
+    pub references: Vec<String>,
+    /// Resolution factor applied when loading (0.5 = half resolution).
+    #[serde(default = "one")]
+    pub scale: f64,
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+/// What `mpsim prep` samples and how patches are cut.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DataConfig {
+    pub scenes: Vec<SceneEntry>,
+    /// Held-out scenes for validation (never sampled for training).
+    #[serde(default)]
+    pub validation: Vec<SceneEntry>,
+    /// Views per tuple (reference + nearest n−1 sources); the paper uses 5.
+    #[serde(default = "default_views")]
+    pub views: usize,
+    /// Patch side in pixels (the paper: 32).
+    #[serde(default = "default_window")]
+    pub window: usize,
+    /// Planes of the sweep the negatives are measured in (the paper: 256).
+    #[serde(default = "default_planes")]
+    pub planes: usize,
+    /// Negatives sit this many planes before or after the GT plane (the paper: 15).
+    #[serde(default = "default_negative_offset")]
+    pub negative_offset: usize,
+    /// Positive samples per reference view (each gets one negative).
+    #[serde(default = "default_samples_per_reference")]
+    pub samples_per_reference: usize,
+    /// Katz hidden-point-removal exponent: R = max‖p‖·10^γ.
+    #[serde(default = "default_hpr_gamma")]
+    pub hpr_gamma: f64,
+    /// Seed of the sampler (prep is deterministic for a seed).
+    #[serde(default)]
+    pub seed: u64,
+    /// Where the sample indices go; default: the run folder.
+    #[serde(default)]
+    pub index_dir: Option<PathBuf>,
+}
+
+fn default_views() -> usize {
+    5
+}
+fn default_window() -> usize {
+    32
+}
+fn default_planes() -> usize {
+    256
+}
+fn default_negative_offset() -> usize {
+    15
+}
+fn default_samples_per_reference() -> usize {
+    20_000
+}
+fn default_hpr_gamma() -> f64 {
+    3.0
+}
+
+impl TrainingConfig {
+    pub fn load(path: &Path) -> Result<TrainingConfig> {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let cfg: TrainingConfig = toml::from_str(&text).map_err(|e| {
+            let line = e.span().map(|s| text[..s.start].lines().count().max(1)).unwrap_or(0);
+            Error::parse(path, line, e.message().to_string())
+        })?;
+        cfg.data.validate().map_err(|m| Error::invalid(path, m))?;
+        if cfg.name.is_empty() || cfg.name.contains(['/', '\\']) {
+            return Err(Error::invalid(
+                path,
+                format!("name '{}' must be a non-empty file name", cfg.name),
+            ));
+        }
+        Ok(cfg)
+    }
+
+    /// `runs/<name>` unless overridden.
+    pub fn default_run_dir(&self) -> PathBuf {
+        PathBuf::from("runs").join(&self.name)
+    }
+}
+
+impl DataConfig {
+    pub fn validate(&self) -> std::result::Result<(), String> {
+        if self.scenes.is_empty() {
+            return Err("[data] scenes is empty".into());
+        }
+        for s in self.scenes.iter().chain(&self.validation) {
+            if !(s.scale.is_finite() && s.scale > 0.0 && s.scale <= 4.0) {
+                return Err(format!(
+                    "scene {}: scale {} must be in (0, 4]",
+                    s.path.display(),
+                    s.scale
+                ));
+            }
+        }
+        if !(2..=1 + data_prep::sample::MAX_SOURCES).contains(&self.views) {
+            return Err(format!(
+                "views = {} must be in 2..={}",
+                self.views,
+                1 + data_prep::sample::MAX_SOURCES
+            ));
+        }
+        if self.window < 8 || self.window % 4 != 0 {
+            return Err(format!("window = {} must be a multiple of 4 and ≥ 8", self.window));
+        }
+        if self.planes < 2 || self.negative_offset == 0 || self.negative_offset >= self.planes {
+            return Err(format!(
+                "need planes ≥ 2 and 0 < negative_offset < planes (got {} / {})",
+                self.planes, self.negative_offset
+            ));
+        }
+        if self.samples_per_reference == 0 {
+            return Err("samples_per_reference must be > 0".into());
+        }
+        if !self.hpr_gamma.is_finite() {
+            return Err("hpr_gamma must be finite".into());
+        }
+        Ok(())
+    }
+}
