@@ -53,3 +53,20 @@ fn unknown_format_and_missing_folder_are_named() {
         "{e}"
     );
 }
+
+#[test]
+fn bundled_third_size_sample_agrees_and_keeps_metric_depth() {
+    let dir = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("data/sample/Art-third");
+    let small = load_scene(&dir, None).unwrap();
+    let full = load_scene(&common::shared_data().join("middlebury2005/Art"), None).unwrap();
+    let r = small.view_index("1").unwrap();
+    assert_eq!(small.views[r].image.width, 463);
+    let a = gt_warp_agreement(&small, r, small.view_index("3").unwrap(), None).unwrap();
+    assert!(a.mae_warped < 12.0 && a.mae_identity > 2.0 * a.mae_warped, "{a:?}");
+    // Same metric depth range as the full-size release (within dmin's rounding).
+    let (rs, rf) = (small.depth_range.unwrap(), full.depth_range.unwrap());
+    assert!(
+        (rs.min / rf.min - 1.0).abs() < 0.01 && (rs.max / rf.max - 1.0).abs() < 0.01,
+        "{rs:?} vs {rf:?}"
+    );
+}

@@ -7,6 +7,10 @@
 //! R = I, centre (40·(k−1), 0, 0) mm, principal point cx₁ + dmin·(k−1)/4 (the crop shift).
 //! View names are "0".."6" (K of viewK.png); views 1 and 5 carry ground truth.
 //! The depth range is the full-resolution disparity range 0–255.
+//!
+//! Middlebury also ships HalfSize and ThirdSize versions whose disparities and `dmin` are in
+//! that resolution; the size class is recognised from the image width (> 1100 px full, > 600 px
+//! half, else third) and the focal length scaled with it, so Z = f·B/(d + dmin) holds for all.
 
 use crate::camera::Camera;
 use crate::depth_map::DepthMap;
@@ -53,17 +57,19 @@ pub fn load(dir: &Path) -> Result<Scene> {
                 format!("image is {w}×{h}, other views are {}×{}", first.0, first.1),
             ));
         }
+        let size_class = size_class(w);
+        let focal = FOCAL_PX * size_class;
         let shift = dmin * (k as f64 - 1.0) / 4.0;
         let cx = (w as f64 - 1.0) / 2.0 + shift;
         let cy = (h as f64 - 1.0) / 2.0;
-        let kmat = Matrix3::new(FOCAL_PX, 0.0, cx, 0.0, FOCAL_PX, cy, 0.0, 0.0, 1.0);
+        let kmat = Matrix3::new(focal, 0.0, cx, 0.0, focal, cy, 0.0, 0.0, 1.0);
         let t = Vector3::new(-VIEW_SPACING_MM * (k as f64 - 1.0), 0.0, 0.0);
         let camera = Camera::new(kmat, Matrix3::identity(), t, w, h);
         let gt_depth = match k {
             1 | 5 => {
                 let disp_path = dir.join(format!("disp{k}.png"));
                 if disp_path.is_file() {
-                    Some(load_disparity_as_depth(&disp_path, dmin, w, h)?)
+                    Some(load_disparity_as_depth(&disp_path, dmin, size_class, w, h)?)
                 } else {
                     None
                 }
@@ -80,8 +86,12 @@ pub fn load(dir: &Path) -> Result<Scene> {
             depth_range: None,
         });
     }
-    let depth_range = DepthRange::new(depth_from_disparity(255.0, dmin), depth_from_disparity(0.0, dmin))
-        .map_err(|m| Error::invalid(&dmin_path, m))?;
+    let s = views.first().map(|v| size_class(v.image.width)).unwrap_or(1.0);
+    let depth_range = DepthRange::new(
+        depth_from_disparity(255.0 * s, dmin, s),
+        depth_from_disparity(0.0, dmin, s),
+    )
+    .map_err(|m| Error::invalid(&dmin_path, m))?;
     Ok(Scene {
         name: dir
             .file_name()
@@ -97,12 +107,24 @@ pub fn load(dir: &Path) -> Result<Scene> {
     })
 }
 
-/// Metric depth of a stored (view1↔view5, full-resolution) disparity.
-pub fn depth_from_disparity(d: f64, dmin: f64) -> f64 {
-    FOCAL_PX * GT_BASELINE_MM / (d + dmin)
+/// Metric depth of a stored view1↔view5 disparity `d` (with `dmin`, both in the resolution of
+/// size class `s`: 1, 1/2 or 1/3).
+pub fn depth_from_disparity(d: f64, dmin: f64, s: f64) -> f64 {
+    FOCAL_PX * s * GT_BASELINE_MM / (d + dmin)
 }
 
-fn load_disparity_as_depth(path: &Path, dmin: f64, w: usize, h: usize) -> Result<DepthMap> {
+/// Resolution factor of a Middlebury 2005 release relative to full size, from the image width.
+pub fn size_class(width: usize) -> f64 {
+    if width > 1100 {
+        1.0
+    } else if width > 600 {
+        0.5
+    } else {
+        1.0 / 3.0
+    }
+}
+
+fn load_disparity_as_depth(path: &Path, dmin: f64, s: f64, w: usize, h: usize) -> Result<DepthMap> {
     let img = image::ImageReader::open(path)
         .map_err(|e| Error::io(path, e))?
         .decode()
@@ -120,7 +142,7 @@ fn load_disparity_as_depth(path: &Path, dmin: f64, w: usize, h: usize) -> Result
             if p[0] == 0 {
                 0.0
             } else {
-                depth_from_disparity(p[0] as f64, dmin) as f32
+                depth_from_disparity(p[0] as f64, dmin, s) as f32
             }
         })
         .collect();
