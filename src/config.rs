@@ -67,6 +67,14 @@ pub struct DataConfig {
     /// Katz hidden-point-removal exponent: R = max‖p‖·10^γ.
     #[serde(default = "default_hpr_gamma")]
     pub hpr_gamma: f64,
+    /// Hidden-point removal sees at most this many of the points in a reference's frustum (a
+    /// deterministic random subset; only those can become samples). 0 = no limit. The hull
+    /// dominates prep time; see `data_prep::hpr` for measured times.
+    #[serde(default = "default_max_hull_points")]
+    pub max_hull_points: usize,
+    /// When the GT cloud is lifted from depth maps, take every `lift_stride`-th pixel in x and y.
+    #[serde(default = "default_lift_stride")]
+    pub lift_stride: usize,
     /// Seed of the sampler (prep is deterministic for a seed).
     #[serde(default)]
     pub seed: u64,
@@ -92,6 +100,12 @@ fn default_samples_per_reference() -> usize {
 }
 fn default_hpr_gamma() -> f64 {
     3.0
+}
+fn default_max_hull_points() -> usize {
+    200_000
+}
+fn default_lift_stride() -> usize {
+    1
 }
 
 impl TrainingConfig {
@@ -138,7 +152,7 @@ impl DataConfig {
                 1 + data_prep::sample::MAX_SOURCES
             ));
         }
-        if self.window < 8 || self.window % 4 != 0 {
+        if self.window < 8 || !self.window.is_multiple_of(4) {
             return Err(format!("window = {} must be a multiple of 4 and ≥ 8", self.window));
         }
         if self.planes < 2 || self.negative_offset == 0 || self.negative_offset >= self.planes {
@@ -150,8 +164,17 @@ impl DataConfig {
         if self.samples_per_reference == 0 {
             return Err("samples_per_reference must be > 0".into());
         }
-        if !self.hpr_gamma.is_finite() {
-            return Err("hpr_gamma must be finite".into());
+        if !(self.hpr_gamma.is_finite() && (-1.0..=8.0).contains(&self.hpr_gamma)) {
+            return Err(format!("hpr_gamma = {} must be in [-1, 8]", self.hpr_gamma));
+        }
+        if self.max_hull_points != 0 && self.max_hull_points < 4 {
+            return Err(format!(
+                "max_hull_points = {} must be 0 (no limit) or ≥ 4",
+                self.max_hull_points
+            ));
+        }
+        if self.lift_stride == 0 {
+            return Err("lift_stride must be ≥ 1".into());
         }
         Ok(())
     }

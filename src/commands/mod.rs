@@ -1,6 +1,8 @@
 //! One file per `mpsim` subcommand: its clap arguments and the function that runs it. `main.rs`
 //! only parses and dispatches.
 
+pub mod prep;
+
 use clap::{Parser, Subcommand};
 
 #[derive(Parser, Debug)]
@@ -15,10 +17,15 @@ pub struct Cli {
 }
 
 #[derive(Subcommand, Debug)]
-pub enum Command {}
+pub enum Command {
+    /// Sample training/validation tuples from ground truth into train.idx / val.idx.
+    Prep(prep::PrepArgs),
+}
 
 impl Cli {
     pub fn run(self) -> anyhow::Result<()> {
-        match self.command {}
+        match self.command {
+            Command::Prep(args) => prep::run(args),
+        }
     }
 }

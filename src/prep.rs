@@ -1,0 +1,475 @@
+//! `mpsim prep`: ground truth → the training and validation sample indices (paper §4).
+//!
+//! For every scene of the config's `[data]` section (loaded with its reader, resampled by its
+//! `scale`): build the GT point cloud (the scene's GT PLY, else every view's GT depth map lifted
+//! into the world), and for every reference view select its `views − 1` nearest sources, find
+//! the visible points (frustum cull + Katz hidden-point removal from the camera centre) and
+//! draw positive/negative pairs (`data_prep::sampling`). References run in parallel; results
+//! are written in (scene, reference) order, so the index is byte-identical for a seed.
+//!
+//! Output: `train.idx` (from `data.scenes`) and `val.idx` (from `data.validation`, possibly
+//! empty) in the output folder. Each index's metadata is an [`IndexMetadata`] JSON: the scenes in
+//! order (a record's `scene` u16 indexes this list) and the whole data section, so a stale
+//! index is detected by [`ensure_index`].
+
+use crate::camera::Camera;
+use crate::config::{DataConfig, SceneEntry, TrainingConfig};
+use crate::error::{Error, Result};
+use crate::readers::load_scene;
+use crate::scene::{DepthRange, Scene};
+use crate::view_selection::{ViewSelectionOptions, select_sources};
+use data_prep::camera::PinholeCamera;
+use data_prep::depth::DepthImage;
+use data_prep::hpr::HprOptions;
+use data_prep::index::{IndexReader, IndexWriter};
+use data_prep::sampling::{PlaneSpacing, ReferenceInput, SamplingOptions, reference_seed, sample_reference};
+use data_prep::visibility::visible_from;
+use nalgebra::Point3;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Version of the metadata layout below; bump when its meaning changes.
+pub const METADATA_VERSION: u32 = 1;
+pub const TRAIN_INDEX: &str = "train.idx";
+pub const VAL_INDEX: &str = "val.idx";
+
+/// The JSON stored in an index's metadata.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct IndexMetadata {
+    pub version: u32,
+    /// "train" or "val".
+    pub split: String,
+    /// The scenes in record order: `SampleSpec::scene` indexes this list.
+    pub scenes: Vec<IndexedScene>,
+    /// The `[data]` section the index was made from (compared to detect a stale index).
+    pub data: serde_json::Value,
+}
+
+/// How to reload a scene exactly as it was sampled: `load_scene(path, Some(format))?.scaled(scale)`.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct IndexedScene {
+    pub path: PathBuf,
+    /// The reader that loaded it (detected or configured).
+    pub format: String,
+    pub scale: f64,
+    pub name: String,
+    /// View names in reader order (`SampleSpec::reference`/`sources` index this list).
+    pub views: Vec<String>,
+}
+
+impl IndexMetadata {
+    /// Parses the metadata of an opened index, naming `path` when it is not ours.
+    pub fn from_index(path: &Path, index: &IndexReader) -> Result<IndexMetadata> {
+        let meta: IndexMetadata = serde_json::from_str(index.metadata())
+            .map_err(|e| Error::invalid(path, format!("index metadata is not mpsim prep's JSON: {e}")))?;
+        if meta.version != METADATA_VERSION {
+            return Err(Error::invalid(
+                path,
+                format!(
+                    "index metadata version {} (expected {METADATA_VERSION}); rerun `mpsim prep`",
+                    meta.version
+                ),
+            ));
+        }
+        Ok(meta)
+    }
+}
+
+/// What prep did for one reference view.
+#[derive(Clone, Debug, Serialize)]
+pub struct ReferenceSummary {
+    pub name: String,
+    pub sources: Vec<String>,
+    /// GT points in the reference's frustum (with margin).
+    pub in_frustum: usize,
+    /// Points the hull saw (after `max_hull_points`).
+    pub hull_input: usize,
+    pub visible: usize,
+    /// Visible points in range with a full window in the reference.
+    pub candidates: usize,
+    pub pairs: usize,
+    pub seconds: f64,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct SceneSummary {
+    pub name: String,
+    pub path: PathBuf,
+    /// Where the GT cloud came from ("ply: FILE" or "lifted from views 1, 5").
+    pub cloud_source: String,
+    pub cloud_points: usize,
+    pub references: Vec<ReferenceSummary>,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct SplitSummary {
+    pub split: String,
+    pub index: PathBuf,
+    pub scenes: Vec<SceneSummary>,
+    pub positives: u64,
+    pub negatives: u64,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct PrepSummary {
+    pub splits: Vec<SplitSummary>,
+    pub seconds: f64,
+}
+
+impl PrepSummary {
+    /// One row per reference view: what was seen, what was written.
+    pub fn table(&self) -> crate::table::Table {
+        let mut t = crate::table::Table::new([
+            "split",
+            "scene",
+            "ref",
+            "sources",
+            "cloud",
+            "in frustum",
+            "hull input",
+            "visible",
+            "candidates",
+            "pairs",
+            "s",
+        ]);
+        for split in &self.splits {
+            for scene in &split.scenes {
+                for r in &scene.references {
+                    t.push([
+                        split.split.clone(),
+                        scene.name.clone(),
+                        r.name.clone(),
+                        r.sources.join(","),
+                        scene.cloud_points.to_string(),
+                        r.in_frustum.to_string(),
+                        r.hull_input.to_string(),
+                        r.visible.to_string(),
+                        r.candidates.to_string(),
+                        r.pairs.to_string(),
+                        format!("{:.1}", r.seconds),
+                    ]);
+                }
+            }
+        }
+        t
+    }
+}
+
+/// The folder the indices go to when no `--out` is given: `data.index_dir`, else `runs/<name>`.
+pub fn default_index_dir(config: &TrainingConfig) -> PathBuf {
+    config
+        .data
+        .index_dir
+        .clone()
+        .unwrap_or_else(|| config.default_run_dir())
+}
+
+/// Whether `ensure_index` had to run prep.
+#[derive(Debug)]
+pub enum IndexStatus {
+    /// Both indices exist and were made from this data section.
+    UpToDate,
+    Prepared(PrepSummary),
+}
+
+/// Runs [`prepare`] unless `out_dir` already holds a train and a val index whose metadata
+/// matches `config.data` (same scenes, options and seed).
+pub fn ensure_index(config: &TrainingConfig, config_path: &Path, out_dir: &Path) -> Result<IndexStatus> {
+    let data = data_json(&config.data)?;
+    let fresh = [TRAIN_INDEX, VAL_INDEX].iter().all(|name| {
+        let path = out_dir.join(name);
+        IndexReader::open(&path)
+            .ok()
+            .and_then(|r| IndexMetadata::from_index(&path, &r).ok())
+            .is_some_and(|m| m.data == data)
+    });
+    if fresh {
+        return Ok(IndexStatus::UpToDate);
+    }
+    prepare(config, config_path, out_dir).map(IndexStatus::Prepared)
+}
+
+/// Samples every scene of `config.data` and writes `train.idx` and `val.idx` into `out_dir`.
+/// `config_path` names the config in errors about its contents.
+pub fn prepare(config: &TrainingConfig, config_path: &Path, out_dir: &Path) -> Result<PrepSummary> {
+    let start = Instant::now();
+    config.data.validate().map_err(|m| Error::invalid(config_path, m))?;
+    let total_refs_hint = config.data.scenes.len() + config.data.validation.len();
+    let progress = indicatif::ProgressBar::new(total_refs_hint as u64);
+    progress.set_style(
+        indicatif::ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} references {msg} ({elapsed})")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    progress.set_prefix("prep");
+    let mut splits = Vec::new();
+    for (split, entries) in [("train", &config.data.scenes), ("val", &config.data.validation)] {
+        let name = if split == "train" { TRAIN_INDEX } else { VAL_INDEX };
+        splits.push(prepare_split(
+            &config.data,
+            split,
+            entries,
+            &out_dir.join(name),
+            &progress,
+        )?);
+    }
+    progress.finish_and_clear();
+    Ok(PrepSummary {
+        splits,
+        seconds: start.elapsed().as_secs_f64(),
+    })
+}
+
+fn data_json(data: &DataConfig) -> Result<serde_json::Value> {
+    serde_json::to_value(data).map_err(|e| Error::config(format!("cannot serialise the [data] section: {e}")))
+}
+
+fn prepare_split(
+    data: &DataConfig,
+    split: &str,
+    entries: &[SceneEntry],
+    index_path: &Path,
+    progress: &indicatif::ProgressBar,
+) -> Result<SplitSummary> {
+    // Load every scene first: the metadata (written first) names them, and a bad scene fails
+    // before any sampling time is spent.
+    let mut scenes = Vec::new();
+    for (i, entry) in entries.iter().enumerate() {
+        if i > u16::MAX as usize {
+            return Err(Error::config(format!("more than {} scenes in one split", u16::MAX)));
+        }
+        let scene = load_scene(&entry.path, entry.format.as_deref())?.scaled(entry.scale);
+        let references = reference_indices(&scene, entry)?;
+        scenes.push((scene, references));
+    }
+    let metadata = IndexMetadata {
+        version: METADATA_VERSION,
+        split: split.into(),
+        scenes: entries
+            .iter()
+            .zip(&scenes)
+            .map(|(e, (s, _))| IndexedScene {
+                path: e.path.clone(),
+                format: s.format.clone(),
+                scale: e.scale,
+                name: s.name.clone(),
+                views: s.views.iter().map(|v| v.name.clone()).collect(),
+            })
+            .collect(),
+        data: data_json(data)?,
+    };
+    let meta_text =
+        serde_json::to_string(&metadata).map_err(|e| Error::config(format!("cannot serialise index metadata: {e}")))?;
+    let index_err = |e: data_prep::index::IndexError| Error::invalid(index_path, e.to_string());
+    let mut writer = IndexWriter::create(index_path, &meta_text).map_err(index_err)?;
+    let added: usize = scenes.iter().map(|(_, r)| r.len()).sum();
+    progress.inc_length((added as u64).saturating_sub(entries.len() as u64));
+
+    let mut summaries = Vec::new();
+    let (mut positives, mut negatives) = (0u64, 0u64);
+    for (scene_index, (scene, references)) in scenes.iter().enumerate() {
+        progress.set_message(format!("{split}: {}", scene.name));
+        let (cloud, cloud_source) = ground_truth_cloud(scene, data.lift_stride)?;
+        let results: Vec<Result<(ReferenceSummary, Vec<data_prep::sample::SampleSpec>)>> = references
+            .par_iter()
+            .map(|&r| {
+                let out = sample_one_reference(scene, scene_index as u16, r, &cloud, data);
+                progress.inc(1);
+                out
+            })
+            .collect();
+        let mut refs = Vec::new();
+        for result in results {
+            let (summary, samples) = result?;
+            for s in &samples {
+                writer.push(s).map_err(index_err)?;
+                if s.label == 1 {
+                    positives += 1;
+                } else {
+                    negatives += 1;
+                }
+            }
+            refs.push(summary);
+        }
+        summaries.push(SceneSummary {
+            name: scene.name.clone(),
+            path: scene.root.clone(),
+            cloud_source,
+            cloud_points: cloud.len(),
+            references: refs,
+        });
+    }
+    writer.finish().map_err(index_err)?;
+    Ok(SplitSummary {
+        split: split.into(),
+        index: index_path.to_path_buf(),
+        scenes: summaries,
+        positives,
+        negatives,
+    })
+}
+
+/// The reference views of `entry`: the named ones, else every view with ground truth (every
+/// view when the GT is a point cloud). Unknown names and views without GT are errors.
+fn reference_indices(scene: &Scene, entry: &SceneEntry) -> Result<Vec<usize>> {
+    let has_cloud = scene.gt_files.cloud.is_some();
+    let refs: Vec<usize> = if entry.references.is_empty() {
+        (0..scene.views.len())
+            .filter(|&i| has_cloud || scene.views[i].gt_depth.is_some())
+            .collect()
+    } else {
+        entry
+            .references
+            .iter()
+            .map(|name| {
+                let i = scene.view_index(name).ok_or_else(|| {
+                    Error::config(format!(
+                        "no view named '{name}' in {}; views are {}",
+                        scene.root.display(),
+                        scene.view_names()
+                    ))
+                })?;
+                // A cloud lifted from other views' depth maps has holes wherever only this view
+                // sees the surface; HPR would then call occluded points visible.
+                if !has_cloud && scene.views[i].gt_depth.is_none() {
+                    let with_gt: Vec<&str> = scene
+                        .views
+                        .iter()
+                        .filter(|v| v.gt_depth.is_some())
+                        .map(|v| v.name.as_str())
+                        .collect();
+                    return Err(Error::invalid(
+                        &scene.root,
+                        format!(
+                            "reference view '{name}' has no ground-truth depth and the scene has no GT point cloud; views with GT: {}",
+                            if with_gt.is_empty() { "none".to_string() } else { with_gt.join(", ") }
+                        ),
+                    ));
+                }
+                Ok(i)
+            })
+            .collect::<Result<_>>()?
+    };
+    if refs.is_empty() {
+        return Err(Error::invalid(
+            &scene.root,
+            "no reference view with ground truth (no GT point cloud and no GT depth map)",
+        ));
+    }
+    Ok(refs)
+}
+
+/// The scene's GT cloud: its PLY when it has one, else all GT depth maps lifted into the world.
+fn ground_truth_cloud(scene: &Scene, lift_stride: usize) -> Result<(Vec<Point3<f64>>, String)> {
+    if let Some(path) = &scene.gt_files.cloud {
+        let cloud = data_prep::ply::read_point_cloud(path).map_err(|e| Error::invalid(path, e.to_string()))?;
+        return Ok((cloud.points, format!("ply: {}", path.display())));
+    }
+    let cameras: Vec<(PinholeCamera, usize)> = scene
+        .views
+        .iter()
+        .enumerate()
+        .filter(|(_, v)| v.gt_depth.is_some())
+        .map(|(i, v)| (pinhole(&v.camera), i))
+        .collect();
+    let mut views = Vec::new();
+    for (cam, i) in &cameras {
+        let view = &scene.views[*i];
+        let Some(d) = view.gt_depth.as_ref() else { continue };
+        let depth =
+            DepthImage::new(d.width, d.height, &d.data).map_err(|e| Error::invalid(&view.path, e.to_string()))?;
+        views.push((cam, depth));
+    }
+    if views.is_empty() {
+        return Err(Error::invalid(
+            &scene.root,
+            "scene has no ground truth: no GT point cloud and no view with a GT depth map",
+        ));
+    }
+    let cloud = data_prep::lift::lift_depth_maps(&views, lift_stride)
+        .map_err(|e| Error::invalid(&scene.root, format!("lifting GT depth maps: {e}")))?;
+    let names: Vec<&str> = cameras.iter().map(|(_, i)| scene.views[*i].name.as_str()).collect();
+    Ok((cloud, format!("lifted from views {}", names.join(", "))))
+}
+
+/// data_prep's camera for an mpsim camera.
+pub fn pinhole(c: &Camera) -> PinholeCamera {
+    PinholeCamera {
+        k: c.k,
+        r: c.r,
+        t: c.t,
+        width: c.width,
+        height: c.height,
+    }
+}
+
+/// Salt of the hull-subsample RNG, so it is independent of the sampling RNG of the same seed.
+const HULL_SEED_SALT: u64 = 0x4850_525F_5355_4253; // "HPR_SUBS"
+
+fn sample_one_reference(
+    scene: &Scene,
+    scene_index: u16,
+    reference: usize,
+    cloud: &[Point3<f64>],
+    data: &DataConfig,
+) -> Result<(ReferenceSummary, Vec<data_prep::sample::SampleSpec>)> {
+    let start = Instant::now();
+    let view = &scene.views[reference];
+    let ctx =
+        |e: data_prep::error::PrepError| Error::invalid(&scene.root, format!("reference view '{}': {e}", view.name));
+    let sources = select_sources(scene, reference, data.views - 1, &ViewSelectionOptions::default())?;
+    let range = view.depth_range.or(scene.depth_range).ok_or_else(|| {
+        Error::invalid(
+            &scene.root,
+            format!(
+                "reference view '{}': the scene defines no depth range, so negatives cannot be placed on the sweep's planes",
+                view.name
+            ),
+        )
+    })?;
+    let camera = pinhole(&view.camera);
+    let hpr = HprOptions {
+        gamma: data.hpr_gamma,
+        max_points: data.max_hull_points,
+        seed: reference_seed(data.seed ^ HULL_SEED_SALT, scene_index, reference as u16),
+    };
+    // Keep a window's width of points beyond the border: they shape HPR near it.
+    let visibility = visible_from(&camera, cloud, &hpr, data.window as f64).map_err(ctx)?;
+    let source_cams: Vec<PinholeCamera> = sources.iter().map(|&s| pinhole(&scene.views[s].camera)).collect();
+    let input = ReferenceInput {
+        scene: scene_index,
+        reference: reference as u16,
+        camera: &camera,
+        sources: sources.iter().map(|&s| s as u16).zip(source_cams.iter()).collect(),
+        planes: plane_spacing(range, data.planes),
+    };
+    let opts = SamplingOptions {
+        window: data.window,
+        positives: data.samples_per_reference,
+        negative_offset: data.negative_offset,
+        seed: data.seed,
+    };
+    let samples = sample_reference(&input, cloud, &visibility.visible, &opts).map_err(ctx)?;
+    let summary = ReferenceSummary {
+        name: view.name.clone(),
+        sources: sources.iter().map(|&s| scene.views[s].name.clone()).collect(),
+        in_frustum: visibility.in_frustum,
+        hull_input: visibility.hull_input,
+        visible: visibility.visible.len(),
+        candidates: samples.candidates,
+        pairs: samples.pairs(),
+        seconds: start.elapsed().as_secs_f64(),
+    };
+    Ok((summary, samples.samples))
+}
+
+/// The sweep's planes (`DepthPlanes::new(range, planes)`) as data_prep sees them.
+pub fn plane_spacing(range: DepthRange, planes: usize) -> PlaneSpacing {
+    PlaneSpacing {
+        min_depth: range.min,
+        max_depth: range.max,
+        planes,
+    }
+}
