@@ -72,6 +72,12 @@ pub struct DataConfig {
     /// dominates prep time; see `data_prep::hpr` for measured times.
     #[serde(default = "default_max_hull_points")]
     pub max_hull_points: usize,
+    /// Where the reference view has a GT depth map, also drop HPR-visible points whose depth
+    /// differs from the map's at their pixel by more than this fraction (or whose pixel has no
+    /// GT depth): HPR lets a few occluded points through (precision 0.99 on Art); the map is
+    /// exact. 0 disables the check (the paper's HPR-only behaviour).
+    #[serde(default = "default_depth_check")]
+    pub depth_check: f64,
     /// When the GT cloud is lifted from depth maps, take every `lift_stride`-th pixel in x and y.
     #[serde(default = "default_lift_stride")]
     pub lift_stride: usize,
@@ -99,10 +105,15 @@ fn default_samples_per_reference() -> usize {
     20_000
 }
 fn default_hpr_gamma() -> f64 {
-    3.0
+    // Measured on Art (tests/prep_visibility.rs): γ = 4 keeps precision > 0.99 both at full
+    // density and with a 27 % hull subsample; γ ≥ 6 lets occluded points through.
+    4.0
 }
 fn default_max_hull_points() -> usize {
     200_000
+}
+fn default_depth_check() -> f64 {
+    0.02
 }
 fn default_lift_stride() -> usize {
     1
@@ -172,6 +183,9 @@ impl DataConfig {
                 "max_hull_points = {} must be 0 (no limit) or ≥ 4",
                 self.max_hull_points
             ));
+        }
+        if !(self.depth_check.is_finite() && (0.0..1.0).contains(&self.depth_check)) {
+            return Err(format!("depth_check = {} must be in [0, 1)", self.depth_check));
         }
         if self.lift_stride == 0 {
             return Err("lift_stride must be ≥ 1".into());

@@ -23,7 +23,7 @@ use data_prep::depth::DepthImage;
 use data_prep::hpr::HprOptions;
 use data_prep::index::{IndexReader, IndexWriter};
 use data_prep::sampling::{PlaneSpacing, ReferenceInput, SamplingOptions, reference_seed, sample_reference};
-use data_prep::visibility::visible_from;
+use data_prep::visibility::{depth_map_check, visible_from};
 use nalgebra::Point3;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -86,7 +86,10 @@ pub struct ReferenceSummary {
     pub in_frustum: usize,
     /// Points the hull saw (after `max_hull_points`).
     pub hull_input: usize,
+    /// Points HPR found visible.
     pub visible: usize,
+    /// Of those, dropped by the depth-map check (`data.depth_check`).
+    pub depth_rejected: usize,
     /// Visible points in range with a full window in the reference.
     pub candidates: usize,
     pub pairs: usize,
@@ -130,6 +133,7 @@ impl PrepSummary {
             "in frustum",
             "hull input",
             "visible",
+            "depth-rejected",
             "candidates",
             "pairs",
             "s",
@@ -146,6 +150,7 @@ impl PrepSummary {
                         r.in_frustum.to_string(),
                         r.hull_input.to_string(),
                         r.visible.to_string(),
+                        r.depth_rejected.to_string(),
                         r.candidates.to_string(),
                         r.pairs.to_string(),
                         format!("{:.1}", r.seconds),
@@ -437,6 +442,21 @@ fn sample_one_reference(
     };
     // Keep a window's width of points beyond the border: they shape HPR near it.
     let visibility = visible_from(&camera, cloud, &hpr, data.window as f64).map_err(ctx)?;
+    let mut visible = visibility.visible.clone();
+    let mut depth_rejected = 0;
+    if let (Some(d), true) = (&view.gt_depth, data.depth_check > 0.0) {
+        let depth = DepthImage::new(d.width, d.height, &d.data).map_err(ctx)?;
+        let points: Vec<Point3<f64>> = visible.iter().map(|&i| cloud[i]).collect();
+        let verdict = depth_map_check(&camera, &depth, &points, data.depth_check).map_err(ctx)?;
+        let before = visible.len();
+        visible = visible
+            .into_iter()
+            .zip(verdict)
+            .filter(|(_, v)| *v == Some(true))
+            .map(|(i, _)| i)
+            .collect();
+        depth_rejected = before - visible.len();
+    }
     let source_cams: Vec<PinholeCamera> = sources.iter().map(|&s| pinhole(&scene.views[s].camera)).collect();
     let input = ReferenceInput {
         scene: scene_index,
@@ -451,13 +471,14 @@ fn sample_one_reference(
         negative_offset: data.negative_offset,
         seed: data.seed,
     };
-    let samples = sample_reference(&input, cloud, &visibility.visible, &opts).map_err(ctx)?;
+    let samples = sample_reference(&input, cloud, &visible, &opts).map_err(ctx)?;
     let summary = ReferenceSummary {
         name: view.name.clone(),
         sources: sources.iter().map(|&s| scene.views[s].name.clone()).collect(),
         in_frustum: visibility.in_frustum,
         hull_input: visibility.hull_input,
         visible: visibility.visible.len(),
+        depth_rejected,
         candidates: samples.candidates,
         pairs: samples.pairs(),
         seconds: start.elapsed().as_secs_f64(),

@@ -4,6 +4,11 @@
 //! vertex of the convex hull of the flipped points plus the viewpoint. Larger γ marks more
 //! points visible (a wider "visibility cone" per point); everything is f64.
 //!
+//! Cost: the flipped cloud is a thin shell, nearly every point is a hull vertex, and quickhull
+//! grows faster than linearly. Measured on Middlebury Art at half resolution (one core of a
+//! shared 2-core machine, γ = 4, including ~1 s of loading): 50 k points 2 s, 200 k ≈ 3 s,
+//! 400 k 23 s, 733 k 116 s. Hence `max_points` (default 200 k).
+//!
 //! The hull is parry3d-f64's quickhull, which returns hull vertices as copies of its input
 //! points; we map them back to input indices by their exact bit patterns.
 
@@ -26,7 +31,7 @@ pub struct HprOptions {
 impl Default for HprOptions {
     fn default() -> Self {
         HprOptions {
-            gamma: 3.0,
+            gamma: 4.0,
             max_points: 200_000,
             seed: 0,
         }

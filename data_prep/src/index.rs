@@ -5,6 +5,13 @@
 //! Layout (little-endian): magic `MPSIDX01`, u32 format version, u32 record size, u64 record
 //! count, u32 metadata length, metadata (UTF-8, e.g. JSON naming the scenes), then the records:
 //! `scene u16, reference u16, source_count u8, label u8, sources [u16; 8], x f32, y f32, depth f32`.
+//!
+//! Contract of indices written by `mpsim prep` (see `crate::sampling`): records come in pairs,
+//! record 2k is a positive (label 1) and 2k+1 its negative (label 0) at the same reference pixel
+//! with the same views, so the count is even and a batch of whole pairs (e.g. shuffle pair
+//! indices k, take records 2k and 2k+1) is exactly 50/50. Records are grouped by (scene,
+//! reference), not shuffled: the trainer shuffles. The metadata is mpsim's `prep::IndexMetadata`
+//! JSON (the scene list `scene` indexes, and the data section the index was made from).
 
 use crate::atomic::temp_path;
 use crate::sample::{MAX_SOURCES, SampleSpec};
