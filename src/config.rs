@@ -35,6 +35,11 @@ pub struct SceneEntry {
     /// Resolution factor applied when loading (0.5 = half resolution).
     #[serde(default = "one")]
     pub scale: f64,
+    /// A ground-truth point cloud (PLY, world coordinates of the scene's cameras) to use instead
+    /// of the reader's (DTU `Points/stl`) or the lifted GT depth maps. With a cloud, every view
+    /// may be a reference.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cloud: Option<PathBuf>,
 }
 
 fn one() -> f64 {

@@ -245,7 +245,10 @@ fn prepare_split(
         if i > u16::MAX as usize {
             return Err(Error::config(format!("more than {} scenes in one split", u16::MAX)));
         }
-        let scene = load_scene(&entry.path, entry.format.as_deref())?.scaled(entry.scale);
+        let mut scene = load_scene(&entry.path, entry.format.as_deref())?.scaled(entry.scale);
+        if let Some(cloud) = &entry.cloud {
+            scene.gt_files.cloud = Some(cloud.clone());
+        }
         let references = reference_indices(&scene, entry)?;
         scenes.push((scene, references));
     }
@@ -277,26 +280,31 @@ fn prepare_split(
     for (scene_index, (scene, references)) in scenes.iter().enumerate() {
         progress.set_message(format!("{split}: {}", scene.name));
         let (cloud, cloud_source) = ground_truth_cloud(scene, data.lift_stride)?;
-        let results: Vec<Result<(ReferenceSummary, Vec<data_prep::sample::SampleSpec>)>> = references
-            .par_iter()
-            .map(|&r| {
-                let out = sample_one_reference(scene, scene_index as u16, r, &cloud, data);
-                progress.inc(1);
-                out
-            })
-            .collect();
+        // References in parallel, a few per thread at a time, written in order as each chunk
+        // finishes: memory stays bounded for scenes with hundreds of references (video).
+        let chunk = 2 * rayon::current_num_threads().max(1);
         let mut refs = Vec::new();
-        for result in results {
-            let (summary, samples) = result?;
-            for s in &samples {
-                writer.push(s).map_err(index_err)?;
-                if s.label == 1 {
-                    positives += 1;
-                } else {
-                    negatives += 1;
+        for batch in references.chunks(chunk) {
+            let results: Vec<Result<(ReferenceSummary, Vec<data_prep::sample::SampleSpec>)>> = batch
+                .par_iter()
+                .map(|&r| {
+                    let out = sample_one_reference(scene, scene_index as u16, r, &cloud, data);
+                    progress.inc(1);
+                    out
+                })
+                .collect();
+            for result in results {
+                let (summary, samples) = result?;
+                for s in &samples {
+                    writer.push(s).map_err(index_err)?;
+                    if s.label == 1 {
+                        positives += 1;
+                    } else {
+                        negatives += 1;
+                    }
                 }
+                refs.push(summary);
             }
-            refs.push(summary);
         }
         summaries.push(SceneSummary {
             name: scene.name.clone(),

@@ -187,3 +187,57 @@ fn ensure_index_keeps_a_matching_index_and_redoes_a_stale_one() {
         IndexStatus::Prepared(_)
     ));
 }
+
+#[test]
+fn a_ply_cloud_makes_any_view_a_reference_and_positives_lie_on_it() {
+    // Lift Art's GT (views 1 and 5, quarter resolution) into a PLY, then sample view 3 from it.
+    let dir = tempfile::tempdir().unwrap();
+    let scene = mpsim::readers::load_scene(&common::shared_data().join("middlebury2005/Art"), None)
+        .unwrap()
+        .scaled(0.25);
+    let mut points = Vec::new();
+    for name in ["1", "5"] {
+        let v = &scene.views[scene.view_index(name).unwrap()];
+        let d = v.gt_depth.as_ref().unwrap();
+        let depth = data_prep::depth::DepthImage::new(d.width, d.height, &d.data).unwrap();
+        points.extend(data_prep::lift::lift_depth_map(&mpsim::prep::pinhole(&v.camera), &depth, 2).unwrap());
+    }
+    let ply = dir.path().join("art.ply");
+    let cloud = data_prep::ply::PointCloud {
+        points,
+        colors: Vec::new(),
+    };
+    data_prep::ply::write_point_cloud(&ply, &cloud).unwrap();
+    let art = common::shared_data().join("middlebury2005/Art");
+    let path = dir.path().join("ply.toml");
+    std::fs::write(
+        &path,
+        format!(
+            "name = \"ply\"\n[data]\nscenes = [{{ path = {art:?}, scale = 0.25, references = [\"3\"], cloud = {ply:?} }}]\n\
+             samples_per_reference = 100\n"
+        ),
+    )
+    .unwrap();
+    let config = TrainingConfig::load(&path).unwrap();
+    let summary = prepare(&config, &path, &dir.path().join("out")).unwrap();
+    let s = &summary.splits[0].scenes[0];
+    assert!(s.cloud_source.starts_with("ply:") && s.cloud_points == cloud.points.len());
+    assert_eq!(
+        s.references[0].depth_rejected, 0,
+        "view 3 has no GT map to check against"
+    );
+    let (_, samples) = read_all(&dir.path().join("out/train.idx"));
+    assert_eq!(samples.len(), 200);
+    let view3 = &scene.views[3];
+    for pos in samples.iter().filter(|s| s.label == 1) {
+        assert_eq!(pos.reference, 3);
+        let p = view3.camera.unproject(pos.x as f64, pos.y as f64, pos.depth as f64);
+        // The PLY stores f32 coordinates: positives are cloud points to float precision (mm).
+        let nearest = cloud
+            .points
+            .iter()
+            .map(|q| (q - p).norm())
+            .fold(f64::INFINITY, f64::min);
+        assert!(nearest < 0.05, "positive {p} is {nearest} mm from the cloud");
+    }
+}

@@ -243,3 +243,115 @@ pub fn window_in_view(
             z > 0.0 && source.contains(q.x, q.y, 0.0)
         })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Matrix3, Vector3};
+
+    fn camera(x: f64) -> PinholeCamera {
+        let k = Matrix3::new(200.0, 0.0, 99.5, 0.0, 200.0, 79.5, 0.0, 0.0, 1.0);
+        PinholeCamera {
+            k,
+            r: Matrix3::identity(),
+            t: Vector3::new(-x, 0.0, 0.0),
+            width: 200,
+            height: 160,
+        }
+    }
+
+    fn plane_points(cam: &PinholeCamera, depth: f64) -> Vec<Point3<f64>> {
+        let mut pts = Vec::new();
+        for y in (0..160).step_by(4) {
+            for x in (0..200).step_by(4) {
+                pts.push(cam.unproject(x as f64, y as f64, depth));
+            }
+        }
+        pts
+    }
+
+    fn opts(positives: usize) -> SamplingOptions {
+        SamplingOptions {
+            window: 16,
+            positives,
+            negative_offset: 15,
+            seed: 3,
+        }
+    }
+
+    #[test]
+    fn negatives_switch_side_at_the_range_ends_and_windows_fit() {
+        let (r, s) = (camera(0.0), camera(0.5));
+        let planes = PlaneSpacing {
+            min_depth: 5.0,
+            max_depth: 20.0,
+            planes: 256,
+        };
+        let input = ReferenceInput {
+            scene: 1,
+            reference: 0,
+            camera: &r,
+            sources: vec![(1, &s)],
+            planes,
+        };
+        // A plane 5 planes behind the nearest one: only the farther side is in range.
+        let z = 1.0 / (1.0 / 5.0 - 5.0 * planes.inverse_step());
+        let cloud = plane_points(&r, z);
+        let all: Vec<usize> = (0..cloud.len()).collect();
+        let out = sample_reference(&input, &cloud, &all, &opts(10_000)).unwrap();
+        assert!(out.pairs() > 100 && out.pairs() < out.candidates, "{out:?}");
+        assert!(
+            out.rejected_by_sources > 0,
+            "the source's shifted view must cut some windows"
+        );
+        for pair in out.samples.chunks_exact(2) {
+            let (p, n) = (pair[0], pair[1]);
+            assert_eq!((p.label, n.label, p.x, p.y), (1, 0, n.x, n.y));
+            let steps = planes.index_of(n.depth as f64) - planes.index_of(p.depth as f64);
+            assert!((steps - 15.0).abs() < 1e-3, "{steps}");
+            assert!(r.contains(p.x as f64, p.y as f64, 7.5));
+            assert!(window_in_view(&r, &s, p.x as f64, p.y as f64, 7.5, n.depth as f64));
+        }
+        // Same seed ⇒ same draw regardless of which other references exist.
+        assert_eq!(
+            sample_reference(&input, &cloud, &all, &opts(50)).unwrap().samples,
+            out.samples[..100]
+        );
+    }
+
+    #[test]
+    fn no_samples_outside_the_depth_range_or_with_a_bad_source_list() {
+        let (r, s) = (camera(0.0), camera(0.5));
+        let planes = PlaneSpacing {
+            min_depth: 5.0,
+            max_depth: 20.0,
+            planes: 256,
+        };
+        let far = plane_points(&r, 25.0);
+        let all: Vec<usize> = (0..far.len()).collect();
+        let input = ReferenceInput {
+            scene: 0,
+            reference: 0,
+            camera: &r,
+            sources: vec![(1, &s)],
+            planes,
+        };
+        let out = sample_reference(&input, &far, &all, &opts(10)).unwrap();
+        assert_eq!((out.candidates, out.pairs()), (0, 0));
+        let own = ReferenceInput {
+            sources: vec![(0, &s)],
+            ..input.clone()
+        };
+        assert!(
+            sample_reference(&own, &far, &all, &opts(10))
+                .unwrap_err()
+                .to_string()
+                .contains("is the reference")
+        );
+        let none = ReferenceInput {
+            sources: vec![],
+            ..input
+        };
+        assert!(sample_reference(&none, &far, &all, &opts(10)).is_err());
+    }
+}
