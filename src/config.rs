@@ -69,7 +69,9 @@ pub struct DataConfig {
     /// Positive samples per reference view (each gets one negative).
     #[serde(default = "default_samples_per_reference")]
     pub samples_per_reference: usize,
-    /// Katz hidden-point-removal exponent: R = max‖p‖·10^γ.
+    /// Katz hidden-point-removal exponent: R = max‖p‖·10^γ. Larger γ marks more points visible;
+    /// the right value depends on the point density the hull sees (γ = 4 measured on
+    /// ~200 k-point Middlebury clouds; a 2000-point sphere needs γ = 3).
     #[serde(default = "default_hpr_gamma")]
     pub hpr_gamma: f64,
     /// Hidden-point removal sees at most this many of the points in a reference's frustum (a

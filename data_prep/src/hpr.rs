@@ -147,7 +147,24 @@ mod tests {
             pts.push(Point3::new(r * th.cos(), y, 10.0 + r * th.sin()));
         }
         let eye = Point3::origin();
-        let vis = hidden_point_removal(&pts, &eye, &HprOptions::default()).unwrap();
+        // γ must suit the density: for 2000 points γ = 3 is right; the default γ = 4 (tuned on
+        // ~200 k-point clouds) calls almost the whole sphere visible here. Larger γ never
+        // marks fewer points visible.
+        let with = |gamma| {
+            hidden_point_removal(
+                &pts,
+                &eye,
+                &HprOptions {
+                    gamma,
+                    max_points: 0,
+                    seed: 0,
+                },
+            )
+            .unwrap()
+        };
+        let counts: Vec<usize> = [1.0, 2.0, 3.0, 4.0].map(|g| with(g).len()).to_vec();
+        assert!(counts.windows(2).all(|w| w[0] <= w[1]), "{counts:?}");
+        let vis = with(3.0);
         let truly = |p: &Point3<f64>| (p - Point3::new(0.0, 0.0, 10.0)).dot(&(eye - p)) > 0.0;
         let mut is_vis = vec![false; n];
         for &i in &vis {
