@@ -35,6 +35,11 @@ pub struct SceneEntry {
     /// Resolution factor applied when loading (0.5 = half resolution).
     #[serde(default = "one")]
     pub scale: f64,
+    /// A ground-truth point cloud (PLY, world coordinates of the scene's cameras) to use instead
+    /// of the reader's (DTU `Points/stl`) or the lifted GT depth maps. With a cloud, every view
+    /// may be a reference.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cloud: Option<PathBuf>,
 }
 
 fn one() -> f64 {
@@ -64,9 +69,25 @@ pub struct DataConfig {
     /// Positive samples per reference view (each gets one negative).
     #[serde(default = "default_samples_per_reference")]
     pub samples_per_reference: usize,
-    /// Katz hidden-point-removal exponent: R = max‖p‖·10^γ.
+    /// Katz hidden-point-removal exponent: R = max‖p‖·10^γ. Larger γ marks more points visible;
+    /// the right value depends on the point density the hull sees (γ = 4 measured on
+    /// ~200 k-point Middlebury clouds; a 2000-point sphere needs γ = 3).
     #[serde(default = "default_hpr_gamma")]
     pub hpr_gamma: f64,
+    /// Hidden-point removal sees at most this many of the points in a reference's frustum (a
+    /// deterministic random subset; only those can become samples). 0 = no limit. The hull
+    /// dominates prep time; see `data_prep::hpr` for measured times.
+    #[serde(default = "default_max_hull_points")]
+    pub max_hull_points: usize,
+    /// Where the reference view has a GT depth map, also drop HPR-visible points whose depth
+    /// differs from the map's at their pixel by more than this fraction (or whose pixel has no
+    /// GT depth): HPR lets a few occluded points through (precision 0.99 on Art); the map is
+    /// exact. 0 disables the check (the paper's HPR-only behaviour).
+    #[serde(default = "default_depth_check")]
+    pub depth_check: f64,
+    /// When the GT cloud is lifted from depth maps, take every `lift_stride`-th pixel in x and y.
+    #[serde(default = "default_lift_stride")]
+    pub lift_stride: usize,
     /// Seed of the sampler (prep is deterministic for a seed).
     #[serde(default)]
     pub seed: u64,
@@ -91,7 +112,18 @@ fn default_samples_per_reference() -> usize {
     20_000
 }
 fn default_hpr_gamma() -> f64 {
-    3.0
+    // Measured on Art (tests/prep_visibility.rs): γ = 4 keeps precision > 0.99 both at full
+    // density and with a 27 % hull subsample; γ ≥ 6 lets occluded points through.
+    4.0
+}
+fn default_max_hull_points() -> usize {
+    200_000
+}
+fn default_depth_check() -> f64 {
+    0.02
+}
+fn default_lift_stride() -> usize {
+    1
 }
 
 impl TrainingConfig {
@@ -138,7 +170,7 @@ impl DataConfig {
                 1 + data_prep::sample::MAX_SOURCES
             ));
         }
-        if self.window < 8 || self.window % 4 != 0 {
+        if self.window < 8 || !self.window.is_multiple_of(4) {
             return Err(format!("window = {} must be a multiple of 4 and ≥ 8", self.window));
         }
         if self.planes < 2 || self.negative_offset == 0 || self.negative_offset >= self.planes {
@@ -150,8 +182,20 @@ impl DataConfig {
         if self.samples_per_reference == 0 {
             return Err("samples_per_reference must be > 0".into());
         }
-        if !self.hpr_gamma.is_finite() {
-            return Err("hpr_gamma must be finite".into());
+        if !(self.hpr_gamma.is_finite() && (-1.0..=8.0).contains(&self.hpr_gamma)) {
+            return Err(format!("hpr_gamma = {} must be in [-1, 8]", self.hpr_gamma));
+        }
+        if self.max_hull_points != 0 && self.max_hull_points < 4 {
+            return Err(format!(
+                "max_hull_points = {} must be 0 (no limit) or ≥ 4",
+                self.max_hull_points
+            ));
+        }
+        if !(self.depth_check.is_finite() && (0.0..1.0).contains(&self.depth_check)) {
+            return Err(format!("depth_check = {} must be in [0, 1)", self.depth_check));
+        }
+        if self.lift_stride == 0 {
+            return Err("lift_stride must be ≥ 1".into());
         }
         Ok(())
     }
