@@ -1,0 +1,351 @@
+//! COLMAP text model of an undistorted workspace (the output of `colmap image_undistorter`):
+//! `sparse/{cameras,images,points3D}.txt` (or `sparse/0/`, or the three files directly in the
+//! folder) with the images in `images/`.
+//!
+//! - cameras.txt: `CAMERA_ID MODEL WIDTH HEIGHT PARAMS...`. PINHOLE and SIMPLE_PINHOLE are
+//!   read as they are; SIMPLE_RADIAL, RADIAL, OPENCV, FULL_OPENCV and FOV only when all their
+//!   distortion parameters are 0 (else: "undistort first: colmap image_undistorter"); fisheye
+//!   models are refused.
+//! - images.txt: two lines per image, `IMAGE_ID QW QX QY QZ TX TY TZ CAMERA_ID NAME` (quaternion
+//!   and translation of world→camera) and its 2D points (not needed here).
+//! - points3D.txt: `POINT3D_ID X Y Z R G B ERROR TRACK...` with the track as (IMAGE_ID,
+//!   POINT2D_IDX) pairs.
+//!
+//! COLMAP puts the centre of the top-left pixel at (0.5, 0.5); mpsim at (0, 0), so cx and cy
+//! are shifted by −0.5. View names are NAME without its extension ("img_0001", or "sub/img"
+//! for nested names). The unit is the model's ("arbitrary" unless it was scaled). Depth range:
+//! the robust range ([`crate::readers::depth_stats`]) of the depths of the 3D points each image
+//! observes is its `depth_range`; the robust range over all views' samples is the scene's.
+
+use crate::camera::Camera;
+use crate::error::{Error, Result};
+use crate::readers::depth_stats::robust_depth_range;
+use crate::readers::{check_image_size, folder_name, load_images, parse_number, read_text};
+use crate::scene::{GroundTruthFiles, Scene, View};
+use nalgebra::{Matrix3, Point3, Quaternion, UnitQuaternion, Vector3};
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+const MODEL_FILES: [&str; 3] = ["cameras", "images", "points3D"];
+
+/// The folder holding the model files (`.txt` or `.bin`), if any.
+fn model_dir(dir: &Path) -> Option<PathBuf> {
+    [dir.join("sparse"), dir.join("sparse").join("0"), dir.to_path_buf()]
+        .into_iter()
+        .find(|d| ["txt", "bin"].iter().any(|e| d.join(format!("cameras.{e}")).is_file()))
+}
+
+/// Whether `dir` holds a COLMAP model (text or binary).
+pub fn looks_like(dir: &Path) -> bool {
+    model_dir(dir).is_some()
+}
+
+/// A pinhole camera of cameras.txt, in COLMAP's pixel convention.
+#[derive(Clone, Debug)]
+struct Intrinsics {
+    line: usize,
+    width: usize,
+    height: usize,
+    fx: f64,
+    fy: f64,
+    cx: f64,
+    cy: f64,
+}
+
+pub fn load(dir: &Path) -> Result<Scene> {
+    let model = model_dir(dir).ok_or_else(|| Error::invalid(dir, "no sparse/cameras.txt (COLMAP text model)"))?;
+    for f in MODEL_FILES {
+        let txt = model.join(format!("{f}.txt"));
+        if !txt.is_file() {
+            let bin = model.join(format!("{f}.bin"));
+            let hint = if bin.is_file() {
+                format!(
+                    "only the binary model exists; convert it: colmap model_converter --input_path {0} --output_path {0} --output_type TXT",
+                    model.display()
+                )
+            } else {
+                "missing COLMAP model file".into()
+            };
+            return Err(Error::invalid(&txt, hint));
+        }
+    }
+    let cameras_path = model.join("cameras.txt");
+    let images_path = model.join("images.txt");
+    let cameras = read_cameras(&cameras_path)?;
+    let image_dir = dir.join("images");
+    let entries = read_images(&images_path)?;
+    if entries.is_empty() {
+        return Err(Error::invalid(&images_path, "no images in the model"));
+    }
+    let index_of: HashMap<u64, usize> = entries.iter().enumerate().map(|(i, e)| (e.id, i)).collect();
+    let mut samples = vec![Vec::new(); entries.len()];
+    read_points(&model.join("points3D.txt"), &index_of, &mut samples)?;
+    let mut cams = Vec::with_capacity(entries.len());
+    for e in &entries {
+        let intr = cameras.get(&e.camera_id).ok_or_else(|| {
+            Error::parse(
+                &images_path,
+                e.line,
+                format!("camera {} is not in {}", e.camera_id, cameras_path.display()),
+            )
+        })?;
+        let k = Matrix3::new(intr.fx, 0.0, intr.cx - 0.5, 0.0, intr.fy, intr.cy - 0.5, 0.0, 0.0, 1.0);
+        let camera = Camera::new(k, e.r, e.t, intr.width, intr.height);
+        camera
+            .validate()
+            .map_err(|m| Error::parse(&images_path, e.line, format!("{m} (camera line {})", intr.line)))?;
+        cams.push(camera);
+    }
+    let paths: Vec<PathBuf> = entries.iter().map(|e| image_dir.join(&e.name)).collect();
+    for (p, e) in paths.iter().zip(&entries) {
+        if !p.is_file() {
+            return Err(Error::parse(
+                &images_path,
+                e.line,
+                format!("image {} does not exist", p.display()),
+            ));
+        }
+    }
+    let images = load_images(&paths)?;
+    let mut views = Vec::with_capacity(entries.len());
+    for (((e, path), (image, rgb)), (camera, pts)) in entries
+        .iter()
+        .zip(paths)
+        .zip(images)
+        .zip(cams.into_iter().zip(&samples))
+    {
+        check_image_size(
+            &path,
+            &image,
+            camera.width,
+            camera.height,
+            &cameras_path.display().to_string(),
+        )?;
+        let depths = pts.iter().map(|p| camera.to_camera(p).z);
+        views.push(View {
+            name: strip_extension(&e.name),
+            path,
+            image,
+            rgb,
+            depth_range: robust_depth_range(depths),
+            camera,
+            gt_depth: None,
+        });
+    }
+    let all = views
+        .iter()
+        .zip(&samples)
+        .flat_map(|(v, pts)| pts.iter().map(|p| v.camera.to_camera(p).z));
+    let depth_range = robust_depth_range(all);
+    Ok(Scene {
+        name: folder_name(dir),
+        root: dir.to_path_buf(),
+        format: "colmap".into(),
+        unit: "arbitrary".into(),
+        views,
+        depth_range,
+        gt_files: GroundTruthFiles::default(),
+        pairs: Vec::new(),
+    })
+}
+
+fn strip_extension(name: &str) -> String {
+    match name.rsplit_once('.') {
+        Some((stem, ext)) if !stem.is_empty() && !ext.contains('/') => stem.to_string(),
+        _ => name.to_string(),
+    }
+}
+
+/// Non-comment lines with their 1-based numbers.
+fn content_lines(text: &str) -> impl Iterator<Item = (usize, &str)> {
+    text.lines()
+        .enumerate()
+        .map(|(i, l)| (i + 1, l))
+        .filter(|(_, l)| !l.trim_start().starts_with('#'))
+}
+
+fn numbers(path: &Path, line: usize, toks: &[&str]) -> Result<Vec<f64>> {
+    toks.iter().map(|t| parse_number(path, line, t)).collect()
+}
+
+fn read_cameras(path: &Path) -> Result<HashMap<u64, Intrinsics>> {
+    let text = read_text(path)?;
+    let mut out = HashMap::new();
+    for (line, l) in content_lines(&text) {
+        let toks: Vec<&str> = l.split_whitespace().collect();
+        if toks.is_empty() {
+            continue;
+        }
+        if toks.len() < 4 {
+            return Err(Error::parse(
+                path,
+                line,
+                "expected CAMERA_ID MODEL WIDTH HEIGHT PARAMS...",
+            ));
+        }
+        let id: u64 = toks[0]
+            .parse()
+            .map_err(|_| Error::parse(path, line, format!("'{}' is not a camera id", toks[0])))?;
+        let size = |t: &str| -> Result<usize> {
+            t.parse::<usize>()
+                .ok()
+                .filter(|v| *v > 0)
+                .ok_or_else(|| Error::parse(path, line, format!("'{t}' is not a positive image size")))
+        };
+        let (width, height) = (size(toks[2])?, size(toks[3])?);
+        let model = toks[1];
+        let p = numbers(path, line, &toks[4..])?;
+        // (parameter count, index of fx, fy, cx, cy, first distortion parameter)
+        let (count, fx, fy, cx, cy, dist) = match model {
+            "SIMPLE_PINHOLE" => (3, 0, 0, 1, 2, 3),
+            "PINHOLE" => (4, 0, 1, 2, 3, 4),
+            "SIMPLE_RADIAL" => (4, 0, 0, 1, 2, 3),
+            "RADIAL" => (5, 0, 0, 1, 2, 3),
+            "OPENCV" => (8, 0, 1, 2, 3, 4),
+            "FULL_OPENCV" => (12, 0, 1, 2, 3, 4),
+            "FOV" => (5, 0, 1, 2, 3, 4),
+            m if m.contains("FISHEYE") => {
+                return Err(Error::parse(
+                    path,
+                    line,
+                    format!("fisheye camera model {m}: undistort first: colmap image_undistorter"),
+                ));
+            }
+            m => {
+                return Err(Error::parse(
+                    path,
+                    line,
+                    format!(
+                        "unsupported camera model '{m}' (PINHOLE, SIMPLE_PINHOLE, or a distortion model with zero distortion)"
+                    ),
+                ));
+            }
+        };
+        if p.len() != count {
+            return Err(Error::parse(
+                path,
+                line,
+                format!("camera model {model} takes {count} parameters, found {}", p.len()),
+            ));
+        }
+        if p[dist..].iter().any(|d| *d != 0.0) {
+            return Err(Error::parse(
+                path,
+                line,
+                format!(
+                    "camera model {model} has non-zero distortion {:?}; undistort first: colmap image_undistorter",
+                    &p[dist..]
+                ),
+            ));
+        }
+        let intr = Intrinsics {
+            line,
+            width,
+            height,
+            fx: p[fx],
+            fy: p[fy],
+            cx: p[cx],
+            cy: p[cy],
+        };
+        if out.insert(id, intr).is_some() {
+            return Err(Error::parse(path, line, format!("camera id {id} appears twice")));
+        }
+    }
+    if out.is_empty() {
+        return Err(Error::invalid(path, "no cameras"));
+    }
+    Ok(out)
+}
+
+/// One image of images.txt.
+struct ImageEntry {
+    line: usize,
+    id: u64,
+    r: Matrix3<f64>,
+    t: Vector3<f64>,
+    camera_id: u64,
+    name: String,
+}
+
+fn read_images(path: &Path) -> Result<Vec<ImageEntry>> {
+    let text = read_text(path)?;
+    let mut out: Vec<ImageEntry> = Vec::new();
+    let mut lines = content_lines(&text);
+    while let Some((line, l)) = lines.next() {
+        let toks: Vec<&str> = l.split_whitespace().collect();
+        if toks.is_empty() {
+            continue; // tolerate stray blank lines between entries
+        }
+        if toks.len() < 10 {
+            return Err(Error::parse(
+                path,
+                line,
+                format!(
+                    "expected IMAGE_ID QW QX QY QZ TX TY TZ CAMERA_ID NAME, found {} fields",
+                    toks.len()
+                ),
+            ));
+        }
+        let id: u64 = toks[0]
+            .parse()
+            .map_err(|_| Error::parse(path, line, format!("'{}' is not an image id", toks[0])))?;
+        let v = numbers(path, line, &toks[1..8])?;
+        let camera_id: u64 = toks[8]
+            .parse()
+            .map_err(|_| Error::parse(path, line, format!("'{}' is not a camera id", toks[8])))?;
+        let q = Quaternion::new(v[0], v[1], v[2], v[3]);
+        let norm = q.norm();
+        if (norm - 1.0).abs() > 1e-3 {
+            return Err(Error::parse(
+                path,
+                line,
+                format!("quaternion QW QX QY QZ has norm {norm}, expected 1"),
+            ));
+        }
+        let r = UnitQuaternion::from_quaternion(q).to_rotation_matrix().into_inner();
+        if out.iter().any(|e| e.id == id) {
+            return Err(Error::parse(path, line, format!("image id {id} appears twice")));
+        }
+        out.push(ImageEntry {
+            line,
+            id,
+            r,
+            t: Vector3::new(v[4], v[5], v[6]),
+            camera_id,
+            name: toks[9..].join(" "),
+        });
+        // The second line of the entry lists the 2D points (possibly empty); not needed.
+        lines.next();
+    }
+    Ok(out)
+}
+
+/// Appends each 3D point to the samples of every image that observes it.
+fn read_points(path: &Path, index_of: &HashMap<u64, usize>, samples: &mut [Vec<Point3<f64>>]) -> Result<()> {
+    let text = read_text(path)?;
+    for (line, l) in content_lines(&text) {
+        let toks: Vec<&str> = l.split_whitespace().collect();
+        if toks.is_empty() {
+            continue;
+        }
+        if toks.len() < 8 || (toks.len() - 8) % 2 != 0 {
+            return Err(Error::parse(
+                path,
+                line,
+                "expected POINT3D_ID X Y Z R G B ERROR then (IMAGE_ID POINT2D_IDX) pairs",
+            ));
+        }
+        let xyz = numbers(path, line, &toks[1..4])?;
+        let p = Point3::new(xyz[0], xyz[1], xyz[2]);
+        for pair in toks[8..].chunks(2) {
+            let image: u64 = pair[0]
+                .parse()
+                .map_err(|_| Error::parse(path, line, format!("'{}' is not an image id", pair[0])))?;
+            let i = index_of
+                .get(&image)
+                .ok_or_else(|| Error::parse(path, line, format!("track refers to image {image}, not in images.txt")))?;
+            samples[*i].push(p);
+        }
+    }
+    Ok(())
+}
