@@ -52,3 +52,167 @@ pub fn gt_warp_agreement(
         pixels: n,
     })
 }
+
+/// Settings of [`epipolar_agreement`].
+#[derive(Clone, Debug)]
+pub struct EpipolarCheckOptions {
+    /// Candidate patch centres per image axis (a regular grid over the reference).
+    pub grid: usize,
+    /// Half the patch side (3 → 7×7 patches).
+    pub half_window: usize,
+    /// Depth hypotheses along each reference ray (uniform in inverse depth).
+    pub planes: usize,
+    /// Minimum grey-value standard deviation of a reference patch (texture) to be tested.
+    pub min_std: f32,
+    /// A patch is consistent when its ZNCC in the third view reaches this.
+    pub min_zncc: f32,
+}
+
+impl Default for EpipolarCheckOptions {
+    fn default() -> Self {
+        EpipolarCheckOptions {
+            grid: 24,
+            half_window: 4,
+            planes: 384,
+            min_std: 10.0,
+            min_zncc: 0.6,
+        }
+    }
+}
+
+impl EpipolarCheckOptions {
+    pub fn validate(&self) -> crate::Result<()> {
+        if self.grid < 2 || self.planes < 2 || self.half_window == 0 {
+            return Err(crate::Error::config(
+                "epipolar check: grid and planes must be ≥ 2, half_window ≥ 1",
+            ));
+        }
+        if !(self.min_zncc > -1.0 && self.min_zncc <= 1.0) || !(self.min_std >= 0.0) {
+            return Err(crate::Error::config(
+                "epipolar check: min_zncc must be in (−1, 1], min_std ≥ 0",
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Outcome of [`epipolar_agreement`].
+#[derive(Clone, Debug)]
+pub struct EpipolarAgreement {
+    /// Textured reference patches whose best match in `src` was inside both other views.
+    pub patches: usize,
+    /// Of those, how many reproject onto a matching patch (ZNCC ≥ `min_zncc`) in the third view.
+    pub consistent: usize,
+    /// Median ZNCC of the best `src` matches.
+    pub median_zncc_src: f32,
+    /// Median ZNCC at the reprojection into the third view.
+    pub median_zncc_third: f32,
+}
+
+impl EpipolarAgreement {
+    pub fn consistent_fraction(&self) -> f64 {
+        self.consistent as f64 / self.patches.max(1) as f64
+    }
+}
+
+/// Calibration check without ground truth: for textured patches of `reference`, the best ZNCC
+/// match along the epipolar line in `src` (a fronto-parallel plane sweep over `range`) gives a
+/// depth; the patch warped with that depth into `third` must match there too. With a correct
+/// calibration most patches agree; a wrong camera breaks the agreement, since the depth found
+/// through `src` then points to the wrong place in `third`.
+pub fn epipolar_agreement(
+    scene: &Scene,
+    reference: usize,
+    src: usize,
+    third: usize,
+    range: crate::scene::DepthRange,
+    opts: &EpipolarCheckOptions,
+) -> crate::Result<Option<EpipolarAgreement>> {
+    use crate::sweep::depth_planes::DepthPlanes;
+    use crate::sweep::homography::PlaneHomography;
+    opts.validate()?;
+    let planes = DepthPlanes::new(range, opts.planes).map_err(crate::Error::config)?;
+    let r = &scene.views[reference];
+    let h_src = PlaneHomography::new(&r.camera, &scene.views[src].camera);
+    let h_third = PlaneHomography::new(&r.camera, &scene.views[third].camera);
+    let hw = opts.half_window as i64;
+    let (w, h) = (r.image.width as i64, r.image.height as i64);
+    let mut src_scores = Vec::new();
+    let mut third_scores = Vec::new();
+    for gy in 0..opts.grid {
+        for gx in 0..opts.grid {
+            let cx = hw + (gx as i64 * (w - 2 * hw - 1)) / (opts.grid as i64 - 1);
+            let cy = hw + (gy as i64 * (h - 2 * hw - 1)) / (opts.grid as i64 - 1);
+            let offsets: Vec<(f64, f64)> = (-hw..=hw)
+                .flat_map(|dy| (-hw..=hw).map(move |dx| ((cx + dx) as f64, (cy + dy) as f64)))
+                .collect();
+            let ref_patch: Vec<f32> = offsets
+                .iter()
+                .map(|&(x, y)| r.image.get(x as usize, y as usize))
+                .collect();
+            if std_dev(&ref_patch) < opts.min_std {
+                continue;
+            }
+            let warp = |hom: &PlaneHomography, view: usize, d: f64| -> Option<f32> {
+                let m = hom.at_depth(d);
+                let img = &scene.views[view].image;
+                let patch: Option<Vec<f32>> = offsets
+                    .iter()
+                    .map(|&(x, y)| {
+                        let (u, v) = crate::sweep::homography::apply(&m, x, y);
+                        img.sample(u, v)
+                    })
+                    .collect();
+                patch.map(|p| zncc(&ref_patch, &p))
+            };
+            let best = (0..planes.len())
+                .filter_map(|i| warp(&h_src, src, planes.depth(i)).map(|s| (i, s)))
+                .max_by(|a, b| a.1.total_cmp(&b.1));
+            let Some((i, s)) = best else { continue };
+            let Some(t) = warp(&h_third, third, planes.depth(i)) else {
+                continue;
+            };
+            src_scores.push(s);
+            third_scores.push(t);
+        }
+    }
+    if third_scores.is_empty() {
+        return Ok(None);
+    }
+    let consistent = third_scores.iter().filter(|&&t| t >= opts.min_zncc).count();
+    Ok(Some(EpipolarAgreement {
+        patches: third_scores.len(),
+        consistent,
+        median_zncc_src: median(&mut src_scores),
+        median_zncc_third: median(&mut third_scores),
+    }))
+}
+
+fn std_dev(v: &[f32]) -> f32 {
+    let n = v.len() as f32;
+    let mean = v.iter().sum::<f32>() / n;
+    (v.iter().map(|x| (x - mean).powi(2)).sum::<f32>() / n).sqrt()
+}
+
+/// Zero-mean normalised cross-correlation; 0 when either patch is flat.
+fn zncc(a: &[f32], b: &[f32]) -> f32 {
+    let n = a.len() as f32;
+    let (ma, mb) = (a.iter().sum::<f32>() / n, b.iter().sum::<f32>() / n);
+    let (mut ab, mut aa, mut bb) = (0.0f32, 0.0f32, 0.0f32);
+    for (x, y) in a.iter().zip(b) {
+        let (x, y) = (x - ma, y - mb);
+        ab += x * y;
+        aa += x * x;
+        bb += y * y;
+    }
+    if aa <= 1e-6 || bb <= 1e-6 {
+        0.0
+    } else {
+        ab / (aa * bb).sqrt()
+    }
+}
+
+fn median(v: &mut [f32]) -> f32 {
+    v.sort_by(f32::total_cmp);
+    v[v.len() / 2]
+}
