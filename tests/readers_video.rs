@@ -124,7 +124,9 @@ fn bad_video_inputs_name_file_and_line() {
 
     let t = tiny_video(|d| {
         let p = d.join("poses.txt");
-        let s = std::fs::read_to_string(&p).unwrap().replacen("0 1 0 0 0 0 1 0", "0 1 0 0 0 zero 1 0", 2);
+        let s = std::fs::read_to_string(&p)
+            .unwrap()
+            .replacen("0 1 0 0 0 0 1 0", "0 1 0 0 0 zero 1 0", 2);
         std::fs::write(p, s).unwrap();
     });
     let e = load_err(t.path());

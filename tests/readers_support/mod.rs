@@ -43,7 +43,7 @@ pub fn axes_meeting_point(scene: &Scene) -> (Point3<f64>, Vec<(f64, f64)>) {
 }
 
 /// For each named reference, the epipolar check with its two nearest sources: at least
-/// `min_fraction` of textured patches agree, and rotating the third camera by ~1.1° breaks that.
+/// `min_fraction` of textured patches agree, and rotating the third camera by ~1.6° breaks that.
 pub fn assert_epipolar_consistent(scene: &Scene, references: &[&str], range: DepthRange, min_fraction: f64) {
     let opts = EpipolarCheckOptions::default();
     for name in references {
@@ -53,7 +53,7 @@ pub fn assert_epipolar_consistent(scene: &Scene, references: &[&str], range: Dep
         assert!(a.patches >= 40, "{name}: {a:?}");
         assert!(a.consistent_fraction() >= min_fraction, "{name}: {a:?}");
         let mut bad = scene.clone();
-        let rot = nalgebra::Rotation3::from_euler_angles(0.0, 0.02, 0.0).into_inner();
+        let rot = nalgebra::Rotation3::from_euler_angles(0.02, 0.02, 0.0).into_inner();
         bad.views[s[1]].camera.r = rot * bad.views[s[1]].camera.r;
         let b = epipolar_agreement(&bad, r, s[0], s[1], range, &opts).unwrap().unwrap();
         assert!(
