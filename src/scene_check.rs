@@ -87,7 +87,8 @@ impl EpipolarCheckOptions {
                 "epipolar check: grid and planes must be ≥ 2, half_window ≥ 1",
             ));
         }
-        if !(self.min_zncc > -1.0 && self.min_zncc <= 1.0) || !(self.min_std >= 0.0) {
+        let zncc_ok = self.min_zncc > -1.0 && self.min_zncc <= 1.0;
+        if !zncc_ok || self.min_std.is_nan() || self.min_std < 0.0 {
             return Err(crate::Error::config(
                 "epipolar check: min_zncc must be in (−1, 1], min_std ≥ 0",
             ));

@@ -112,7 +112,7 @@ fn bad_mview_inputs_name_file_and_line() {
     let e = err(t.path());
     assert!(e.contains("templeSR_par.txt:4") && e.contains("non-finite"), "{e}");
 
-    let t = temple_copy(|d| edit_par(d, |l| l[5] = l[5].rsplitn(2, ' ').nth(1).unwrap().to_string()));
+    let t = temple_copy(|d| edit_par(d, |l| l[5] = l[5].rsplit_once(' ').unwrap().0.to_string()));
     let e = err(t.path());
     assert!(e.contains("templeSR_par.txt:6") && e.contains("21 numbers"), "{e}");
 

@@ -328,7 +328,7 @@ fn read_points(path: &Path, index_of: &HashMap<u64, usize>, samples: &mut [Vec<P
         if toks.is_empty() {
             continue;
         }
-        if toks.len() < 8 || (toks.len() - 8) % 2 != 0 {
+        if toks.len() < 8 || !(toks.len() - 8).is_multiple_of(2) {
             return Err(Error::parse(
                 path,
                 line,
