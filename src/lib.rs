@@ -8,6 +8,7 @@ pub mod camera;
 pub mod commands;
 pub mod depth_map;
 pub mod error;
+pub mod eval;
 pub mod gray_image;
 pub mod io;
 pub mod readers;

@@ -1,6 +1,8 @@
 //! One file per `mpsim` subcommand: its clap arguments and the function that runs it. `main.rs`
 //! only parses and dispatches.
 
+pub mod eval;
+
 use clap::{Parser, Subcommand};
 
 #[derive(Parser, Debug)]
@@ -15,10 +17,15 @@ pub struct Cli {
 }
 
 #[derive(Subcommand, Debug)]
-pub enum Command {}
+pub enum Command {
+    /// Compare a depth map with GT depth, or a point cloud with a GT cloud (DTU protocol).
+    Eval(eval::EvalArgs),
+}
 
 impl Cli {
     pub fn run(self) -> anyhow::Result<()> {
-        match self.command {}
+        match self.command {
+            Command::Eval(args) => eval::run(args),
+        }
     }
 }

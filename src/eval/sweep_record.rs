@@ -1,0 +1,99 @@
+//! `sweep.json`, the record `mpsim infer` writes beside its depth map: which scene, reference,
+//! scale and depth planes produced it. The evaluator reads it so that plane steps are measured
+//! on the planes the sweep actually used.
+
+use crate::error::{Error, Result};
+use crate::scene::DepthRange;
+use crate::sweep::depth_planes::DepthPlanes;
+use std::path::{Path, PathBuf};
+
+/// The fields the evaluator uses; unknown fields are ignored, every field is optional.
+#[derive(Clone, Debug, Default, serde::Deserialize)]
+pub struct SweepRecord {
+    #[serde(skip)]
+    pub path: PathBuf,
+    pub scene: Option<String>,
+    pub format: Option<String>,
+    /// View name (a string, or a number in hand-written records).
+    pub reference: Option<serde_json::Value>,
+    pub scale: Option<f64>,
+    pub planes: Option<usize>,
+    pub depth_min: Option<f64>,
+    pub depth_max: Option<f64>,
+    pub similarity: Option<String>,
+    pub width: Option<usize>,
+    pub height: Option<usize>,
+}
+
+impl SweepRecord {
+    /// `sweep.json` in the depth map's folder, if there is one.
+    pub fn beside(depth: &Path) -> Result<Option<SweepRecord>> {
+        let path = depth.parent().unwrap_or(Path::new(".")).join("sweep.json");
+        if path.is_file() {
+            Self::load(&path).map(Some)
+        } else {
+            Ok(None)
+        }
+    }
+
+    pub fn load(path: &Path) -> Result<SweepRecord> {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let mut rec: SweepRecord = serde_json::from_str(&text)
+            .map_err(|e| Error::parse(path, e.line(), format!("not a sweep record: {e}")))?;
+        rec.path = path.to_path_buf();
+        Ok(rec)
+    }
+
+    /// The reference view's name.
+    pub fn reference_name(&self) -> Option<String> {
+        match self.reference.as_ref()? {
+            serde_json::Value::String(s) => Some(s.clone()),
+            serde_json::Value::Null => None,
+            other => Some(other.to_string()),
+        }
+    }
+
+    /// The sweep's planes, if the record names their count and range.
+    pub fn depth_planes(&self) -> Result<Option<DepthPlanes>> {
+        let (Some(n), Some(min), Some(max)) = (self.planes, self.depth_min, self.depth_max) else {
+            return Ok(None);
+        };
+        let range = DepthRange::new(min, max).map_err(|m| Error::invalid(&self.path, m))?;
+        DepthPlanes::new(range, n)
+            .map(Some)
+            .map_err(|m| Error::invalid(&self.path, m))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn reads_infer_record_and_ignores_extra_fields() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("sweep.json");
+        std::fs::write(
+            &p,
+            r#"{"scene":"Art","format":"middlebury2005","reference":"1","sources":["0","2"],"scale":0.5,
+               "planes":128,"depth_min":2000.0,"depth_max":3000.0,"similarity":"zncc","window":5,
+               "consensus":"mean","box_filter":3,"seconds":1.5,"width":695,"height":555}"#,
+        )
+        .unwrap();
+        let rec = SweepRecord::beside(&dir.path().join("depth.pfm")).unwrap().unwrap();
+        assert_eq!(rec.reference_name().as_deref(), Some("1"));
+        assert_eq!(rec.scale, Some(0.5));
+        let planes = rec.depth_planes().unwrap().unwrap();
+        assert_eq!(planes.len(), 128);
+        assert!((planes.depth(0) - 2000.0).abs() < 1e-9);
+
+        std::fs::write(&p, r#"{"planes": 10, "depth_min": 5, "depth_max": 1, "reference": 3}"#).unwrap();
+        let rec = SweepRecord::load(&p).unwrap();
+        assert_eq!(rec.reference_name().as_deref(), Some("3"));
+        let e = rec.depth_planes().unwrap_err().to_string();
+        assert!(e.contains("sweep.json") && e.contains("0 < min < max"), "{e}");
+        std::fs::write(&p, "{ not json").unwrap();
+        let e = SweepRecord::load(&p).unwrap_err().to_string();
+        assert!(e.contains("sweep.json:1") && e.contains("not a sweep record"), "{e}");
+    }
+}
