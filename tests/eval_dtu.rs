@@ -23,7 +23,7 @@ enum MatValues<'a> {
 }
 
 fn pad8(v: &mut Vec<u8>) {
-    while v.len() % 8 != 0 {
+    while !v.len().is_multiple_of(8) {
         v.push(0);
     }
 }
@@ -36,7 +36,7 @@ fn tag(v: &mut Vec<u8>, kind: u32, n: usize) {
 fn matrix_element(name: &str, dims: &[usize], values: &MatValues) -> Vec<u8> {
     let mut body = Vec::new();
     let (class, flags) = match values {
-        MatValues::Double(_) => (6u32, 0u32), // mxDOUBLE_CLASS
+        MatValues::Double(_) => (6u32, 0u32),  // mxDOUBLE_CLASS
         MatValues::Logical(_) => (9u32, 0x02), // mxUINT8_CLASS + logical flag
     };
     tag(&mut body, 6, 8); // miUINT32 array flags
@@ -121,7 +121,11 @@ fn half_mask_file(dir: &Path, compressed: bool) -> PathBuf {
             }
         }
     }
-    let path = dir.join(if compressed { "ObsMask1_10.mat" } else { "ObsMask1_10_plain.mat" });
+    let path = dir.join(if compressed {
+        "ObsMask1_10.mat"
+    } else {
+        "ObsMask1_10_plain.mat"
+    });
     let bb = [0.0, 100.0, 0.0, 100.0, -5.0, 5.0]; // column-major 2×3
     write_mat(
         &path,
@@ -152,8 +156,14 @@ fn write_ply(path: &Path, points: &[Point3<f64>]) {
 fn plane_shifted_by_one_mm_scores_one_mm_both_ways() {
     let gt = plane_grid(100.0, 0.0);
     let data = plane_grid(100.0, 1.0);
-    let m = evaluate_cloud(named("d.ply", &data), named("gt.ply", &gt), None, None, &CloudEvalOptions::default())
-        .unwrap();
+    let m = evaluate_cloud(
+        named("d.ply", &data),
+        named("gt.ply", &gt),
+        None,
+        None,
+        &CloudEvalOptions::default(),
+    )
+    .unwrap();
     // A 0.5 mm grid survives 0.2 mm reduction untouched.
     assert_eq!((m.data_points, m.reduced_points), (data.len(), data.len()));
     for s in [&m.accuracy, &m.completeness] {
@@ -168,7 +178,10 @@ fn missing_half_shows_in_completeness_under_both_outlier_rules() {
     let gt = plane_grid(100.0, 0.0);
     let data = plane_grid(50.0, 1.0);
     // Closed form: GT point (x, y, 0) is sqrt((x − 50)₊² + 1) from the nearest data point.
-    let d: Vec<f64> = gt.iter().map(|p| ((p.x - 50.0).max(0.0).powi(2) + 1.0).sqrt()).collect();
+    let d: Vec<f64> = gt
+        .iter()
+        .map(|p| ((p.x - 50.0).max(0.0).powi(2) + 1.0).sqrt())
+        .collect();
     let inl: Vec<f64> = d.iter().copied().filter(|&v| v < 20.0).collect();
     let want_discard = inl.iter().sum::<f64>() / inl.len() as f64;
     let want_clamp = d.iter().map(|v| v.min(20.0)).sum::<f64>() / d.len() as f64;
@@ -177,9 +190,16 @@ fn missing_half_shows_in_completeness_under_both_outlier_rules() {
     let mut opts = CloudEvalOptions::default();
     let m = evaluate_cloud(named("d.ply", &data), named("gt.ply", &gt), None, None, &opts).unwrap();
     assert!((m.accuracy.mean - 1.0).abs() < 1e-9, "{:?}", m.accuracy);
-    assert!((m.completeness.mean - want_discard).abs() < 1e-9, "{:?}", m.completeness);
+    assert!(
+        (m.completeness.mean - want_discard).abs() < 1e-9,
+        "{:?}",
+        m.completeness
+    );
     assert_eq!(m.completeness.inlier_share, want_share);
-    assert!(want_share < 0.75, "the fixture must lose GT points beyond the 20 mm cut");
+    assert!(
+        want_share < 0.75,
+        "the fixture must lose GT points beyond the 20 mm cut"
+    );
 
     opts.outliers = Outliers::Clamp;
     let c = evaluate_cloud(named("d.ply", &data), named("gt.ply", &gt), None, None, &opts).unwrap();
@@ -193,7 +213,13 @@ fn missing_half_shows_in_completeness_under_both_outlier_rules() {
 fn density_reduction_leaves_spacing_above_dst_and_covers_the_input() {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
     let pts: Vec<Point3<f64>> = (0..20_000)
-        .map(|_| Point3::new(rng.random::<f64>() * 4.0, rng.random::<f64>() * 4.0, rng.random::<f64>() * 0.5))
+        .map(|_| {
+            Point3::new(
+                rng.random::<f64>() * 4.0,
+                rng.random::<f64>() * 4.0,
+                rng.random::<f64>() * 0.5,
+            )
+        })
         .collect();
     let kept = reduce_density(&pts, 0.2, 1);
     assert!(kept.len() > 500 && kept.len() < 10_000, "{}", kept.len());
@@ -228,13 +254,20 @@ fn obs_mask_excludes_points_and_plane_excludes_the_table() {
     for compressed in [true, false] {
         let mask = ObsMask::load(&half_mask_file(dir.path(), compressed)).unwrap();
         assert_eq!(mask.dims, [101, 101, 11]);
-        assert_eq!((mask.bb_min, mask.bb_max, mask.res), ([0.0, 0.0, -5.0], [100.0, 100.0, 5.0], 1.0));
+        assert_eq!(
+            (mask.bb_min, mask.bb_max, mask.res),
+            ([0.0, 0.0, -5.0], [100.0, 100.0, 5.0], 1.0)
+        );
         assert!(mask.contains(&Point3::new(50.4, 3.0, 0.0)) && !mask.contains(&Point3::new(50.6, 3.0, 0.0)));
         assert!(!mask.contains(&Point3::new(-0.6, 3.0, 0.0)) && !mask.contains(&Point3::new(10.0, 3.0, 5.6)));
     }
     let mask = ObsMask::load(&half_mask_file(dir.path(), true)).unwrap();
     let plane_path = dir.path().join("Plane1.mat");
-    write_mat(&plane_path, &[("P", vec![4, 1], MatValues::Double(&[0.0, 0.0, 1.0, 1.0]))], false);
+    write_mat(
+        &plane_path,
+        &[("P", vec![4, 1], MatValues::Double(&[0.0, 0.0, 1.0, 1.0]))],
+        false,
+    );
     let plane = GroundPlane::load(&plane_path).unwrap();
     assert!(plane.above(&Point3::new(0.0, 0.0, 0.0)) && !plane.above(&Point3::new(0.0, 0.0, -3.0)));
 
@@ -248,14 +281,22 @@ fn obs_mask_excludes_points_and_plane_excludes_the_table() {
     assert_eq!(masked.data_in_mask, 101 * 201);
     // Without the plane the unreconstructed table costs ~3 mm per table point.
     assert!(plain.completeness.mean > 1.5, "{:?}", plain.completeness);
-    assert!((masked.completeness.mean - 1.0).abs() < 1e-9, "{:?}", masked.completeness);
+    assert!(
+        (masked.completeness.mean - 1.0).abs() < 1e-9,
+        "{:?}",
+        masked.completeness
+    );
     assert_eq!(masked.gt_evaluated, gt.len() - table.len());
 }
 
 // ---------- the command line ----------
 
 fn mpsim(args: &[&str]) -> std::process::Output {
-    Command::new(common::mpsim_bin()).arg("eval").args(args).output().unwrap()
+    Command::new(common::mpsim_bin())
+        .arg("eval")
+        .args(args)
+        .output()
+        .unwrap()
 }
 
 #[test]
@@ -317,18 +358,42 @@ fn cli_names_bad_clouds_and_mat_files() {
         &[("ObsMask", vec![2, 2, 2], MatValues::Logical(&[true; 8]))],
         true,
     );
-    let e = err(&["--cloud", &p("gt.ply"), "--gt-cloud", &p("gt.ply"), "--obs-mask", &p("nobb.mat")]);
-    assert!(e.contains("nobb.mat") && e.contains("no variable 'BB'") && e.contains("ObsMask"), "{e}");
+    let e = err(&[
+        "--cloud",
+        &p("gt.ply"),
+        "--gt-cloud",
+        &p("gt.ply"),
+        "--obs-mask",
+        &p("nobb.mat"),
+    ]);
+    assert!(
+        e.contains("nobb.mat") && e.contains("no variable 'BB'") && e.contains("ObsMask"),
+        "{e}"
+    );
     let mut v73 = b"MATLAB 7.3 MAT-file, Platform: GLNXA64, Created on: Mon".to_vec();
     v73.resize(512, b' ');
     v73.extend_from_slice(b"\x89HDF\r\n\x1a\n");
     std::fs::write(p("v73.mat"), v73).unwrap();
-    let e = err(&["--cloud", &p("gt.ply"), "--gt-cloud", &p("gt.ply"), "--plane", &p("v73.mat")]);
+    let e = err(&[
+        "--cloud",
+        &p("gt.ply"),
+        "--gt-cloud",
+        &p("gt.ply"),
+        "--plane",
+        &p("v73.mat"),
+    ]);
     assert!(e.contains("v73.mat") && e.contains("v7.3") && e.contains("-v7"), "{e}");
     let mask = half_mask_file(dir.path(), false);
     let bytes = std::fs::read(&mask).unwrap();
     std::fs::write(p("cut.mat"), &bytes[..bytes.len() / 2]).unwrap();
-    let e = err(&["--cloud", &p("gt.ply"), "--gt-cloud", &p("gt.ply"), "--obs-mask", &p("cut.mat")]);
+    let e = err(&[
+        "--cloud",
+        &p("gt.ply"),
+        "--gt-cloud",
+        &p("gt.ply"),
+        "--obs-mask",
+        &p("cut.mat"),
+    ]);
     assert!(e.contains("cut.mat") && e.contains("truncated"), "{e}");
 
     // A reconstruction in another frame lies outside the mask entirely.

@@ -196,9 +196,9 @@ fn pick_planes(
     };
     let planes = DepthPlanes::new(range, count).map_err(Error::config)?;
     let source = if count_src == range_src {
-        count_src
+        format!("from {count_src}")
     } else {
-        format!("{count_src} (count), {range_src} (range)")
+        format!("count from {count_src}, range from {range_src}")
     };
     Ok((Some(planes), source))
 }

@@ -19,10 +19,15 @@ fn pct(share: f64) -> String {
     num(100.0 * share, 3)
 }
 
-/// Threshold in the table header without trailing zeros ("0.01", "5").
+/// A number without trailing zeros, at most 6 decimals ("0.01", "5", "1315.164835").
 fn short(v: f64) -> String {
-    let s = format!("{v}");
-    if s.contains('e') { format!("{v:.6}") } else { s }
+    let s = format!("{v:.6}");
+    let s = s.trim_end_matches('0').trim_end_matches('.');
+    if s.is_empty() || s == "-" {
+        "0".into()
+    } else {
+        s.to_string()
+    }
 }
 
 fn unit_suffix(unit: &str) -> String {
@@ -102,7 +107,7 @@ pub fn depth_notes(e: &DepthEvaluation) -> Vec<String> {
     if let Some(p) = &e.planes {
         let r = p.range();
         notes.push(format!(
-            "Plane steps: {} planes uniform in inverse depth, {} .. {} (from {}).",
+            "Plane steps: {} planes uniform in inverse depth, {} .. {} ({}).",
             p.len(),
             short(r.min),
             short(r.max),

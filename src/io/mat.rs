@@ -380,7 +380,7 @@ impl ElementReader<'_> {
         let bits = (word >> 8) & 0xff;
         let (complex, logical) = (bits & 0x08 != 0, bits & 0x02 != 0);
         let dims_el = self.element(body, flags.next)?;
-        if dims_el.kind != MI_INT32 || dims_el.data.len() < 8 || dims_el.data.len() % 4 != 0 {
+        if dims_el.kind != MI_INT32 || dims_el.data.len() < 8 || !dims_el.data.len().is_multiple_of(4) {
             return Err(bad("missing or malformed dimensions".into()));
         }
         let mut dims = Vec::new();
@@ -434,7 +434,7 @@ impl ElementReader<'_> {
             MI_DOUBLE | MI_INT64 | MI_UINT64 => 8,
             other => return Err(format!("unsupported numeric storage type {other}")),
         };
-        if el.data.len() % size != 0 {
+        if !el.data.len().is_multiple_of(size) {
             return Err(format!(
                 "{} data bytes is not a multiple of the element size {size}",
                 el.data.len()
@@ -475,7 +475,7 @@ mod tests {
     }
 
     fn pad8(v: &mut Vec<u8>) {
-        while v.len() % 8 != 0 {
+        while !v.len().is_multiple_of(8) {
             v.push(0);
         }
     }
