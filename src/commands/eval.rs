@@ -4,6 +4,7 @@
 use crate::eval::cloud_metrics::{CloudEvalOptions, NamedCloud, Outliers, evaluate_cloud, load_cloud};
 use crate::eval::depth_eval::{DepthEvalRequest, evaluate_depth_file};
 use crate::eval::ground_plane::GroundPlane;
+use crate::eval::gt_cloud_files::GtCloudFiles;
 use crate::eval::obs_mask::ObsMask;
 use crate::eval::report::{cloud_notes, cloud_table, depth_notes, depth_table, write_table};
 use crate::eval::sweep_record::SweepRecord;
@@ -176,25 +177,13 @@ fn eval_depth(
 }
 
 fn eval_cloud(args: &EvalArgs, cloud: &std::path::Path, scene: Option<&Scene>) -> anyhow::Result<(Table, Vec<String>)> {
-    let files = scene.map(|s| s.gt_files.clone()).unwrap_or_default();
-    // An explicit --gt-cloud means "this GT, no DTU extras" unless they are named too.
-    let explicit_gt = args.gt_cloud.is_some();
-    let gt_path = match (&args.gt_cloud, &files.cloud) {
-        (Some(p), _) | (None, Some(p)) => p.clone(),
-        (None, None) => match scene {
-            Some(s) => bail!(
-                "scene {} has no GT point cloud (format {}); give --gt-cloud FILE",
-                s.root.display(),
-                s.format
-            ),
-            None => bail!("--cloud needs a GT cloud: --gt-cloud FILE or --scene DIR of a DTU scene"),
-        },
-    };
-    let mask_path = args
-        .obs_mask
-        .clone()
-        .or(if explicit_gt { None } else { files.obs_mask });
-    let plane_path = args.plane.clone().or(if explicit_gt { None } else { files.plane });
+    let files = GtCloudFiles::resolve(
+        scene,
+        args.gt_cloud.as_deref(),
+        args.obs_mask.as_deref(),
+        args.plane.as_deref(),
+    )?;
+    let (gt_path, mask_path, plane_path) = (files.cloud, files.obs_mask, files.plane);
     let opts = CloudEvalOptions {
         density: args.density,
         max_dist: args.max_dist,

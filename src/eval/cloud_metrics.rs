@@ -6,7 +6,7 @@
 //!    the nearest GT point;
 //! 3. completeness: distance of each GT point above the ground plane (and inside the mask's
 //!    bounding box) to the nearest reduced reconstructed point (all of them, masked or not);
-//! 4. distances ≥ `max_dist` (20 mm) are outliers: the official statistics *discard* them
+//! 4. distances ≥ `max_dist` (20 mm) are outliers (and are only known to be ≥ it): the official statistics *discard* them
 //!    (`Ddata(Ddata<MaxDist)`), the `clamp` variant counts them as `max_dist`, so that missing
 //!    parts and stray points always cost something;
 //! 5. mean and median of each, and the overall score (mean accuracy + mean completeness) / 2.
@@ -178,7 +178,7 @@ pub fn evaluate_cloud(
         ));
     }
     let gt_tree = NearestPoints::new(&gt_points);
-    let acc = gt_tree.distances(&in_mask);
+    let acc = gt_tree.distances(&in_mask, opts.max_dist);
 
     // 3. Completeness over GT points above the plane, inside the bounding box.
     let gt_eval: Vec<Point3<f64>> = gt_points
@@ -193,7 +193,7 @@ pub fn evaluate_cloud(
         ));
     }
     let data_tree = NearestPoints::new(&reduced);
-    let comp = data_tree.distances(&gt_eval);
+    let comp = data_tree.distances(&gt_eval, opts.max_dist);
 
     let accuracy = stats(acc, opts);
     let completeness = stats(comp, opts);

@@ -237,6 +237,13 @@ mod tests {
     }
 
     #[test]
+    fn thresholds_follow_the_scene_unit() {
+        assert_eq!(default_thresholds("mm"), vec![1.0, 2.0, 5.0, 10.0, 20.0]);
+        assert_eq!(default_thresholds("m"), vec![0.01, 0.02, 0.05, 0.1]);
+        assert!(default_thresholds("arbitrary").is_empty());
+    }
+
+    #[test]
     fn median_matches_matlab() {
         assert_eq!(median(&mut [3.0, 1.0, 2.0]), 2.0);
         assert_eq!(median(&mut [4.0, 1.0, 3.0, 2.0]), 2.5);
