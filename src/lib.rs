@@ -2,7 +2,7 @@
 //! multi-view stereo, in pure Rust.
 //!
 //! Pipeline: [`readers`] load a calibrated [`scene::Scene`]; [`sweep`] scores depth planes with
-//! a [`sweep::cost::PlaneCost`] and picks the best per pixel; `eval` compares with ground truth.
+//! a [`sweep::cost::PlaneCost`] and picks the best per pixel; [`eval`] compares with ground truth.
 
 pub mod camera;
 pub mod commands;

@@ -113,7 +113,10 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     if let Some(cloud) = &args.cloud {
         tables.push(eval_cloud(&args, cloud, scene.as_ref())?);
     }
-    for (table, notes) in &tables {
+    for (i, (table, notes)) in tables.iter().enumerate() {
+        if i > 0 {
+            println!();
+        }
         print!("{}", table.to_markdown());
         for n in notes {
             println!("\n{n}");

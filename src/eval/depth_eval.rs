@@ -194,12 +194,12 @@ fn pick_planes(
     } else {
         return Ok((None, "none".into()));
     };
-    let planes = DepthPlanes::new(range, count).map_err(Error::config)?;
     let source = if count_src == range_src {
         format!("from {count_src}")
     } else {
         format!("count from {count_src}, range from {range_src}")
     };
+    let planes = DepthPlanes::new(range, count).map_err(|m| Error::config(format!("depth planes ({source}): {m}")))?;
     Ok((Some(planes), source))
 }
 
