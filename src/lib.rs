@@ -2,13 +2,14 @@
 //! multi-view stereo, in pure Rust.
 //!
 //! Pipeline: [`readers`] load a calibrated [`scene::Scene`]; [`sweep`] scores depth planes with
-//! a [`sweep::cost::PlaneCost`] and picks the best per pixel; `eval` compares with ground truth.
+//! a [`sweep::cost::PlaneCost`] and picks the best per pixel; [`eval`] compares with ground truth.
 
 pub mod camera;
 pub mod commands;
 pub mod config;
 pub mod depth_map;
 pub mod error;
+pub mod eval;
 pub mod gray_image;
 pub mod io;
 pub mod prep;

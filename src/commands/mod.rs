@@ -1,6 +1,7 @@
 //! One file per `mpsim` subcommand: its clap arguments and the function that runs it. `main.rs`
 //! only parses and dispatches.
 
+pub mod eval;
 pub mod prep;
 
 use clap::{Parser, Subcommand};
@@ -20,12 +21,15 @@ pub struct Cli {
 pub enum Command {
     /// Sample training/validation tuples from ground truth into train.idx / val.idx.
     Prep(prep::PrepArgs),
+    /// Compare a depth map with GT depth, or a point cloud with a GT cloud (DTU protocol).
+    Eval(eval::EvalArgs),
 }
 
 impl Cli {
     pub fn run(self) -> anyhow::Result<()> {
         match self.command {
             Command::Prep(args) => prep::run(args),
+            Command::Eval(args) => eval::run(args),
         }
     }
 }
