@@ -12,12 +12,151 @@ pub struct TrainingConfig {
     /// Run name; the default run folder is `runs/<name>`.
     pub name: String,
     pub data: DataConfig,
-    /// Network widths and fusion (owned by `learned::model`).
+    /// Network widths and fusion (see `learned::model`); defaults = the paper's network.
     #[serde(default)]
-    pub model: toml::Table,
-    /// Optimiser and schedule (owned by `learned::training`).
+    pub model: ModelSection,
+    /// Optimiser, schedule, validation and checkpoints (see `learned::training`); defaults =
+    /// the paper's values.
     #[serde(default)]
-    pub train: toml::Table,
+    pub train: TrainSection,
+}
+
+/// `[model]`: the network of Sec. 3.1. Defaults are the paper's (32/64 branch, 2048 head, mean).
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct ModelSection {
+    /// Filters of the branch's first convolution.
+    pub channels1: usize,
+    /// Filters of the branch's second convolution.
+    pub channels2: usize,
+    /// Kernel side of both branch convolutions.
+    pub kernel: usize,
+    /// Width of the two hidden head layers.
+    pub head_channels: usize,
+    /// `mean` (any number of views at test time) or `concat` (exactly `data.views`).
+    pub fusion: crate::learned::model::Fusion,
+}
+
+impl Default for ModelSection {
+    fn default() -> Self {
+        ModelSection {
+            channels1: 32,
+            channels2: 64,
+            kernel: 5,
+            head_channels: 2048,
+            fusion: crate::learned::model::Fusion::Mean,
+        }
+    }
+}
+
+impl ModelSection {
+    /// The network for tuples of `views` patches of side `window`; errors if the widths are
+    /// unusable or the window does not give exactly one score per tuple.
+    pub fn net_config(&self, views: usize, window: usize) -> std::result::Result<crate::learned::model::MultiPatchNetConfig, String> {
+        use crate::learned::model::{BranchConfig, MultiPatchNetConfig};
+        let branch = BranchConfig::new()
+            .with_channels1(self.channels1)
+            .with_channels2(self.channels2)
+            .with_kernel(self.kernel);
+        // The head's first kernel covers whatever the branch leaves of one window.
+        let k = self.kernel.saturating_sub(1);
+        let left = (window.saturating_sub(k) / 2).saturating_sub(k) / 2;
+        let cfg = MultiPatchNetConfig::new()
+            .with_branch(branch)
+            .with_head_channels(self.head_channels)
+            .with_head_kernel(left)
+            .with_fusion(self.fusion)
+            .with_views(views);
+        cfg.validate().map_err(|m| format!("[model] {m}"))?;
+        if left == 0 || cfg.patch_size() != window {
+            return Err(format!(
+                "[model] window = {window} does not reduce to an integer score grid with kernel {} (try 32)",
+                self.kernel
+            ));
+        }
+        Ok(cfg)
+    }
+}
+
+/// `[train]`: softmax cross-entropy, SGD, step learning-rate decay (paper: lr 0.001 ×0.1 every
+/// 100k iterations, batch 1024, 500k iterations).
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrainSection {
+    pub batch_size: usize,
+    pub iterations: u64,
+    pub learning_rate: f64,
+    /// The learning rate is multiplied by `lr_gamma` every `lr_step` iterations.
+    pub lr_step: u64,
+    pub lr_gamma: f64,
+    /// SGD momentum (Caffe/PyTorch style, no dampening); 0 = plain SGD.
+    pub momentum: f64,
+    /// L2 weight decay (0 = none).
+    pub weight_decay: f64,
+    /// Run validation every this many iterations (and at the end).
+    pub validate_every: u64,
+    /// Validation uses this many held-out samples (evenly spread over the validation index).
+    pub validation_samples: usize,
+    /// Write a checkpoint every this many iterations (and at the end).
+    pub checkpoint_every: u64,
+    /// How many checkpoints to keep (oldest are deleted).
+    pub keep_checkpoints: usize,
+    /// Averaging window of the logged training loss/accuracy (rows of `log.csv`).
+    pub log_every: u64,
+    /// Seeds the weights and the sample order.
+    pub seed: u64,
+    /// burn backend: `flex` (CPU, default), `wgpu` (feature `wgpu`), `ndarray` (feature `ndarray`).
+    pub backend: crate::learned::backend::BackendKind,
+}
+
+impl Default for TrainSection {
+    fn default() -> Self {
+        TrainSection {
+            batch_size: 1024,
+            iterations: 500_000,
+            learning_rate: 0.001,
+            lr_step: 100_000,
+            lr_gamma: 0.1,
+            momentum: 0.9,
+            weight_decay: 0.0,
+            validate_every: 1000,
+            validation_samples: 8192,
+            checkpoint_every: 1000,
+            keep_checkpoints: 2,
+            log_every: 50,
+            seed: 0,
+            backend: crate::learned::backend::BackendKind::Flex,
+        }
+    }
+}
+
+impl TrainSection {
+    pub fn validate(&self) -> std::result::Result<(), String> {
+        if self.batch_size == 0 || self.iterations == 0 {
+            return Err("[train] batch_size and iterations must be > 0".into());
+        }
+        if !(self.learning_rate.is_finite() && self.learning_rate > 0.0) {
+            return Err(format!("[train] learning_rate = {} must be > 0", self.learning_rate));
+        }
+        if self.lr_step == 0 || !(self.lr_gamma > 0.0 && self.lr_gamma <= 1.0) {
+            return Err("[train] need lr_step > 0 and 0 < lr_gamma ≤ 1".into());
+        }
+        if !(0.0..1.0).contains(&self.momentum) || !(self.weight_decay >= 0.0 && self.weight_decay.is_finite()) {
+            return Err("[train] need 0 ≤ momentum < 1 and weight_decay ≥ 0".into());
+        }
+        if self.validate_every == 0 || self.checkpoint_every == 0 || self.log_every == 0 {
+            return Err("[train] validate_every, checkpoint_every and log_every must be > 0".into());
+        }
+        if self.keep_checkpoints == 0 {
+            return Err("[train] keep_checkpoints must be ≥ 1".into());
+        }
+        Ok(())
+    }
+
+    /// The step schedule: lr · γ^⌊step / lr_step⌋.
+    pub fn learning_rate_at(&self, step: u64) -> f64 {
+        self.learning_rate * self.lr_gamma.powi((step / self.lr_step) as i32)
+    }
 }
 
 /// One scene folder (any supported layout) and the reference views to sample from it.
@@ -102,6 +241,10 @@ impl TrainingConfig {
             Error::parse(path, line, e.message().to_string())
         })?;
         cfg.data.validate().map_err(|m| Error::invalid(path, m))?;
+        cfg.train.validate().map_err(|m| Error::invalid(path, m))?;
+        cfg.model
+            .net_config(cfg.data.views, cfg.data.window)
+            .map_err(|m| Error::invalid(path, m))?;
         if cfg.name.is_empty() || cfg.name.contains(['/', '\\']) {
             return Err(Error::invalid(
                 path,

@@ -11,6 +11,7 @@ pub mod depth_map;
 pub mod error;
 pub mod gray_image;
 pub mod io;
+pub mod learned;
 pub mod readers;
 pub mod scene;
 pub mod scene_check;

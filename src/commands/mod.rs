@@ -3,6 +3,8 @@
 
 use clap::{Parser, Subcommand};
 
+pub mod train;
+
 #[derive(Parser, Debug)]
 #[command(
     name = "mpsim",
@@ -15,10 +17,15 @@ pub struct Cli {
 }
 
 #[derive(Subcommand, Debug)]
-pub enum Command {}
+pub enum Command {
+    /// Train the multi-patch similarity network from a training config.
+    Train(train::TrainArgs),
+}
 
 impl Cli {
     pub fn run(self) -> anyhow::Result<()> {
-        match self.command {}
+        match self.command {
+            Command::Train(args) => train::run(args),
+        }
     }
 }

@@ -1,0 +1,148 @@
+//! Training patches, cut by exactly the sweep's warp: every source pixel of a tuple is the
+//! reference patch pixel mapped through [`PlaneHomography::at_depth`] at the sample's depth and
+//! read with [`GrayImage::sample`] (bilinear, out-of-image = 0 after normalisation). The sweep's
+//! tiles ([`crate::learned::inference`]) use the same [`NormalizedImage`] and the same pixel
+//! convention, so the network sees the same function in training and at test time.
+//!
+//! Pixel convention: a W×W patch "at" (x, y) covers reference pixels x − W/2 + i, y − W/2 + j
+//! (i, j = 0..W), i.e. (x, y) is the pixel right-below the patch centre. For integer (x, y) the
+//! reference patch is read at pixel centres, exactly as an image tile is at test time.
+
+use crate::gray_image::GrayImage;
+use crate::scene::{Scene, View};
+use crate::sweep::homography::{PlaneHomography, apply};
+use data_prep::sample::SampleSpec;
+use rayon::prelude::*;
+
+/// A view's grey image shifted and scaled to zero mean and unit variance. Per-view statistics
+/// (rather than per patch) keep the network fully convolutional at test time, while removing
+/// exposure and contrast differences between datasets.
+#[derive(Clone, Debug)]
+pub struct NormalizedImage {
+    pub image: GrayImage,
+}
+
+impl NormalizedImage {
+    pub fn new(gray: &GrayImage) -> Self {
+        let n = gray.data.len().max(1) as f64;
+        let mean = gray.data.iter().map(|&v| v as f64).sum::<f64>() / n;
+        let var = gray.data.iter().map(|&v| (v as f64 - mean).powi(2)).sum::<f64>() / n;
+        // A flat image keeps unit scale rather than blowing up noise.
+        let inv = if var > 1e-6 { 1.0 / var.sqrt() } else { 1.0 };
+        let data = gray.data.iter().map(|&v| ((v as f64 - mean) * inv) as f32).collect();
+        NormalizedImage {
+            image: GrayImage::from_vec(gray.width, gray.height, data),
+        }
+    }
+
+    /// Bilinear sample; 0 (the mean) outside the image, in training and inference alike.
+    #[inline]
+    pub fn sample(&self, x: f64, y: f64) -> f32 {
+        self.image.sample(x, y).unwrap_or(0.0)
+    }
+}
+
+/// A scene with every view normalised once, ready to cut patches from.
+pub struct PatchSource {
+    pub scene: Scene,
+    pub normalized: Vec<NormalizedImage>,
+}
+
+impl PatchSource {
+    pub fn new(scene: Scene) -> Self {
+        let normalized = scene.views.par_iter().map(|v| NormalizedImage::new(&v.image)).collect();
+        PatchSource { scene, normalized }
+    }
+}
+
+/// Writes the `window`² reference-pixel grid starting at (x0, y0), warped by `h` (None =
+/// identity, the reference itself), into `out` (row-major).
+pub fn warp_window(
+    image: &NormalizedImage,
+    h: Option<&nalgebra::Matrix3<f64>>,
+    x0: f64,
+    y0: f64,
+    width: usize,
+    height: usize,
+    out: &mut [f32],
+) {
+    for j in 0..height {
+        for i in 0..width {
+            let (x, y) = (x0 + i as f64, y0 + j as f64);
+            let (u, v) = match h {
+                Some(h) => apply(h, x, y),
+                None => (x, y),
+            };
+            out[j * width + i] = image.sample(u, v);
+        }
+    }
+}
+
+/// The n = 1 + sources patches of one sample, [n, W, W] row-major, reference first.
+pub fn cut_tuple(source: &PatchSource, spec: &SampleSpec, window: usize, out: &mut [f32]) {
+    let views = &source.scene.views;
+    let r = spec.reference as usize;
+    let half = (window / 2) as f64;
+    let (x0, y0) = (spec.x as f64 - half, spec.y as f64 - half);
+    let ww = window * window;
+    warp_window(&source.normalized[r], None, x0, y0, window, window, &mut out[..ww]);
+    for (k, &s) in spec.sources().iter().enumerate() {
+        let h = PlaneHomography::new(&views[r].camera, &views[s as usize].camera).at_depth(spec.depth as f64);
+        let o = (k + 1) * ww;
+        warp_window(&source.normalized[s as usize], Some(&h), x0, y0, window, window, &mut out[o..o + ww]);
+    }
+}
+
+/// A batch of tuples as one flat buffer [B, n, W, W] plus labels; all samples must have the
+/// same number of views.
+pub struct PatchBatch {
+    pub patches: Vec<f32>,
+    pub labels: Vec<u8>,
+    pub batch: usize,
+    pub views: usize,
+    pub window: usize,
+}
+
+/// Cuts a batch in parallel. `scenes[spec.scene]` holds the images each sample refers to.
+pub fn cut_batch(scenes: &[PatchSource], specs: &[SampleSpec], window: usize) -> PatchBatch {
+    let views = specs.first().map(|s| 1 + s.source_count as usize).unwrap_or(1);
+    let per = views * window * window;
+    let mut patches = vec![0f32; specs.len() * per];
+    patches.par_chunks_mut(per).zip(specs.par_iter()).for_each(|(out, spec)| {
+        cut_tuple(&scenes[spec.scene as usize], spec, window, out);
+    });
+    PatchBatch {
+        patches,
+        labels: specs.iter().map(|s| s.label).collect(),
+        batch: specs.len(),
+        views,
+        window,
+    }
+}
+
+/// Checks that a sample refers to existing scenes and views (a stale or foreign index gives a
+/// clear message rather than an out-of-bounds panic).
+pub fn check_sample(scenes: &[PatchSource], spec: &SampleSpec) -> Result<(), String> {
+    let scene = scenes
+        .get(spec.scene as usize)
+        .ok_or_else(|| format!("sample names scene {} but {} are configured", spec.scene, scenes.len()))?;
+    let n = scene.scene.views.len();
+    let bad = |v: u16| v as usize >= n;
+    if bad(spec.reference) || spec.sources().iter().any(|&s| bad(s)) || spec.source_count == 0 {
+        return Err(format!(
+            "sample names views {} / {:?} of scene '{}', which has {n}",
+            spec.reference,
+            spec.sources(),
+            scene.scene.name
+        ));
+    }
+    if !(spec.x.is_finite() && spec.y.is_finite() && spec.depth.is_finite() && spec.depth > 0.0) {
+        return Err(format!("sample has a non-finite pixel or depth: {spec:?}"));
+    }
+    Ok(())
+}
+
+/// Convenience for tests and tools: the reference view of a sample.
+pub fn reference_view<'a>(scenes: &'a [PatchSource], spec: &SampleSpec) -> &'a View {
+    &scenes[spec.scene as usize].scene.views[spec.reference as usize]
+}

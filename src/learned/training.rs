@@ -1,0 +1,402 @@
+//! The trainer: a custom loop (burn's `Learner` needs the `train` feature, which does not build
+//! here) over the sample index. Softmax cross-entropy on (dissimilar, similar) logits, SGD with
+//! momentum and a step learning-rate schedule, validation on held-out scenes, atomic
+//! checkpoints, exact `--resume`, a CSV log and a curve image in the run folder.
+//!
+//! Data order: epoch e visits the training index in a permutation seeded by (seed, e); the
+//! iteration-k batch is records k·B .. (k+1)·B of that endless stream. The checkpoint's step
+//! therefore fixes the data position exactly, and a resumed run sees the same batches the
+//! uninterrupted run would have.
+
+use crate::config::TrainingConfig;
+use crate::error::{Error, Result};
+use crate::learned::backend::to_vec;
+use crate::learned::checkpoint::{self, LogRow, TrainState};
+use crate::learned::curves::{write_curves, write_log_csv};
+use crate::learned::data::{PatchBatch, PatchSource, check_sample, cut_batch};
+use crate::learned::gt_samples::{IndexMetadata, ensure_indices, load_entry};
+use crate::learned::model::{MultiPatchNet, MultiPatchNetConfig};
+use burn::module::Module;
+use burn::optim::decay::WeightDecayConfig;
+use burn::optim::momentum::MomentumConfig;
+use burn::optim::{GradientsParams, ModuleOptimizer, SgdConfig};
+use burn::prelude::*;
+use burn::tensor::activation::log_softmax;
+use data_prep::index::IndexReader;
+use data_prep::sample::SampleSpec;
+use indicatif::{ProgressBar, ProgressStyle};
+use rand::SeedableRng;
+use rand::seq::SliceRandom;
+use rand_chacha::ChaCha8Rng;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// How `train` runs (the config says what is trained).
+#[derive(Clone, Debug)]
+pub struct TrainOptions {
+    pub run_dir: PathBuf,
+    /// Continue from the newest checkpoint in `run_dir` (fresh start if there is none).
+    pub resume: bool,
+    /// Show the progress bar (it also hides itself when stderr is not a terminal).
+    pub progress: bool,
+    /// Stop after this many iterations of this invocation (tests; a "killed" run).
+    pub stop_after: Option<u64>,
+}
+
+/// What a finished (or stopped) run reports.
+#[derive(Clone, Debug)]
+pub struct TrainReport {
+    pub steps: u64,
+    pub model_path: PathBuf,
+    pub log: Vec<LogRow>,
+}
+
+impl TrainReport {
+    /// The validation rows (step, loss, accuracy).
+    pub fn validations(&self) -> Vec<(u64, f64, f64)> {
+        self.log
+            .iter()
+            .filter(|r| r.val_loss.is_finite())
+            .map(|r| (r.step, r.val_loss, r.val_accuracy))
+            .collect()
+    }
+}
+
+/// A sample index opened with the scenes its records refer to.
+pub struct SampleSet {
+    pub reader: IndexReader,
+    pub scenes: Vec<PatchSource>,
+    pub path: PathBuf,
+}
+
+impl SampleSet {
+    /// Opens `path` and loads the scenes of `entries`, checking that the index was made for them.
+    pub fn open(path: &Path, entries: &[crate::config::SceneEntry]) -> Result<SampleSet> {
+        let reader = IndexReader::open(path).map_err(|e| Error::invalid(path, e.to_string()))?;
+        if reader.is_empty() {
+            return Err(Error::invalid(path, "sample index is empty"));
+        }
+        if let Ok(meta) = serde_json::from_str::<IndexMetadata>(reader.metadata()) {
+            let want = IndexMetadata::for_entries(entries, "");
+            if meta.scenes.len() != want.scenes.len()
+                || meta.scenes.iter().zip(&want.scenes).any(|(a, b)| a.path != b.path)
+            {
+                return Err(Error::invalid(
+                    path,
+                    "index was sampled for other scenes than the config names; delete it to resample",
+                ));
+            }
+        }
+        let scenes = entries
+            .iter()
+            .map(|e| load_entry(e).map(PatchSource::new))
+            .collect::<Result<Vec<_>>>()?;
+        Ok(SampleSet {
+            reader,
+            scenes,
+            path: path.to_path_buf(),
+        })
+    }
+
+    pub fn len(&self) -> u64 {
+        self.reader.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.reader.is_empty()
+    }
+
+    /// Reads and checks the records `indices`.
+    pub fn specs(&self, indices: &[u64]) -> Result<Vec<SampleSpec>> {
+        indices
+            .iter()
+            .map(|&i| {
+                let s = self.reader.get(i).map_err(|e| Error::invalid(&self.path, e.to_string()))?;
+                check_sample(&self.scenes, &s).map_err(|m| Error::invalid(&self.path, format!("record {i}: {m}")))?;
+                Ok(s)
+            })
+            .collect()
+    }
+}
+
+/// The endless shuffled stream of training record indices.
+struct SampleOrder {
+    len: u64,
+    seed: u64,
+    epoch: u64,
+    perm: Vec<u64>,
+}
+
+impl SampleOrder {
+    fn new(len: u64, seed: u64) -> Self {
+        SampleOrder {
+            len,
+            seed,
+            epoch: u64::MAX,
+            perm: Vec::new(),
+        }
+    }
+
+    fn at(&mut self, cursor: u64) -> u64 {
+        let epoch = cursor / self.len;
+        if epoch != self.epoch {
+            let mut rng = ChaCha8Rng::seed_from_u64(self.seed ^ epoch.wrapping_mul(0x9e37_79b9_7f4a_7c15));
+            self.perm = (0..self.len).collect();
+            self.perm.shuffle(&mut rng);
+            self.epoch = epoch;
+        }
+        self.perm[(cursor % self.len) as usize]
+    }
+
+    fn batch(&mut self, step: u64, size: usize) -> Vec<u64> {
+        let start = step * size as u64;
+        (0..size as u64).map(|i| self.at(start + i)).collect()
+    }
+}
+
+/// Patches [B, n, W, W] and one-hot targets [B, 2] on `device`.
+pub fn batch_tensors(batch: &PatchBatch, device: &Device) -> (Tensor<4>, Tensor<2>) {
+    let (b, n, w) = (batch.batch, batch.views, batch.window);
+    let x = Tensor::from_data(TensorData::new(batch.patches.clone(), [b, n, w, w]), device);
+    let onehot: Vec<f32> = batch
+        .labels
+        .iter()
+        .flat_map(|&l| if l == 1 { [0.0, 1.0] } else { [1.0, 0.0] })
+        .collect();
+    (x, Tensor::from_data(TensorData::new(onehot, [b, 2]), device))
+}
+
+/// Mean softmax cross-entropy [1] and the logits [B, 2] of a batch.
+pub fn loss_and_logits(model: &MultiPatchNet, x: Tensor<4>, target: Tensor<2>) -> (Tensor<1>, Tensor<2>) {
+    let [b, ..] = x.dims();
+    let logits = model.forward(x).reshape([b, 2]); // [B, 2]
+    let loss = (log_softmax(logits.clone(), 1) * target).sum_dim(1).mean().neg(); // [1]
+    (loss, logits)
+}
+
+/// Fraction of samples whose larger logit is the label.
+pub fn accuracy(logits: &[f32], labels: &[u8]) -> f64 {
+    let hits = labels
+        .iter()
+        .enumerate()
+        .filter(|&(i, &l)| (logits[2 * i + 1] > logits[2 * i]) == (l == 1))
+        .count();
+    hits as f64 / labels.len().max(1) as f64
+}
+
+/// Mean loss and accuracy of `model` over a fixed, evenly spread subset of `set`.
+pub fn evaluate(model: &MultiPatchNet, set: &SampleSet, samples: usize, batch: usize, window: usize) -> Result<(f64, f64)> {
+    let n = (samples as u64).min(set.len()).max(1);
+    let indices: Vec<u64> = (0..n).map(|i| i * set.len() / n).collect();
+    let device = model_device(model);
+    let (mut loss_sum, mut hits) = (0.0f64, 0.0f64);
+    for chunk in indices.chunks(batch.max(1)) {
+        let b = cut_batch(&set.scenes, &set.specs(chunk)?, window);
+        let (x, t) = batch_tensors(&b, &device);
+        let (loss, logits) = loss_and_logits(model, x, t);
+        loss_sum += to_vec(loss)?[0] as f64 * chunk.len() as f64;
+        hits += accuracy(&to_vec(logits)?, &b.labels) * chunk.len() as f64;
+    }
+    Ok((loss_sum / n as f64, hits / n as f64))
+}
+
+fn model_device(model: &MultiPatchNet) -> Device {
+    model.devices().into_iter().next().unwrap_or_else(Device::flex)
+}
+
+fn optimizer(cfg: &TrainingConfig) -> ModuleOptimizer {
+    let t = &cfg.train;
+    let mut sgd = SgdConfig::new();
+    if t.momentum > 0.0 {
+        sgd = sgd.with_momentum(Some(MomentumConfig {
+            momentum: t.momentum,
+            dampening: 0.0,
+            nesterov: false,
+        }));
+    }
+    if t.weight_decay > 0.0 {
+        sgd = sgd.with_weight_decay(Some(WeightDecayConfig { penalty: t.weight_decay as f32 }));
+    }
+    sgd.init()
+}
+
+/// The run folder's copy of the config; a resumed run must agree on data and model.
+fn check_or_write_run_config(cfg: &TrainingConfig, run_dir: &Path, resume: bool) -> Result<()> {
+    let path = run_dir.join("config.json");
+    let now = serde_json::to_value(cfg).map_err(|e| Error::config(e.to_string()))?;
+    if resume && path.is_file() {
+        let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
+        let old: serde_json::Value =
+            serde_json::from_str(&text).map_err(|e| Error::parse(&path, e.line(), e.to_string()))?;
+        for section in ["data", "model"] {
+            if old.get(section) != now.get(section) {
+                return Err(Error::invalid(
+                    &path,
+                    format!("the config's [{section}] section changed since this run started; --resume needs the same data and model"),
+                ));
+            }
+        }
+    }
+    let text = serde_json::to_string_pretty(&now).map_err(|e| Error::config(e.to_string()))?;
+    crate::io::atomic::write_bytes_atomic(&path, text.as_bytes())
+}
+
+/// Trains the network of `cfg` in `opts.run_dir`; writes `model.bpk` + `model.json` there.
+pub fn train(cfg: &TrainingConfig, opts: &TrainOptions) -> Result<TrainReport> {
+    let run_dir = &opts.run_dir;
+    std::fs::create_dir_all(run_dir).map_err(|e| Error::io(run_dir, e))?;
+    let existing = checkpoint::list_checkpoints(run_dir)?;
+    if !opts.resume && !existing.is_empty() {
+        return Err(Error::invalid(
+            run_dir,
+            "run folder already holds checkpoints; pass --resume to continue it or choose another --run-dir",
+        ));
+    }
+    check_or_write_run_config(cfg, run_dir, opts.resume)?;
+    let net_cfg: MultiPatchNetConfig = cfg.model.net_config(cfg.data.views, cfg.data.window).map_err(Error::config)?;
+    let t = &cfg.train;
+    let window = cfg.data.window;
+
+    let (train_idx, val_idx) = ensure_indices(cfg, run_dir)?;
+    let train_set = SampleSet::open(&train_idx, &cfg.data.scenes)?;
+    let val_set = match &val_idx {
+        Some(p) => Some(SampleSet::open(p, &cfg.data.validation)?),
+        None => None,
+    };
+
+    let device = t.backend.training_device()?;
+    device.seed(t.seed);
+    let mut model = net_cfg.init(&device);
+    let mut optim = optimizer(cfg);
+    let mut state = TrainState {
+        step: 0,
+        order_seed: t.seed,
+        batch_size: t.batch_size,
+        log: Vec::new(),
+    };
+    if opts.resume
+        && let Some((_, dir)) = existing.last()
+    {
+        let (m, o, s) = checkpoint::load_checkpoint(dir, model, optim)?;
+        if s.batch_size != t.batch_size {
+            return Err(Error::invalid(
+                dir,
+                format!("checkpoint was trained with batch_size {}, config says {}", s.batch_size, t.batch_size),
+            ));
+        }
+        (model, optim, state) = (m, o, s);
+        eprintln!("resuming {} at iteration {}", run_dir.display(), state.step);
+    }
+
+    let mut order = SampleOrder::new(train_set.len(), state.order_seed);
+    let end = match opts.stop_after {
+        Some(n) => (state.step + n).min(t.iterations),
+        None => t.iterations,
+    };
+    let bar = if opts.progress { ProgressBar::new(t.iterations) } else { ProgressBar::hidden() };
+    bar.set_style(
+        ProgressStyle::with_template("{bar:30} {pos}/{len} [{elapsed_precise}<{eta_precise}] {msg}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    bar.set_position(state.step);
+
+    let (mut win_loss, mut win_acc, mut win_n) = (0.0f64, 0.0f64, 0u64);
+    let mut win_start = Instant::now();
+    let mut last_val = (f64::NAN, f64::NAN);
+    // The next batch is cut on the rayon pool while the network trains on the current one.
+    let mut next = (state.step < end)
+        .then(|| train_set.specs(&order.batch(state.step, t.batch_size)).map(|s| cut_batch(&train_set.scenes, &s, window)))
+        .transpose()?;
+    while state.step < end {
+        let step = state.step;
+        let lr = t.learning_rate_at(step);
+        let batch = next.take().ok_or_else(|| Error::config("internal: no batch"))?;
+        let next_ids = (step + 1 < end).then(|| order.batch(step + 1, t.batch_size));
+        let (trained, prefetched) = rayon::join(
+            || -> Result<(MultiPatchNet, f64, f64)> {
+                let (x, target) = batch_tensors(&batch, &device);
+                let (loss, logits) = loss_and_logits(&model, x, target);
+                let loss_value = to_vec(loss.clone())?[0] as f64;
+                let acc = accuracy(&to_vec(logits)?, &batch.labels);
+                if !loss_value.is_finite() {
+                    return Ok((model.clone(), loss_value, acc));
+                }
+                let grads = GradientsParams::from_grads(loss.backward(), &model);
+                Ok((optim.step(lr, model.clone(), grads), loss_value, acc))
+            },
+            || next_ids.map(|ids| train_set.specs(&ids).map(|s| cut_batch(&train_set.scenes, &s, window))).transpose(),
+        );
+        let (m, loss_value, acc) = trained?;
+        if !loss_value.is_finite() {
+            bar.abandon();
+            let last = checkpoint::list_checkpoints(run_dir)?.last().map(|c| c.0);
+            return Err(Error::config(format!(
+                "training diverged: the loss is {loss_value} at iteration {step} (learning rate {lr:e}); \
+                 {} — lower [train] learning_rate and restart",
+                match last {
+                    Some(s) => format!("the last good checkpoint is iteration {s}"),
+                    None => "no checkpoint was written yet".into(),
+                }
+            )));
+        }
+        model = m;
+        next = prefetched?;
+        state.step += 1;
+        win_loss += loss_value;
+        win_acc += acc;
+        win_n += 1;
+        bar.inc(1);
+
+        let done = state.step == end;
+        let validate = val_set.is_some() && (state.step % t.validate_every == 0 || state.step == t.iterations);
+        if validate && let Some(vs) = &val_set {
+            let valid = model.valid();
+            last_val = evaluate(&valid, vs, t.validation_samples, t.batch_size, window)?;
+            bar.println(format!(
+                "iteration {}: validation loss {:.4}, accuracy {:.1} %",
+                state.step,
+                last_val.0,
+                100.0 * last_val.1
+            ));
+        }
+        if state.step % t.log_every == 0 || validate || done {
+            let secs = win_start.elapsed().as_secs_f64().max(1e-9);
+            let row = LogRow {
+                step: state.step,
+                learning_rate: lr,
+                train_loss: win_loss / win_n as f64,
+                train_accuracy: win_acc / win_n as f64,
+                val_loss: if validate { last_val.0 } else { f64::NAN },
+                val_accuracy: if validate { last_val.1 } else { f64::NAN },
+                samples_per_second: (win_n as usize * t.batch_size) as f64 / secs,
+            };
+            bar.set_message(format!(
+                "loss {:.4} acc {:.1}% lr {:.1e} {:.0} samples/s | val {:.4} {:.1}%",
+                row.train_loss,
+                100.0 * row.train_accuracy,
+                lr,
+                row.samples_per_second,
+                last_val.0,
+                100.0 * last_val.1
+            ));
+            state.log.push(row);
+            write_log_csv(&run_dir.join("log.csv"), &state.log)?;
+            write_curves(&run_dir.join("curves.png"), &state.log)?;
+            (win_loss, win_acc, win_n) = (0.0, 0.0, 0);
+            win_start = Instant::now();
+        }
+        if state.step % t.checkpoint_every == 0 || done {
+            checkpoint::save_checkpoint(run_dir, &model, &optim, &state, t.keep_checkpoints)?;
+        }
+    }
+    bar.finish();
+    let model_path = run_dir.join("model.bpk");
+    checkpoint::save_model(&model_path, &model.valid(), &net_cfg)?;
+    write_log_csv(&run_dir.join("log.csv"), &state.log)?;
+    write_curves(&run_dir.join("curves.png"), &state.log)?;
+    Ok(TrainReport {
+        steps: state.step,
+        model_path,
+        log: state.log,
+    })
+}

@@ -1,0 +1,68 @@
+//! Training patches on real data: cut with the sweep's warp at the GT depth, the source patches
+//! must match the reference far better than at the negative depth (15 planes off).
+
+mod common;
+
+use mpsim::config::{DataConfig, SceneEntry};
+use mpsim::learned::data::{PatchSource, cut_batch};
+use mpsim::learned::gt_samples::{load_entry, write_index};
+use data_prep::index::IndexReader;
+
+fn art_entry() -> SceneEntry {
+    SceneEntry {
+        path: common::shared_data().join("middlebury2005/Art"),
+        format: None,
+        references: vec!["1".into()],
+        scale: 0.5,
+    }
+}
+
+fn data_config(entry: &SceneEntry) -> DataConfig {
+    let text = format!(
+        "scenes = [{{ path = {:?}, scale = 0.5, references = [\"1\"] }}]\nsamples_per_reference = 400\nseed = 7\n",
+        entry.path.display().to_string()
+    );
+    toml::from_str(&text).unwrap()
+}
+
+#[test]
+fn gt_positives_match_photometrically_and_negatives_do_not() {
+    let entry = art_entry();
+    let data = data_config(&entry);
+    let scene = load_entry(&entry).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let idx = dir.path().join("train.idx");
+    let n = write_index(&idx, std::slice::from_ref(&entry), std::slice::from_ref(&scene), &data, 7).unwrap();
+    assert_eq!(n, 800, "400 positives, each with one negative");
+    let reader = IndexReader::open(&idx).unwrap();
+    let specs = reader.read_range(0, n as usize).unwrap();
+    assert!(specs.chunks(2).all(|p| p[0].label == 1 && p[1].label == 0 && p[0].x == p[1].x));
+    assert!(specs.iter().all(|s| s.source_count == 4 && s.reference == 1));
+
+    let source = PatchSource::new(scene);
+    let batch = cut_batch(std::slice::from_ref(&source), &specs, 32);
+    let ww = 32 * 32;
+    // Mean |reference − source| of the central 16×16 (normalised grey) per tuple.
+    let sad: Vec<f64> = batch
+        .patches
+        .chunks(5 * ww)
+        .map(|t| {
+            let mut s = 0.0;
+            for k in 1..5 {
+                for y in 8..24 {
+                    for x in 8..24 {
+                        s += (t[y * 32 + x] - t[k * ww + y * 32 + x]).abs() as f64;
+                    }
+                }
+            }
+            s / (4.0 * 256.0)
+        })
+        .collect();
+    let pos: Vec<f64> = sad.iter().step_by(2).copied().collect();
+    let neg: Vec<f64> = sad.iter().skip(1).step_by(2).copied().collect();
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    let better = pos.iter().zip(&neg).filter(|(p, q)| p < q).count();
+    eprintln!("mean SAD positive {:.3}, negative {:.3}, positive better in {better}/400", mean(&pos), mean(&neg));
+    assert!(mean(&pos) < 0.7 * mean(&neg), "positives {} vs negatives {}", mean(&pos), mean(&neg));
+    assert!(better > 300, "positive better in only {better}/400");
+}
