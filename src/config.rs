@@ -52,7 +52,11 @@ impl Default for ModelSection {
 impl ModelSection {
     /// The network for tuples of `views` patches of side `window`; errors if the widths are
     /// unusable or the window does not give exactly one score per tuple.
-    pub fn net_config(&self, views: usize, window: usize) -> std::result::Result<crate::learned::model::MultiPatchNetConfig, String> {
+    pub fn net_config(
+        &self,
+        views: usize,
+        window: usize,
+    ) -> std::result::Result<crate::learned::model::MultiPatchNetConfig, String> {
         use crate::learned::model::{BranchConfig, MultiPatchNetConfig};
         let branch = BranchConfig::new()
             .with_channels1(self.channels1)
@@ -83,6 +87,8 @@ impl ModelSection {
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct TrainSection {
+    /// `sgd` (the paper) or `adam` (converges in far fewer iterations; for short CPU runs).
+    pub optimizer: Optimizer,
     pub batch_size: usize,
     pub iterations: u64,
     pub learning_rate: f64,
@@ -112,6 +118,7 @@ pub struct TrainSection {
 impl Default for TrainSection {
     fn default() -> Self {
         TrainSection {
+            optimizer: Optimizer::Sgd,
             batch_size: 1024,
             iterations: 500_000,
             learning_rate: 0.001,
@@ -128,6 +135,16 @@ impl Default for TrainSection {
             backend: crate::learned::backend::BackendKind::Flex,
         }
     }
+}
+
+/// The optimiser of `[train]`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Optimizer {
+    /// SGD with `momentum` (Caffe/PyTorch style, no dampening).
+    Sgd,
+    /// Adam (β = 0.9, 0.999); `momentum` is ignored.
+    Adam,
 }
 
 impl TrainSection {

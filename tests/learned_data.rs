@@ -3,10 +3,10 @@
 
 mod common;
 
+use data_prep::index::IndexReader;
 use mpsim::config::{DataConfig, SceneEntry};
 use mpsim::learned::data::{PatchSource, cut_batch};
 use mpsim::learned::gt_samples::{load_entry, write_index};
-use data_prep::index::IndexReader;
 
 fn art_entry() -> SceneEntry {
     SceneEntry {
@@ -32,11 +32,22 @@ fn gt_positives_match_photometrically_and_negatives_do_not() {
     let scene = load_entry(&entry).unwrap();
     let dir = tempfile::tempdir().unwrap();
     let idx = dir.path().join("train.idx");
-    let n = write_index(&idx, std::slice::from_ref(&entry), std::slice::from_ref(&scene), &data, 7).unwrap();
+    let n = write_index(
+        &idx,
+        std::slice::from_ref(&entry),
+        std::slice::from_ref(&scene),
+        &data,
+        7,
+    )
+    .unwrap();
     assert_eq!(n, 800, "400 positives, each with one negative");
     let reader = IndexReader::open(&idx).unwrap();
     let specs = reader.read_range(0, n as usize).unwrap();
-    assert!(specs.chunks(2).all(|p| p[0].label == 1 && p[1].label == 0 && p[0].x == p[1].x));
+    assert!(
+        specs
+            .chunks(2)
+            .all(|p| p[0].label == 1 && p[1].label == 0 && p[0].x == p[1].x)
+    );
     assert!(specs.iter().all(|s| s.source_count == 4 && s.reference == 1));
 
     let source = PatchSource::new(scene);
@@ -62,7 +73,16 @@ fn gt_positives_match_photometrically_and_negatives_do_not() {
     let neg: Vec<f64> = sad.iter().skip(1).step_by(2).copied().collect();
     let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
     let better = pos.iter().zip(&neg).filter(|(p, q)| p < q).count();
-    eprintln!("mean SAD positive {:.3}, negative {:.3}, positive better in {better}/400", mean(&pos), mean(&neg));
-    assert!(mean(&pos) < 0.7 * mean(&neg), "positives {} vs negatives {}", mean(&pos), mean(&neg));
+    eprintln!(
+        "mean SAD positive {:.3}, negative {:.3}, positive better in {better}/400",
+        mean(&pos),
+        mean(&neg)
+    );
+    assert!(
+        mean(&pos) < 0.7 * mean(&neg),
+        "positives {} vs negatives {}",
+        mean(&pos),
+        mean(&neg)
+    );
     assert!(better > 300, "positive better in only {better}/400");
 }

@@ -48,7 +48,10 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         },
     )?;
     if let Some((step, loss, acc)) = report.validations().last() {
-        eprintln!("final validation (iteration {step}): loss {loss:.4}, accuracy {:.1} %", 100.0 * acc);
+        eprintln!(
+            "final validation (iteration {step}): loss {loss:.4}, accuracy {:.1} %",
+            100.0 * acc
+        );
     }
     println!("{}", report.model_path.display());
     Ok(())

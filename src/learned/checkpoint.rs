@@ -92,7 +92,10 @@ pub fn load_model(path: &Path, device: &Device) -> Result<(MultiPatchNet, MultiP
 fn load_weights(model: MultiPatchNet, path: &Path, bytes: Vec<u8>) -> Result<MultiPatchNet> {
     let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(bytes)).map_err(|e| record_err(path, e))?;
     model.try_load_record(record).map_err(|e| {
-        Error::invalid(path, format!("weights do not fit the architecture in model.json: {e:?}"))
+        Error::invalid(
+            path,
+            format!("weights do not fit the architecture in model.json: {e:?}"),
+        )
     })
 }
 
@@ -169,7 +172,6 @@ pub fn load_checkpoint(
         .map_err(|e| record_err(&opath, e))?;
     let spath = dir.join("state.json");
     let text = std::fs::read_to_string(&spath).map_err(|e| Error::io(&spath, e))?;
-    let state: TrainState =
-        serde_json::from_str(&text).map_err(|e| Error::parse(&spath, e.line(), e.to_string()))?;
+    let state: TrainState = serde_json::from_str(&text).map_err(|e| Error::parse(&spath, e.line(), e.to_string()))?;
     Ok((model, optim, state))
 }

@@ -40,7 +40,12 @@ impl Panel {
             let (x, _) = self.to_px(f * self.x_max.max(1.0), self.y_min);
             let (_, y) = self.to_px(0.0, self.y_min + f * (self.y_max - self.y_min));
             let colour = if i == 0 || i == 10 { AXIS } else { GRID };
-            line(img, (x, (self.top + MARGIN) as f64), (x, (self.top + PANEL_H - MARGIN) as f64), colour);
+            line(
+                img,
+                (x, (self.top + MARGIN) as f64),
+                (x, (self.top + PANEL_H - MARGIN) as f64),
+                colour,
+            );
             line(img, (MARGIN as f64, y), ((W - MARGIN) as f64, y), colour);
         }
     }
@@ -68,7 +73,12 @@ fn line(img: &mut RgbImage, a: (f64, f64), b: (f64, f64), c: Rgb<u8>) {
     let n = ((b.0 - a.0).abs().max((b.1 - a.1).abs()).ceil() as usize).max(1);
     for i in 0..=n {
         let t = i as f64 / n as f64;
-        put(img, (a.0 + t * (b.0 - a.0)).round() as i64, (a.1 + t * (b.1 - a.1)).round() as i64, c);
+        put(
+            img,
+            (a.0 + t * (b.0 - a.0)).round() as i64,
+            (a.1 + t * (b.1 - a.1)).round() as i64,
+            c,
+        );
     }
 }
 
@@ -83,13 +93,26 @@ pub fn render(rows: &[LogRow]) -> RgbImage {
         .filter(|v| finite(*v))
         .fold(0.0f64, f64::max)
         .max(0.75);
-    let loss = Panel { top: 0, y_min: 0.0, y_max: loss_max * 1.05, x_max };
-    let acc = Panel { top: PANEL_H, y_min: 0.4, y_max: 1.0, x_max };
+    let loss = Panel {
+        top: 0,
+        y_min: 0.0,
+        y_max: loss_max * 1.05,
+        x_max,
+    };
+    let acc = Panel {
+        top: PANEL_H,
+        y_min: 0.4,
+        y_max: 1.0,
+        x_max,
+    };
     loss.frame(&mut img);
     acc.frame(&mut img);
     line(&mut img, acc.to_px(0.0, 0.5), acc.to_px(x_max, 0.5), CHANCE);
     let pick = |f: &dyn Fn(&LogRow) -> f64| -> Vec<(f64, f64)> {
-        rows.iter().map(|r| (r.step as f64, f(r))).filter(|p| p.1.is_finite()).collect()
+        rows.iter()
+            .map(|r| (r.step as f64, f(r)))
+            .filter(|p| p.1.is_finite())
+            .collect()
     };
     loss.series(&mut img, &pick(&|r| r.train_loss), TRAIN);
     loss.series(&mut img, &pick(&|r| r.val_loss), VAL);
@@ -102,24 +125,36 @@ pub fn render(rows: &[LogRow]) -> RgbImage {
 pub fn write_curves(path: &Path, rows: &[LogRow]) -> Result<()> {
     let img = render(rows);
     let mut buf = std::io::Cursor::new(Vec::new());
-    img.write_to(&mut buf, image::ImageFormat::Png).map_err(|e| Error::image(path, e))?;
+    img.write_to(&mut buf, image::ImageFormat::Png)
+        .map_err(|e| Error::image(path, e))?;
     crate::io::atomic::write_bytes_atomic(path, buf.get_ref())
 }
 
-/// The CSV log (`log.csv`): one row per logging window, validation columns empty where none ran.
+/// The CSV log (`log.csv`): one row per logging window; empty cells where a value does not
+/// exist (validation not run in that window; no training before step 0).
 pub fn write_log_csv(path: &Path, rows: &[LogRow]) -> Result<()> {
     let mut s = String::from("step,learning_rate,train_loss,train_accuracy,val_loss,val_accuracy,samples_per_second\n");
-    let opt = |v: f64| if v.is_finite() { format!("{v:.6}") } else { String::new() };
+    let opt = |v: f64| {
+        if v.is_finite() {
+            format!("{v:.6}")
+        } else {
+            String::new()
+        }
+    };
     for r in rows {
         s.push_str(&format!(
-            "{},{:e},{:.6},{:.6},{},{},{:.1}\n",
+            "{},{:e},{},{},{},{},{}\n",
             r.step,
             r.learning_rate,
-            r.train_loss,
-            r.train_accuracy,
+            opt(r.train_loss),
+            opt(r.train_accuracy),
             opt(r.val_loss),
             opt(r.val_accuracy),
-            r.samples_per_second
+            if r.samples_per_second.is_finite() {
+                format!("{:.1}", r.samples_per_second)
+            } else {
+                String::new()
+            }
         ));
     }
     crate::io::atomic::write_bytes_atomic(path, s.as_bytes())

@@ -89,7 +89,15 @@ pub fn cut_tuple(source: &PatchSource, spec: &SampleSpec, window: usize, out: &m
     for (k, &s) in spec.sources().iter().enumerate() {
         let h = PlaneHomography::new(&views[r].camera, &views[s as usize].camera).at_depth(spec.depth as f64);
         let o = (k + 1) * ww;
-        warp_window(&source.normalized[s as usize], Some(&h), x0, y0, window, window, &mut out[o..o + ww]);
+        warp_window(
+            &source.normalized[s as usize],
+            Some(&h),
+            x0,
+            y0,
+            window,
+            window,
+            &mut out[o..o + ww],
+        );
     }
 }
 
@@ -108,9 +116,12 @@ pub fn cut_batch(scenes: &[PatchSource], specs: &[SampleSpec], window: usize) ->
     let views = specs.first().map(|s| 1 + s.source_count as usize).unwrap_or(1);
     let per = views * window * window;
     let mut patches = vec![0f32; specs.len() * per];
-    patches.par_chunks_mut(per).zip(specs.par_iter()).for_each(|(out, spec)| {
-        cut_tuple(&scenes[spec.scene as usize], spec, window, out);
-    });
+    patches
+        .par_chunks_mut(per)
+        .zip(specs.par_iter())
+        .for_each(|(out, spec)| {
+            cut_tuple(&scenes[spec.scene as usize], spec, window, out);
+        });
     PatchBatch {
         patches,
         labels: specs.iter().map(|s| s.label).collect(),

@@ -57,7 +57,9 @@ pub fn load_entry(entry: &SceneEntry) -> Result<Scene> {
 /// Reference view indices of an entry: the named ones, or every view with GT depth.
 pub fn reference_indices(scene: &Scene, entry: &SceneEntry) -> Result<Vec<usize>> {
     if entry.references.is_empty() {
-        let refs: Vec<usize> = (0..scene.views.len()).filter(|&i| scene.views[i].gt_depth.is_some()).collect();
+        let refs: Vec<usize> = (0..scene.views.len())
+            .filter(|&i| scene.views[i].gt_depth.is_some())
+            .collect();
         if refs.is_empty() {
             return Err(Error::invalid(
                 &entry.path,
@@ -95,22 +97,31 @@ pub fn sample_scene(
     for r in reference_indices(scene, entry)? {
         let view = &scene.views[r];
         let gt = view.gt_depth.as_ref().ok_or_else(|| {
-            Error::invalid(&view.path, format!("reference view '{}' has no ground-truth depth", view.name))
+            Error::invalid(
+                &view.path,
+                format!("reference view '{}' has no ground-truth depth", view.name),
+            )
         })?;
-        let range = view.depth_range.or(scene.depth_range).ok_or_else(|| {
-            Error::invalid(&scene.root, "scene has no depth range to place the sweep planes in")
-        })?;
+        let range = view
+            .depth_range
+            .or(scene.depth_range)
+            .ok_or_else(|| Error::invalid(&scene.root, "scene has no depth range to place the sweep planes in"))?;
         let planes = DepthPlanes::new(range, data.planes).map_err(|m| Error::invalid(&scene.root, m))?;
         let sources = select_sources(scene, r, data.views - 1, &ViewSelectionOptions::default())?;
         let mut src = [0u16; MAX_SOURCES];
         for (k, &s) in sources.iter().enumerate() {
             src[k] = s as u16;
         }
-        let homs: Vec<PlaneHomography> =
-            sources.iter().map(|&s| PlaneHomography::new(&view.camera, &scene.views[s].camera)).collect();
+        let homs: Vec<PlaneHomography> = sources
+            .iter()
+            .map(|&s| PlaneHomography::new(&view.camera, &scene.views[s].camera))
+            .collect();
         let (w, h) = (gt.width as i64, gt.height as i64);
         if w < 2 * half || h < 2 * half {
-            return Err(Error::invalid(&view.path, format!("image smaller than the {}-pixel window", data.window)));
+            return Err(Error::invalid(
+                &view.path,
+                format!("image smaller than the {}-pixel window", data.window),
+            ));
         }
         let target = data.samples_per_reference as u64;
         let mut accepted = 0u64;
@@ -143,7 +154,11 @@ pub fn sample_scene(
             let off = data.negative_offset as f64;
             let sign = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
             let max = (data.planes - 1) as f64;
-            let ni = if (0.0..=max).contains(&(gi + sign * off)) { gi + sign * off } else { gi - sign * off };
+            let ni = if (0.0..=max).contains(&(gi + sign * off)) {
+                gi + sign * off
+            } else {
+                gi - sign * off
+            };
             if !(0.0..=max).contains(&ni) {
                 continue;
             }
@@ -196,8 +211,10 @@ pub fn ensure_indices(cfg: &TrainingConfig, run_dir: &Path) -> Result<(PathBuf, 
     let dir = cfg.data.index_dir.clone().unwrap_or_else(|| run_dir.to_path_buf());
     let train = dir.join("train.idx");
     let val = dir.join("val.idx");
-    let sets: [(&PathBuf, &Vec<SceneEntry>, u64); 2] =
-        [(&train, &cfg.data.scenes, cfg.data.seed), (&val, &cfg.data.validation, cfg.data.seed ^ 0x9e37_79b9_7f4a_7c15)];
+    let sets: [(&PathBuf, &Vec<SceneEntry>, u64); 2] = [
+        (&train, &cfg.data.scenes, cfg.data.seed),
+        (&val, &cfg.data.validation, cfg.data.seed ^ 0x9e37_79b9_7f4a_7c15),
+    ];
     for (path, entries, seed) in sets {
         if path.is_file() || entries.is_empty() {
             continue;

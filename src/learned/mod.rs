@@ -2,10 +2,11 @@
 //! sweep's warp ([`data`]), the trainer ([`training`]) and the network as a sweep cost
 //! ([`inference`]).
 
-pub mod model;
 pub mod backend;
 pub mod checkpoint;
 pub mod curves;
 pub mod data;
 pub mod gt_samples;
+pub mod inference;
+pub mod model;
 pub mod training;

@@ -172,6 +172,23 @@ impl MultiPatchNet {
         }
     }
 
+    /// Fusion when the reference features are shared by P plane hypotheses (the sweep computes
+    /// them once per tile): reference [1, C, h, w] + sources [P, n−1, C, h, w] → [P, C_f, h, w],
+    /// identical to [`fuse`](Self::fuse) on the stacked [P, n, C, h, w].
+    pub fn fuse_with_reference(&self, reference: Tensor<4>, sources: Tensor<5>) -> Tensor<4> {
+        let [p, m, c, h, w] = sources.dims();
+        match self.fusion {
+            Fusion::Mean => {
+                let sum = sources.sum_dim(1).reshape([p, c, h, w]); // [P, C, h, w]
+                (sum + reference).div_scalar((m + 1) as f64) // [P, C, h, w] (broadcast ref)
+            }
+            Fusion::Concat => {
+                let r = reference.repeat(&[p, 1, 1, 1]); // [P, C, h, w]
+                Tensor::cat(vec![r, sources.reshape([p, m * c, h, w])], 1) // [P, n·C, h, w]
+            }
+        }
+    }
+
     /// Head on fused features: [B, C_f, h, w] → logits [B, 2, h−k+1, w−k+1]
     /// (channel 0 = dissimilar, 1 = similar).
     pub fn head(&self, fused: Tensor<4>) -> Tensor<4> {
@@ -228,14 +245,38 @@ mod tests {
     }
 
     #[test]
+    fn shared_reference_fusion_equals_stacked_forward() {
+        let device = Device::flex();
+        device.seed(5);
+        for fusion in [Fusion::Mean, Fusion::Concat] {
+            let net = tiny().with_fusion(fusion).with_views(3).init(&device);
+            let normal = burn::tensor::Distribution::Normal(0.0, 1.0);
+            let r = Tensor::<4>::random([1, 1, 40, 40], normal, &device);
+            let s = Tensor::<4>::random([2, 2, 40, 40], normal, &device); // 2 planes × 2 sources
+            let stacked = Tensor::cat(vec![r.clone().repeat(&[2, 1, 1, 1]), s.clone()], 1); // [2, 3, 40, 40]
+            let a = crate::learned::backend::to_vec(net.forward(stacked)).unwrap();
+            let fr = net.branch(r);
+            let fs = net.branch(s.reshape([4, 1, 40, 40]));
+            let [_, c, h, w] = fs.dims();
+            let b = net.head(net.fuse_with_reference(fr, fs.reshape([2, 2, c, h, w])));
+            assert_eq!(b.dims(), [2, 2, 3, 3]);
+            let b = crate::learned::backend::to_vec(b).unwrap();
+            assert!(
+                a.iter().zip(&b).all(|(p, q)| (p - q).abs() < 1e-4),
+                "{fusion}: {a:?} vs {b:?}"
+            );
+        }
+    }
+
+    #[test]
     fn mean_fusion_is_invariant_to_view_order() {
         let device = Device::flex();
         device.seed(3);
         let net = tiny().init(&device);
         let x = Tensor::<4>::random([1, 3, 32, 32], burn::tensor::Distribution::Normal(0.0, 1.0), &device);
         let perm = Tensor::cat(vec![x.clone().narrow(1, 2, 1), x.clone().narrow(1, 0, 2)], 1);
-        let a = net.forward(x).into_data().to_vec::<f32>().unwrap();
-        let b = net.forward(perm).into_data().to_vec::<f32>().unwrap();
+        let a = crate::learned::backend::to_vec(net.forward(x)).unwrap();
+        let b = crate::learned::backend::to_vec(net.forward(perm)).unwrap();
         assert!(a.iter().zip(&b).all(|(p, q)| (p - q).abs() < 1e-5), "{a:?} vs {b:?}");
     }
 }

@@ -8,7 +8,7 @@
 //! therefore fixes the data position exactly, and a resumed run sees the same batches the
 //! uninterrupted run would have.
 
-use crate::config::TrainingConfig;
+use crate::config::{Optimizer, TrainingConfig};
 use crate::error::{Error, Result};
 use crate::learned::backend::to_vec;
 use crate::learned::checkpoint::{self, LogRow, TrainState};
@@ -19,7 +19,7 @@ use crate::learned::model::{MultiPatchNet, MultiPatchNetConfig};
 use burn::module::Module;
 use burn::optim::decay::WeightDecayConfig;
 use burn::optim::momentum::MomentumConfig;
-use burn::optim::{GradientsParams, ModuleOptimizer, SgdConfig};
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer, SgdConfig};
 use burn::prelude::*;
 use burn::tensor::activation::log_softmax;
 use data_prep::index::IndexReader;
@@ -111,7 +111,10 @@ impl SampleSet {
         indices
             .iter()
             .map(|&i| {
-                let s = self.reader.get(i).map_err(|e| Error::invalid(&self.path, e.to_string()))?;
+                let s = self
+                    .reader
+                    .get(i)
+                    .map_err(|e| Error::invalid(&self.path, e.to_string()))?;
                 check_sample(&self.scenes, &s).map_err(|m| Error::invalid(&self.path, format!("record {i}: {m}")))?;
                 Ok(s)
             })
@@ -185,7 +188,13 @@ pub fn accuracy(logits: &[f32], labels: &[u8]) -> f64 {
 }
 
 /// Mean loss and accuracy of `model` over a fixed, evenly spread subset of `set`.
-pub fn evaluate(model: &MultiPatchNet, set: &SampleSet, samples: usize, batch: usize, window: usize) -> Result<(f64, f64)> {
+pub fn evaluate(
+    model: &MultiPatchNet,
+    set: &SampleSet,
+    samples: usize,
+    batch: usize,
+    window: usize,
+) -> Result<(f64, f64)> {
     let n = (samples as u64).min(set.len()).max(1);
     let indices: Vec<u64> = (0..n).map(|i| i * set.len() / n).collect();
     let device = model_device(model);
@@ -206,6 +215,12 @@ fn model_device(model: &MultiPatchNet) -> Device {
 
 fn optimizer(cfg: &TrainingConfig) -> ModuleOptimizer {
     let t = &cfg.train;
+    let decay = (t.weight_decay > 0.0).then(|| WeightDecayConfig {
+        penalty: t.weight_decay as f32,
+    });
+    if t.optimizer == Optimizer::Adam {
+        return AdamConfig::new().with_weight_decay(decay).init();
+    }
     let mut sgd = SgdConfig::new();
     if t.momentum > 0.0 {
         sgd = sgd.with_momentum(Some(MomentumConfig {
@@ -214,10 +229,7 @@ fn optimizer(cfg: &TrainingConfig) -> ModuleOptimizer {
             nesterov: false,
         }));
     }
-    if t.weight_decay > 0.0 {
-        sgd = sgd.with_weight_decay(Some(WeightDecayConfig { penalty: t.weight_decay as f32 }));
-    }
-    sgd.init()
+    sgd.with_weight_decay(decay).init()
 }
 
 /// The run folder's copy of the config; a resumed run must agree on data and model.
@@ -232,7 +244,9 @@ fn check_or_write_run_config(cfg: &TrainingConfig, run_dir: &Path, resume: bool)
             if old.get(section) != now.get(section) {
                 return Err(Error::invalid(
                     &path,
-                    format!("the config's [{section}] section changed since this run started; --resume needs the same data and model"),
+                    format!(
+                        "the config's [{section}] section changed since this run started; --resume needs the same data and model"
+                    ),
                 ));
             }
         }
@@ -253,7 +267,10 @@ pub fn train(cfg: &TrainingConfig, opts: &TrainOptions) -> Result<TrainReport> {
         ));
     }
     check_or_write_run_config(cfg, run_dir, opts.resume)?;
-    let net_cfg: MultiPatchNetConfig = cfg.model.net_config(cfg.data.views, cfg.data.window).map_err(Error::config)?;
+    let net_cfg: MultiPatchNetConfig = cfg
+        .model
+        .net_config(cfg.data.views, cfg.data.window)
+        .map_err(Error::config)?;
     let t = &cfg.train;
     let window = cfg.data.window;
 
@@ -281,7 +298,10 @@ pub fn train(cfg: &TrainingConfig, opts: &TrainOptions) -> Result<TrainReport> {
         if s.batch_size != t.batch_size {
             return Err(Error::invalid(
                 dir,
-                format!("checkpoint was trained with batch_size {}, config says {}", s.batch_size, t.batch_size),
+                format!(
+                    "checkpoint was trained with batch_size {}, config says {}",
+                    s.batch_size, t.batch_size
+                ),
             ));
         }
         (model, optim, state) = (m, o, s);
@@ -293,19 +313,42 @@ pub fn train(cfg: &TrainingConfig, opts: &TrainOptions) -> Result<TrainReport> {
         Some(n) => (state.step + n).min(t.iterations),
         None => t.iterations,
     };
-    let bar = if opts.progress { ProgressBar::new(t.iterations) } else { ProgressBar::hidden() };
+    let bar = if opts.progress {
+        ProgressBar::new(t.iterations)
+    } else {
+        ProgressBar::hidden()
+    };
     bar.set_style(
         ProgressStyle::with_template("{bar:30} {pos}/{len} [{elapsed_precise}<{eta_precise}] {msg}")
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     bar.set_position(state.step);
 
+    // The untrained network's validation anchors the curves at chance level.
+    if state.step == 0
+        && let Some(vs) = &val_set
+    {
+        let (loss, acc) = evaluate(&model.valid(), vs, t.validation_samples, t.batch_size, window)?;
+        state.log.push(LogRow {
+            step: 0,
+            learning_rate: t.learning_rate,
+            train_loss: f64::NAN,
+            train_accuracy: f64::NAN,
+            val_loss: loss,
+            val_accuracy: acc,
+            samples_per_second: f64::NAN,
+        });
+    }
     let (mut win_loss, mut win_acc, mut win_n) = (0.0f64, 0.0f64, 0u64);
     let mut win_start = Instant::now();
     let mut last_val = (f64::NAN, f64::NAN);
     // The next batch is cut on the rayon pool while the network trains on the current one.
     let mut next = (state.step < end)
-        .then(|| train_set.specs(&order.batch(state.step, t.batch_size)).map(|s| cut_batch(&train_set.scenes, &s, window)))
+        .then(|| {
+            train_set
+                .specs(&order.batch(state.step, t.batch_size))
+                .map(|s| cut_batch(&train_set.scenes, &s, window))
+        })
         .transpose()?;
     while state.step < end {
         let step = state.step;
@@ -324,7 +367,11 @@ pub fn train(cfg: &TrainingConfig, opts: &TrainOptions) -> Result<TrainReport> {
                 let grads = GradientsParams::from_grads(loss.backward(), &model);
                 Ok((optim.step(lr, model.clone(), grads), loss_value, acc))
             },
-            || next_ids.map(|ids| train_set.specs(&ids).map(|s| cut_batch(&train_set.scenes, &s, window))).transpose(),
+            || {
+                next_ids
+                    .map(|ids| train_set.specs(&ids).map(|s| cut_batch(&train_set.scenes, &s, window)))
+                    .transpose()
+            },
         );
         let (m, loss_value, acc) = trained?;
         if !loss_value.is_finite() {
