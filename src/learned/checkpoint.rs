@@ -18,17 +18,40 @@ use burn::tensor::Bytes;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
-/// One row of the training log (`log.csv`).
+/// One row of the training log (`log.csv`). NaN = no value (JSON null in `state.json`).
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct LogRow {
     pub step: u64,
     pub learning_rate: f64,
+    /// NaN in the step-0 row (validation of the untrained network only).
+    #[serde(with = "nan_as_null")]
     pub train_loss: f64,
+    #[serde(with = "nan_as_null")]
     pub train_accuracy: f64,
     /// NaN when this row has no validation.
+    #[serde(with = "nan_as_null")]
     pub val_loss: f64,
+    #[serde(with = "nan_as_null")]
     pub val_accuracy: f64,
+    #[serde(with = "nan_as_null")]
     pub samples_per_second: f64,
+}
+
+/// JSON has no NaN: write null, read null back as NaN.
+mod nan_as_null {
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
+        if v.is_finite() {
+            s.serialize_f64(*v)
+        } else {
+            s.serialize_none()
+        }
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+        Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+    }
 }
 
 /// Everything besides weights and optimiser state that a resumed run needs.

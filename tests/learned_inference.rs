@@ -1,0 +1,181 @@
+//! The learned cost in the sweep, with the shipped tiny model (runs/tiny, trained by
+//! configs/tiny.toml on Art) on held-out Dolls: the tiled, fully convolutional scores must be
+//! exactly the network's scores of training-style patches, and winner-take-all over them must
+//! recover the ground-truth depth far better than chance.
+
+mod common;
+
+use burn::prelude::*;
+use burn::tensor::activation::log_softmax;
+use data_prep::sample::{MAX_SOURCES, SampleSpec};
+use mpsim::depth_map::DepthMap;
+use mpsim::gray_image::GrayImage;
+use mpsim::learned::backend::to_vec;
+use mpsim::learned::data::{PatchSource, cut_tuple};
+use mpsim::learned::inference::{LearnedCost, LearnedCostOptions, winner_take_all};
+use mpsim::readers::load_scene;
+use mpsim::scene::{Scene, View};
+use mpsim::sweep::cost::{PlaneCost, SweepViews};
+use mpsim::sweep::depth_planes::DepthPlanes;
+use std::path::PathBuf;
+
+fn tiny_model() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("runs/tiny/model.bpk")
+}
+
+fn dolls() -> Scene {
+    load_scene(&common::shared_data().join("middlebury2005/Dolls"), None)
+        .unwrap()
+        .scaled(0.5)
+}
+
+/// A sub-window of a view (a smaller reference keeps the test fast; sources stay whole).
+fn crop(v: &View, x0: usize, y0: usize, w: usize, h: usize) -> View {
+    let img = GrayImage::from_vec(
+        w,
+        h,
+        (0..h)
+            .flat_map(|y| (0..w).map(move |x| (x, y)))
+            .map(|(x, y)| v.image.get(x0 + x, y0 + y))
+            .collect(),
+    );
+    let mut camera = v.camera.clone();
+    camera.k[(0, 2)] -= x0 as f64;
+    camera.k[(1, 2)] -= y0 as f64;
+    camera.width = w;
+    camera.height = h;
+    let gt = v.gt_depth.as_ref().map(|d| {
+        DepthMap::from_vec(
+            w,
+            h,
+            (0..h)
+                .flat_map(|y| (0..w).map(move |x| d.get(x0 + x, y0 + y)))
+                .collect(),
+        )
+    });
+    View {
+        name: v.name.clone(),
+        path: v.path.clone(),
+        image: img,
+        rgb: image::imageops::crop_imm(&v.rgb, x0 as u32, y0 as u32, w as u32, h as u32).to_image(),
+        camera,
+        gt_depth: gt,
+        depth_range: v.depth_range,
+    }
+}
+
+#[test]
+fn tiled_scores_equal_the_network_on_training_patches() {
+    let scene = dolls();
+    let r = scene.view_index("1").unwrap();
+    let sources = [0usize, 2, 3, 4];
+    let cost = LearnedCost::load(&tiny_model(), LearnedCostOptions::default()).unwrap();
+    let planes = DepthPlanes::new(scene.depth_range.unwrap(), 256).unwrap();
+    let views = SweepViews {
+        reference: &scene.views[r],
+        sources: sources.iter().map(|&s| &scene.views[s]).collect(),
+    };
+    let (w, h) = (scene.views[r].image.width, scene.views[r].image.height);
+    let first = 60usize;
+    let mut out = vec![0f32; 2 * w * h];
+    cost.cost_planes(&views, &planes, first..first + 2, &mut out).unwrap();
+
+    let device = Device::flex();
+    let (model, _) = mpsim::learned::checkpoint::load_model(&tiny_model(), &device).unwrap();
+    let source = PatchSource::new(scene.clone());
+    let mut src = [0u16; MAX_SOURCES];
+    for (k, &s) in sources.iter().enumerate() {
+        src[k] = s as u16;
+    }
+    let mut checked = 0;
+    // Anchor pixels (multiples of 4) across the image, including windows that leave it.
+    for &(x, y) in &[
+        (0usize, 0usize),
+        (8, 200),
+        (320, 260),
+        (400, 100),
+        (w - 3, h - 3),
+        (600, 500),
+    ] {
+        let (ax, ay) = (x / 4 * 4, y / 4 * 4);
+        for k in 0..2 {
+            let p = first + k;
+            let spec = SampleSpec {
+                scene: 0,
+                reference: r as u16,
+                source_count: 4,
+                sources: src,
+                x: ax as f32,
+                y: ay as f32,
+                depth: planes.depth(p) as f32,
+                label: 0,
+            };
+            let mut patches = vec![0f32; 5 * 32 * 32];
+            cut_tuple(&source, &spec, 32, &mut patches);
+            let logits = model.forward(Tensor::from_data(TensorData::new(patches, [1, 5, 32, 32]), &device));
+            let want = -to_vec(log_softmax(logits.reshape([1, 2]), 1)).unwrap()[1];
+            let got = out[k * w * h + ay * w + ax];
+            if got.is_finite() {
+                assert!(
+                    (got - want).abs() < 1e-3 * want.abs().max(1.0),
+                    "({ax},{ay}) plane {p}: tile {got} vs patch {want}"
+                );
+                checked += 1;
+            }
+        }
+    }
+    assert!(checked >= 8, "only {checked} comparisons had a score");
+    assert!(out.iter().all(|c| !c.is_nan()));
+}
+
+#[test]
+fn tiny_model_recovers_depth_on_held_out_dolls() {
+    let scene = dolls();
+    let r = scene.view_index("1").unwrap();
+    let reference = crop(&scene.views[r], 260, 200, 160, 128);
+    let sources: Vec<&View> = [0usize, 2, 3, 4].iter().map(|&s| &scene.views[s]).collect();
+    let views = SweepViews {
+        reference: &reference,
+        sources,
+    };
+    let planes = DepthPlanes::new(scene.depth_range.unwrap(), 128).unwrap();
+    let cost = LearnedCost::load(
+        &tiny_model(),
+        LearnedCostOptions {
+            planes_per_call: 16,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    assert_eq!(cost.name(), "learned-mean");
+    let depth = winner_take_all(&cost, &views, &planes).unwrap();
+    let gt = reference.gt_depth.as_ref().unwrap();
+    let (mut good, mut valid) = (0usize, 0usize);
+    for (d, g) in depth.data.iter().zip(&gt.data) {
+        if DepthMap::is_valid(*g) {
+            valid += 1;
+            if DepthMap::is_valid(*d) && (planes.index_of(*d as f64) - planes.index_of(*g as f64)).abs() <= 2.0 {
+                good += 1;
+            }
+        }
+    }
+    let frac = good as f64 / valid as f64;
+    eprintln!(
+        "within ±2 of 128 planes: {:.1} % of {valid} GT pixels (chance ≈ 3.9 %)",
+        100.0 * frac
+    );
+    assert!(valid > 10_000);
+    assert!(frac > 0.4, "only {:.1} % within ±2 planes", 100.0 * frac);
+
+    // The mean model scores 3 views (and the 2-view pair) without retraining.
+    let three = SweepViews {
+        reference: &reference,
+        sources: views.sources[..2].to_vec(),
+    };
+    let d3 = winner_take_all(&cost, &three, &planes).unwrap();
+    assert_eq!((d3.width, d3.height), (160, 128));
+    let mut pair = vec![0f32; 160 * 128];
+    cost.pair_cost_planes(&reference, views.sources[0], &planes, 50..51, &mut pair)
+        .unwrap();
+    assert!(pair.iter().filter(|c| c.is_finite()).count() > 160 * 100);
+}
