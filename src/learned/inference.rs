@@ -134,7 +134,7 @@ impl LearnedCost {
     }
 
     /// Scores of one tile for the planes' homographies: [P, S, S] costs.
-    fn score_tile(
+    pub(crate) fn score_tile(
         &self,
         reference: &NormalizedImage,
         sources: &[NormalizedImage],

@@ -3,6 +3,7 @@
 //! ([`inference`]).
 
 pub mod backend;
+pub mod bench;
 pub mod checkpoint;
 pub mod curves;
 pub mod data;

@@ -1,0 +1,207 @@
+//! Throughput of the learned similarity: training samples/s and sweep scores/s (pixel position ×
+//! plane) for the paper's network and the tiny one, with the achieved GFLOP/s (FLOPs counted from
+//! the layer shapes, see [`MultiPatchNetConfig::tuple_flops`]) beside a matrix-multiply peak
+//! measured on the same device in the same run. Inputs are synthetic (the speed of the network
+//! does not depend on the pixels); `mpsim bench` wires this in.
+
+use crate::error::Result;
+use crate::gray_image::GrayImage;
+use crate::learned::backend::{BackendKind, to_vec};
+use crate::learned::data::NormalizedImage;
+use crate::learned::inference::{LearnedCost, LearnedCostOptions};
+use crate::learned::model::{BranchConfig, MultiPatchNetConfig};
+use crate::learned::training::loss_and_logits;
+use crate::table::Table;
+use burn::optim::{GradientsParams, SgdConfig};
+use burn::prelude::*;
+use std::time::Instant;
+
+#[derive(Clone, Debug)]
+pub struct LearnedBenchOptions {
+    pub backend: BackendKind,
+    /// Timed repetitions after one warm-up (each row reports the median).
+    pub repetitions: usize,
+    /// Training batch of the paper model (the tiny one uses 4×).
+    pub train_batch: usize,
+    /// Planes per sweep call (one 128×128 tile, 4 sources).
+    pub planes: usize,
+    /// Include the paper model (2048-wide head; slow on CPU).
+    pub paper_model: bool,
+}
+
+impl Default for LearnedBenchOptions {
+    fn default() -> Self {
+        LearnedBenchOptions {
+            backend: BackendKind::Flex,
+            repetitions: 3,
+            train_batch: 64,
+            planes: 4,
+            paper_model: true,
+        }
+    }
+}
+
+/// The tiny network of `configs/tiny.toml`.
+pub fn tiny_model_config() -> MultiPatchNetConfig {
+    MultiPatchNetConfig::new()
+        .with_branch(BranchConfig::new().with_channels1(8).with_channels2(16))
+        .with_head_channels(64)
+}
+
+fn median_secs(reps: usize, mut f: impl FnMut() -> Result<()>) -> Result<f64> {
+    f()?; // warm-up (allocation, kernel selection)
+    let mut t: Vec<f64> = Vec::new();
+    for _ in 0..reps.max(1) {
+        let s = Instant::now();
+        f()?;
+        t.push(s.elapsed().as_secs_f64());
+    }
+    t.sort_by(f64::total_cmp);
+    Ok(t[t.len() / 2])
+}
+
+/// GFLOP/s of an n×n×n f32 matrix multiply on `device` (the reference peak).
+pub fn matmul_gflops(device: &Device, n: usize, reps: usize) -> Result<f64> {
+    let a = Tensor::<2>::random([n, n], burn::tensor::Distribution::Uniform(-1.0, 1.0), device);
+    let b = Tensor::<2>::random([n, n], burn::tensor::Distribution::Uniform(-1.0, 1.0), device);
+    let secs = median_secs(reps, || {
+        to_vec(a.clone().matmul(b.clone()).slice([0..1, 0..1]))?;
+        Ok(())
+    })?;
+    Ok(2.0 * (n as f64).powi(3) / secs / 1e9)
+}
+
+/// One row per (model, measurement).
+pub fn run_learned_bench(opts: &LearnedBenchOptions) -> Result<Table> {
+    let device = opts.backend.device()?;
+    let mut table = Table::new([
+        "model",
+        "measurement",
+        "throughput",
+        "GFLOP/s",
+        "matmul peak GFLOP/s",
+        "of peak",
+    ]);
+    let peak = matmul_gflops(&device, 1024, opts.repetitions)?;
+    let mut models = vec![("tiny (8/16/64)", tiny_model_config(), opts.train_batch * 4)];
+    if opts.paper_model {
+        models.insert(0, ("paper (32/64/2048)", MultiPatchNetConfig::new(), opts.train_batch));
+    }
+    let views = 5;
+    for (name, cfg, batch) in models {
+        // Training: forward, backward and an SGD step on a [B, 5, 32, 32] batch.
+        let train_device = device.clone().autodiff();
+        let mut model = cfg.init(&train_device);
+        let mut optim = SgdConfig::new().init();
+        let p = cfg.patch_size();
+        let x = Tensor::<4>::random(
+            [batch, views, p, p],
+            burn::tensor::Distribution::Normal(0.0, 1.0),
+            &train_device,
+        );
+        let onehot: Vec<f32> = (0..batch)
+            .flat_map(|i| if i % 2 == 0 { [0.0, 1.0] } else { [1.0, 0.0] })
+            .collect();
+        let target = Tensor::<2>::from_data(TensorData::new(onehot, [batch, 2]), &train_device);
+        let secs = median_secs(opts.repetitions, || {
+            let (loss, _) = loss_and_logits(&model, x.clone(), target.clone());
+            let grads = GradientsParams::from_grads(loss.backward(), &model);
+            model = optim.step(1e-4, model.clone(), grads);
+            to_vec(model.forward(x.clone().narrow(0, 0, 1)))?; // sync
+            Ok(())
+        })?;
+        // Backward ≈ 2× forward (input and weight gradients).
+        let flops = 3.0 * cfg.tuple_flops(views) * batch as f64;
+        let g = flops / secs / 1e9;
+        table.push([
+            name.to_string(),
+            format!("training, batch {batch}"),
+            format!("{:.0} samples/s", batch as f64 / secs),
+            format!("{g:.1}"),
+            format!("{peak:.1}"),
+            format!("{:.0} %", 100.0 * g / peak),
+        ]);
+
+        // Sweep: one 128×128 tile, 4 sources, `planes` planes, reference features shared.
+        let cost = LearnedCost::new(
+            cfg.init(&device),
+            cfg.clone(),
+            LearnedCostOptions::default(),
+            device.clone(),
+        )?;
+        let img = |seed: usize| {
+            let g = GrayImage::from_vec(
+                256,
+                256,
+                (0..256 * 256)
+                    .map(|i| ((i * 7919 + seed * 104_729) % 251) as f32)
+                    .collect(),
+            );
+            NormalizedImage::new(&g)
+        };
+        let reference = img(0);
+        let sources: Vec<NormalizedImage> = (1..views).map(img).collect();
+        let homs: Vec<Vec<nalgebra::Matrix3<f64>>> = (0..opts.planes)
+            .map(|pl| {
+                (1..views)
+                    .map(|k| nalgebra::Matrix3::new(1.0, 0.0, (k * pl) as f64 * 0.5, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0))
+                    .collect()
+            })
+            .collect();
+        let secs = median_secs(opts.repetitions, || {
+            cost.score_tile(&reference, &sources, &homs, (16.0, 16.0)).map(|_| ())
+        })?;
+        let tile = LearnedCostOptions::default().tile;
+        let s = cfg.output_size(tile);
+        let scores = (s * s * opts.planes) as f64;
+        let flops = cfg.branch_flops(tile) * (1 + opts.planes * (views - 1)) as f64
+            + cfg.head_flops(s, views) * opts.planes as f64;
+        let g = flops / secs / 1e9;
+        table.push([
+            name.to_string(),
+            format!("sweep, {tile}² tile × {} planes, {views} views", opts.planes),
+            format!("{:.0} scores/s", scores / secs),
+            format!("{g:.1}"),
+            format!("{peak:.1}"),
+            format!("{:.0} %", 100.0 * g / peak),
+        ]);
+    }
+    Ok(table)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn flop_counts_match_the_layer_shapes() {
+        let cfg = MultiPatchNetConfig::new();
+        // conv1: 28²·32·25 MACs, conv2: 10²·64·32·25 MACs on one 32×32 patch.
+        assert_eq!(
+            cfg.branch_flops(32),
+            2.0 * (28.0 * 28.0 * 32.0 * 25.0 + 100.0 * 64.0 * 32.0 * 25.0)
+        );
+        // head: 64·25·2048 + 2048² + 2048·2 MACs per score.
+        assert_eq!(
+            cfg.head_flops(1, 5),
+            2.0 * (64.0 * 25.0 * 2048.0 + 2048.0 * 2048.0 + 4096.0)
+        );
+    }
+
+    #[test]
+    fn bench_reports_every_row_with_positive_throughput() {
+        let t = run_learned_bench(&LearnedBenchOptions {
+            repetitions: 1,
+            train_batch: 4,
+            planes: 1,
+            paper_model: false,
+            ..Default::default()
+        })
+        .unwrap();
+        assert_eq!(t.rows.len(), 2);
+        for r in &t.rows {
+            let v: f64 = r[2].split(' ').next().unwrap().parse().unwrap();
+            assert!(v > 0.0, "{r:?}");
+        }
+    }
+}
