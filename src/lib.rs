@@ -12,6 +12,7 @@ pub mod error;
 pub mod eval;
 pub mod gray_image;
 pub mod io;
+pub mod learned;
 pub mod prep;
 pub mod readers;
 pub mod scene;

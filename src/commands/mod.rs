@@ -3,6 +3,7 @@
 
 pub mod eval;
 pub mod prep;
+pub mod train;
 
 use clap::{Parser, Subcommand};
 
@@ -23,6 +24,8 @@ pub enum Command {
     Prep(prep::PrepArgs),
     /// Compare a depth map with GT depth, or a point cloud with a GT cloud (DTU protocol).
     Eval(eval::EvalArgs),
+    /// Train the multi-patch similarity network from a training config.
+    Train(train::TrainArgs),
 }
 
 impl Cli {
@@ -30,6 +33,7 @@ impl Cli {
         match self.command {
             Command::Prep(args) => prep::run(args),
             Command::Eval(args) => eval::run(args),
+            Command::Train(args) => train::run(args),
         }
     }
 }
