@@ -4,12 +4,14 @@
 //! Pipeline: [`readers`] load a calibrated [`scene::Scene`]; [`sweep`] scores depth planes with
 //! a [`sweep::cost::PlaneCost`] and picks the best per pixel; `eval` compares with ground truth.
 
+pub mod bench;
 pub mod camera;
 pub mod commands;
 pub mod depth_map;
 pub mod error;
 pub mod gray_image;
 pub mod io;
+pub mod output;
 pub mod readers;
 pub mod scene;
 pub mod scene_check;

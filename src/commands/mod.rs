@@ -1,6 +1,9 @@
 //! One file per `mpsim` subcommand: its clap arguments and the function that runs it. `main.rs`
 //! only parses and dispatches.
 
+pub mod bench;
+pub mod infer;
+
 use clap::{Parser, Subcommand};
 
 #[derive(Parser, Debug)]
@@ -15,10 +18,18 @@ pub struct Cli {
 }
 
 #[derive(Subcommand, Debug)]
-pub enum Command {}
+pub enum Command {
+    /// One depth map by plane sweep (SAD, ZNCC or learned similarity) with PFM/PNG/PLY outputs.
+    Infer(infer::InferArgs),
+    /// Sweep throughput (pixel·plane·view evaluations per second) on a real scene.
+    Bench(bench::BenchArgs),
+}
 
 impl Cli {
     pub fn run(self) -> anyhow::Result<()> {
-        match self.command {}
+        match self.command {
+            Command::Infer(args) => infer::run(args),
+            Command::Bench(args) => bench::run(args),
+        }
     }
 }

@@ -18,9 +18,16 @@ pub trait PlaneCost: Sync {
     fn name(&self) -> String;
 
     /// How many planes one call should receive for efficiency (the learned cost batches many;
-    /// pairwise costs are happy with one and the sweep parallelises inside a plane).
+    /// pairwise costs are happy with one; see [`Self::concurrent_calls`]).
     fn planes_per_call(&self) -> usize {
         1
+    }
+
+    /// Whether the sweep may call [`Self::cost_planes`] from several threads at once on
+    /// disjoint plane ranges. Pairwise costs say yes (the sweep then runs planes in parallel);
+    /// a batched network that parallelises inside one call keeps the default, no.
+    fn concurrent_calls(&self) -> bool {
+        false
     }
 
     /// Writes the cost of planes `planes` into `out`, plane-major: `out[(p − planes.start)·W·H + y·W + x]`

@@ -1,6 +1,23 @@
 //! Plane-sweep stereo: fronto-parallel planes in the reference frame, each source warped by the
 //! plane-induced homography, a [`cost::PlaneCost`] scoring whole planes, winner-take-all.
+//!
+//! - [`plane_sweep::PlaneSweep`] runs any [`cost::PlaneCost`] over [`depth_planes::DepthPlanes`].
+//! - [`consensus::PairwiseConsensus`] builds an n-view cost from a [`pairwise::PairwiseCost`]
+//!   ([`sad::Sad`], [`zncc::Zncc`]) and a [`consensus::Consensus`] (mean, best-K).
+//! - [`warp`] samples a source through the plane homography; [`window_sums`] gives box sums
+//!   whose cost does not grow with the window; [`winner`] streams the winner-take-all.
 
+pub mod consensus;
 pub mod cost;
+pub mod cost_filter;
 pub mod depth_planes;
 pub mod homography;
+pub mod pairwise;
+pub mod plane_sweep;
+pub mod sad;
+pub mod simd;
+pub mod subpixel;
+pub mod warp;
+pub mod window_sums;
+pub mod winner;
+pub mod zncc;

@@ -1,0 +1,428 @@
+//! `mpsim infer`: one depth map by plane sweep — reference view, its nearest sources, a
+//! similarity (SAD, ZNCC, learned), winner-take-all — written as PFM depth and confidence,
+//! colourised PNGs, a coloured PLY and `sweep.json` (what the evaluator needs to know).
+
+use crate::depth_map::DepthMap;
+use crate::error::{Error, Result};
+use crate::io::atomic::write_bytes_atomic;
+use crate::io::pfm::write_pfm;
+use crate::output::depth_png::{colorize_depth, encode_png};
+use crate::output::error_png::error_image;
+use crate::output::point_cloud::{depth_to_cloud, write_cloud};
+use crate::readers::load_scene;
+use crate::scene::{DepthRange, Scene};
+use crate::sweep::consensus::{Consensus, PairwiseConsensus};
+use crate::sweep::cost::{PlaneCost, SweepViews};
+use crate::sweep::depth_planes::DepthPlanes;
+use crate::sweep::pairwise::{check_window, check_window_fits};
+use crate::sweep::plane_sweep::{PlaneSweep, SweepOptions, SweepResult};
+use crate::sweep::sad::Sad;
+use crate::sweep::zncc::Zncc;
+use crate::view_selection::{ViewSelectionOptions, select_sources, sources_by_name};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Similarity {
+    /// Mean absolute difference per (reference, source) pair.
+    Sad,
+    /// 1 − zero-mean normalised cross-correlation per pair.
+    Zncc,
+    /// The learned n-view similarity network (needs --model).
+    Learned,
+}
+
+impl Similarity {
+    pub fn name(self) -> &'static str {
+        match self {
+            Similarity::Sad => "sad",
+            Similarity::Zncc => "zncc",
+            Similarity::Learned => "learned",
+        }
+    }
+}
+
+#[derive(clap::Args, Debug, Clone)]
+pub struct InferArgs {
+    /// Scene folder.
+    #[arg(long)]
+    pub scene: PathBuf,
+    /// Scene layout (default: detected from the folder).
+    #[arg(long)]
+    pub format: Option<String>,
+    /// Reference view, by its name in the reader's order (Middlebury 2005: 0..6).
+    #[arg(long = "ref")]
+    pub reference: String,
+    #[arg(long, value_enum, default_value_t = Similarity::Zncc)]
+    pub similarity: Similarity,
+    /// Views per depth map, reference included (the reference's nearest views are the sources).
+    #[arg(long, default_value_t = 5)]
+    pub views: usize,
+    /// Depth planes, uniform in inverse depth over the depth range.
+    #[arg(long, default_value_t = 256)]
+    pub planes: usize,
+    /// Matching window side in pixels (even sizes: the pixel is right-below the centre).
+    #[arg(long, default_value_t = 32)]
+    pub window: usize,
+    /// Image scale (0.5 = half resolution); depth.pfm is at this resolution.
+    #[arg(long, default_value_t = 1.0)]
+    pub scale: f64,
+    /// Output folder (created if missing).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Pairwise consensus: "mean" or "bestk:K" (mean of the K best pairs).
+    #[arg(long, default_value = "mean")]
+    pub consensus: String,
+    /// Box filter side on each plane's costs (0 = off).
+    #[arg(long, default_value_t = 0)]
+    pub box_filter: usize,
+    /// Depth range to sweep, in the scene's unit (default: the scene's own range).
+    #[arg(long, num_args = 2, value_names = ["MIN", "MAX"], allow_negative_numbers = true)]
+    pub depth_range: Option<Vec<f64>>,
+    /// Source views by name, overriding the automatic selection (and --views).
+    #[arg(long, value_delimiter = ',')]
+    pub sources: Option<Vec<String>>,
+    /// Trained model for --similarity learned.
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// Keep the integer winning plane (no parabola refinement).
+    #[arg(long)]
+    pub no_subpixel: bool,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Error at which error.png saturates (dark red), in the scene's unit
+    /// (default: 20 mm as in the paper, i.e. 20 for mm scenes, 0.02 for m; 1 % of the range otherwise).
+    #[arg(long)]
+    pub error_threshold: Option<f64>,
+    /// Leave pixels with confidence below this out of points.ply.
+    #[arg(long, default_value_t = 0.0)]
+    pub min_confidence: f32,
+}
+
+/// Builds the similarity the sweep runs. The one place that maps `--similarity` to a cost.
+pub fn build_cost(args: &InferArgs, sources: usize) -> Result<Box<dyn PlaneCost>> {
+    let consensus: Consensus = args.consensus.parse()?;
+    if let Consensus::BestK(k) = consensus
+        && k > sources
+    {
+        return Err(Error::config(format!(
+            "consensus bestk:{k} needs at least {k} source views, the sweep has {sources}"
+        )));
+    }
+    Ok(match args.similarity {
+        Similarity::Sad => Box::new(PairwiseConsensus::new(Sad::new(args.window)?, consensus)),
+        Similarity::Zncc => Box::new(PairwiseConsensus::new(Zncc::new(args.window)?, consensus)),
+        Similarity::Learned => {
+            return Err(match &args.model {
+                None => Error::config("--similarity learned needs the trained model: pass --model FILE"),
+                Some(m) => Error::config(format!(
+                    "--similarity learned (model {}): learned scoring is not in this build; use sad or zncc",
+                    m.display()
+                )),
+            });
+        }
+    })
+}
+
+pub fn run(args: InferArgs) -> anyhow::Result<()> {
+    let pool = thread_pool(args.threads)?;
+    pool.install(|| infer(&args))?;
+    Ok(())
+}
+
+/// A rayon pool with `threads` workers (all cores when None or 0).
+pub fn thread_pool(threads: Option<usize>) -> Result<rayon::ThreadPool> {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads.unwrap_or(0))
+        .build()
+        .map_err(|e| Error::config(format!("cannot start worker threads: {e}")))
+}
+
+/// The scene cut down to the reference and its sources (scaled), with everything the sweep needs.
+pub struct PreparedSweep {
+    pub scene: Scene,
+    /// Index of the reference in `scene.views`; the sources are all the others, in order.
+    pub reference: usize,
+    pub sources: Vec<usize>,
+    pub range: DepthRange,
+    pub planes: DepthPlanes,
+}
+
+impl PreparedSweep {
+    pub fn views(&self) -> SweepViews<'_> {
+        SweepViews {
+            reference: &self.scene.views[self.reference],
+            sources: self.sources.iter().map(|&i| &self.scene.views[i]).collect(),
+        }
+    }
+}
+
+/// Checks the numeric options that do not need the scene, so a typo fails before loading.
+fn check_args(args: &InferArgs) -> Result<()> {
+    if args.planes < 2 {
+        return Err(Error::config(format!(
+            "--planes must be at least 2, got {}",
+            args.planes
+        )));
+    }
+    check_window(args.window)?;
+    if !(args.scale.is_finite() && args.scale > 0.0 && args.scale <= 4.0) {
+        return Err(Error::config(format!("--scale must be in (0, 4], got {}", args.scale)));
+    }
+    if args.sources.is_none() && args.views < 2 {
+        return Err(Error::config(format!(
+            "--views counts the reference too and must be at least 2, got {}",
+            args.views
+        )));
+    }
+    if let Some(t) = args.error_threshold
+        && !(t.is_finite() && t > 0.0)
+    {
+        return Err(Error::config(format!("--error-threshold must be > 0, got {t}")));
+    }
+    args.consensus.parse::<Consensus>()?;
+    explicit_range(args)?;
+    Ok(())
+}
+
+fn explicit_range(args: &InferArgs) -> Result<Option<DepthRange>> {
+    match args.depth_range.as_deref() {
+        None => Ok(None),
+        Some([min, max]) => DepthRange::new(*min, *max)
+            .map(Some)
+            .map_err(|m| Error::config(format!("--depth-range: {m}"))),
+        Some(v) => Err(Error::config(format!(
+            "--depth-range takes MIN MAX, got {} values",
+            v.len()
+        ))),
+    }
+}
+
+/// Loads the scene, picks the sources, scales the views that take part and fixes the planes.
+pub fn prepare(args: &InferArgs) -> Result<PreparedSweep> {
+    check_args(args)?;
+    let full = load_scene(&args.scene, args.format.as_deref())?;
+    let r = full.view_index(&args.reference).ok_or_else(|| {
+        Error::config(format!(
+            "--ref: no view named '{}' in {}; views are {}",
+            args.reference,
+            args.scene.display(),
+            full.view_names()
+        ))
+    })?;
+    let sources = match &args.sources {
+        Some(names) => {
+            let s = sources_by_name(&full, r, names)?;
+            if s.is_empty() {
+                return Err(Error::config("--sources names no view"));
+            }
+            s
+        }
+        None => select_sources(&full, r, args.views - 1, &ViewSelectionOptions::default())?,
+    };
+    let range = match explicit_range(args)? {
+        Some(range) => range,
+        None => full.views[r].depth_range.or(full.depth_range).ok_or_else(|| {
+            Error::config(format!(
+                "scene {} ({}) defines no depth range; pass --depth-range MIN MAX (in {})",
+                args.scene.display(),
+                full.format,
+                full.unit
+            ))
+        })?,
+    };
+    let planes = DepthPlanes::new(range, args.planes).map_err(Error::config)?;
+    // Only the views that take part are scaled (a DTU scan has 49).
+    let mut views = vec![full.views[r].clone()];
+    views.extend(sources.iter().map(|&i| full.views[i].clone()));
+    let n = views.len();
+    let scene = Scene { views, ..full }.scaled(args.scale);
+    let reference = &scene.views[0].image;
+    check_window_fits(args.window, reference.width, reference.height)?;
+    SweepOptions {
+        box_filter: args.box_filter,
+        subpixel: !args.no_subpixel,
+    }
+    .validate_for(reference.width, reference.height)?;
+    Ok(PreparedSweep {
+        scene,
+        reference: 0,
+        sources: (1..n).collect(),
+        range,
+        planes,
+    })
+}
+
+fn infer(args: &InferArgs) -> Result<()> {
+    let prep = prepare(args)?;
+    let cost = build_cost(args, prep.sources.len())?;
+    let options = SweepOptions {
+        box_filter: args.box_filter,
+        subpixel: !args.no_subpixel,
+    };
+    let views = prep.views();
+    let (w, h) = (views.reference.image.width, views.reference.image.height);
+    let source_names: Vec<String> = views.sources.iter().map(|v| v.name.clone()).collect();
+    eprintln!(
+        "sweep: {} ref {} sources [{}], {w}×{h}, {} planes {:.4}..{:.4} {}, {}",
+        prep.scene.name,
+        views.reference.name,
+        source_names.join(", "),
+        prep.planes.len(),
+        prep.range.min,
+        prep.range.max,
+        prep.scene.unit,
+        cost.name()
+    );
+    let t = Instant::now();
+    let result = PlaneSweep::new(options).run(&views, &prep.planes, cost.as_ref())?;
+    let seconds = t.elapsed().as_secs_f64();
+    let evals = (w * h * prep.planes.len() * views.sources.len()) as f64;
+    eprintln!(
+        "sweep: {seconds:.2} s ({:.1} M pixel·plane·view/s, {} threads)",
+        evals / seconds / 1e6,
+        rayon::current_num_threads()
+    );
+    if let Some(gt) = &views.reference.gt_depth {
+        let s = gt_summary(&result.depth, gt, &prep.planes);
+        eprintln!(
+            "ground truth: {} px, bad-1 {:.2} %, bad-2 {:.2} %, bad-4 {:.2} % (planes), no estimate {:.2} %",
+            s.pixels,
+            100.0 * s.bad1,
+            100.0 * s.bad2,
+            100.0 * s.bad4,
+            100.0 * s.missing
+        );
+    }
+    let meta = serde_json::json!({
+        "scene": args.scene.display().to_string(),
+        "format": prep.scene.format,
+        "unit": prep.scene.unit,
+        "reference": views.reference.name,
+        "sources": source_names,
+        "scale": args.scale,
+        "planes": prep.planes.len(),
+        "depth_min": prep.range.min,
+        "depth_max": prep.range.max,
+        "similarity": args.similarity.name(),
+        "cost": cost.name(),
+        "window": args.window,
+        "consensus": args.consensus.parse::<Consensus>()?.to_string(),
+        "box_filter": args.box_filter,
+        "subpixel": !args.no_subpixel,
+        "seconds": seconds,
+        "width": w,
+        "height": h,
+    });
+    let threshold = args
+        .error_threshold
+        .unwrap_or_else(|| default_error_threshold(&prep.scene.unit, prep.range));
+    write_outputs(&args.out, &prep, &result, &meta, threshold, args.min_confidence)?;
+    eprintln!("wrote {}", args.out.display());
+    Ok(())
+}
+
+/// The paper's 20 mm in the scene's unit, or 1 % of the depth range when the unit is unknown.
+pub fn default_error_threshold(unit: &str, range: DepthRange) -> f64 {
+    match unit {
+        "mm" => 20.0,
+        "cm" => 2.0,
+        "m" => 0.02,
+        _ => (range.max - range.min) / 100.0,
+    }
+}
+
+/// Share of GT pixels off by more than 1, 2, 4 planes (no estimate counts as off).
+#[derive(Clone, Copy, Debug)]
+pub struct GtSummary {
+    pub pixels: usize,
+    pub bad1: f64,
+    pub bad2: f64,
+    pub bad4: f64,
+    pub missing: f64,
+}
+
+pub fn gt_summary(depth: &DepthMap, gt: &DepthMap, planes: &DepthPlanes) -> GtSummary {
+    let (mut n, mut b1, mut b2, mut b4, mut miss) = (0usize, 0usize, 0usize, 0usize, 0usize);
+    for (&d, &g) in depth.data.iter().zip(&gt.data) {
+        if !DepthMap::is_valid(g) {
+            continue;
+        }
+        n += 1;
+        let e = if DepthMap::is_valid(d) {
+            (planes.index_of(d as f64) - planes.index_of(g as f64)).abs()
+        } else {
+            miss += 1;
+            f64::INFINITY
+        };
+        b1 += (e > 1.0) as usize;
+        b2 += (e > 2.0) as usize;
+        b4 += (e > 4.0) as usize;
+    }
+    let f = |k: usize| if n > 0 { k as f64 / n as f64 } else { 0.0 };
+    GtSummary {
+        pixels: n,
+        bad1: f(b1),
+        bad2: f(b2),
+        bad4: f(b4),
+        missing: f(miss),
+    }
+}
+
+/// Writes every output; if one fails, the ones already written are removed again so OUT never
+/// holds a partial result.
+fn write_outputs(
+    out: &Path,
+    prep: &PreparedSweep,
+    result: &SweepResult,
+    meta: &serde_json::Value,
+    error_threshold: f64,
+    min_confidence: f32,
+) -> Result<()> {
+    let reference = &prep.scene.views[prep.reference];
+    // Everything that can fail without touching the disk happens first.
+    let depth_png = encode_png(&out.join("depth.png"), &colorize_depth(&result.depth, prep.range))?;
+    let error_png = match &reference.gt_depth {
+        Some(gt) => Some(encode_png(
+            &out.join("error.png"),
+            &error_image(&result.depth, gt, error_threshold),
+        )?),
+        None => None,
+    };
+    let cloud = depth_to_cloud(
+        &result.depth,
+        &reference.camera,
+        &reference.rgb,
+        Some(&result.confidence),
+        min_confidence,
+    );
+    let json = serde_json::to_string_pretty(meta).map_err(|e| Error::config(format!("sweep.json: {e}")))?;
+    std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
+    type Writer<'a> = Box<dyn Fn(&Path) -> Result<()> + 'a>;
+    let mut files: Vec<(&str, Writer)> = vec![
+        ("depth.pfm", Box::new(|p| write_pfm(p, &result.depth))),
+        ("confidence.pfm", Box::new(|p| write_pfm(p, &result.confidence))),
+        ("depth.png", Box::new(|p| write_bytes_atomic(p, &depth_png))),
+    ];
+    if let Some(bytes) = &error_png {
+        files.push(("error.png", Box::new(move |p| write_bytes_atomic(p, bytes))));
+    }
+    files.push(("points.ply", Box::new(|p| write_cloud(p, &cloud))));
+    // Last: its presence says the rest is complete.
+    files.push(("sweep.json", Box::new(|p| write_bytes_atomic(p, json.as_bytes()))));
+    write_all_or_nothing(out, &files)
+}
+
+/// Writes each (name, writer) into `dir`; on the first failure removes what was written.
+fn write_all_or_nothing(dir: &Path, files: &[(&str, Box<dyn Fn(&Path) -> Result<()> + '_>)]) -> Result<()> {
+    for (i, (name, write)) in files.iter().enumerate() {
+        if let Err(e) = write(&dir.join(name)) {
+            for (done, _) in &files[..i] {
+                let _ = std::fs::remove_file(dir.join(done));
+            }
+            return Err(e);
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,261 @@
+//! n-view cost from pairwise costs: score every (reference, source) pair for a plane and
+//! combine the pairs per pixel. This is how the paper (and Häne et al.'s plane-sweep library)
+//! runs SAD and ZNCC; a learned 2-view score plugs in the same way.
+
+use crate::error::{Error, Result};
+use crate::sweep::cost::{PlaneCost, SweepViews};
+use crate::sweep::depth_planes::DepthPlanes;
+use crate::sweep::homography::PlaneHomography;
+use crate::sweep::pairwise::PairwiseCost;
+use crate::sweep::warp::WarpedSource;
+use std::ops::Range;
+use std::str::FromStr;
+use std::sync::{Arc, Mutex};
+
+/// How the pairwise costs of one pixel and plane become one cost. Pairs without a score
+/// (INFINITY) never take part; a pixel with no scored pair gets INFINITY.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Consensus {
+    /// Mean over the scored pairs.
+    Mean,
+    /// Mean of the K lowest pairwise costs (or of all scored pairs when fewer than K are
+    /// scored): a source that is occluded at this pixel has a high cost and drops out.
+    BestK(usize),
+}
+
+impl FromStr for Consensus {
+    type Err = Error;
+
+    /// "mean" or "bestk:K" (K ≥ 1).
+    fn from_str(s: &str) -> Result<Self> {
+        let s = s.trim();
+        if s == "mean" {
+            return Ok(Consensus::Mean);
+        }
+        if let Some(k) = s.strip_prefix("bestk:") {
+            return match k.parse::<usize>() {
+                Ok(k) if k >= 1 => Ok(Consensus::BestK(k)),
+                _ => Err(Error::config(format!(
+                    "consensus '{s}': K in bestk:K must be an integer ≥ 1"
+                ))),
+            };
+        }
+        Err(Error::config(format!(
+            "unknown consensus '{s}'; expected 'mean' or 'bestk:K' (e.g. bestk:2)"
+        )))
+    }
+}
+
+impl std::fmt::Display for Consensus {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Consensus::Mean => write!(f, "mean"),
+            Consensus::BestK(k) => write!(f, "bestk:{k}"),
+        }
+    }
+}
+
+impl Consensus {
+    /// Combines per-pair costs of one pixel (any order, INFINITY = no score).
+    pub fn combine(&self, costs: &[f32]) -> f32 {
+        let mut acc = Accumulator::new(*self, 1);
+        for &c in costs {
+            acc.add(std::slice::from_ref(&c));
+        }
+        let mut out = [0.0f32];
+        acc.finish(&mut out);
+        out[0]
+    }
+}
+
+/// Running per-pixel state of a consensus over the pairs of one plane (never all pairs at once).
+struct Accumulator {
+    kind: Consensus,
+    pixels: usize,
+    /// Mean: sum of scored costs. BestK: the K lowest costs so far, sorted, pixel-major.  // [W·H] or [W·H, K]
+    values: Vec<f32>,
+    /// Mean: number of scored pairs.  // [W·H]
+    counts: Vec<u16>,
+}
+
+impl Accumulator {
+    fn new(kind: Consensus, pixels: usize) -> Self {
+        match kind {
+            Consensus::Mean => Accumulator {
+                kind,
+                pixels,
+                values: vec![0.0; pixels],
+                counts: vec![0; pixels],
+            },
+            Consensus::BestK(k) => Accumulator {
+                kind,
+                pixels,
+                values: vec![f32::INFINITY; pixels * k],
+                counts: Vec::new(),
+            },
+        }
+    }
+
+    fn add(&mut self, pair: &[f32]) {
+        match self.kind {
+            Consensus::Mean => {
+                for ((s, n), &c) in self.values.iter_mut().zip(self.counts.iter_mut()).zip(pair) {
+                    if c.is_finite() {
+                        *s += c;
+                        *n += 1;
+                    }
+                }
+            }
+            Consensus::BestK(k) => {
+                for (best, &c) in self.values.chunks_exact_mut(k).zip(pair) {
+                    // Insertion into the sorted K lowest; NaN and INFINITY never enter.
+                    if c < best[k - 1] {
+                        let mut i = k - 1;
+                        while i > 0 && best[i - 1] > c {
+                            best[i] = best[i - 1];
+                            i -= 1;
+                        }
+                        best[i] = c;
+                    }
+                }
+            }
+        }
+    }
+
+    fn finish(&self, out: &mut [f32]) {
+        debug_assert_eq!(out.len(), self.pixels);
+        match self.kind {
+            Consensus::Mean => {
+                for ((o, &s), &n) in out.iter_mut().zip(&self.values).zip(&self.counts) {
+                    *o = if n > 0 { s / n as f32 } else { f32::INFINITY };
+                }
+            }
+            Consensus::BestK(k) => {
+                for (o, best) in out.iter_mut().zip(self.values.chunks_exact(k)) {
+                    let (mut s, mut n) = (0.0f32, 0u32);
+                    for &c in best.iter().take_while(|c| c.is_finite()) {
+                        s += c;
+                        n += 1;
+                    }
+                    *o = if n > 0 { s / n as f32 } else { f32::INFINITY };
+                }
+            }
+        }
+    }
+}
+
+/// A [`PlaneCost`] made of a [`PairwiseCost`] between the reference and each source, combined
+/// per pixel by a [`Consensus`]. The sweep may call it from several threads at once (one plane
+/// per call); each call streams the sources one at a time, so memory is a few W×H buffers per
+/// thread, never a W×H×planes×sources volume.
+pub struct PairwiseConsensus<C: PairwiseCost> {
+    pub cost: C,
+    pub consensus: Consensus,
+    /// The last reference's prepared data, with a copy of its pixels to recognise it.
+    prepared: Mutex<Option<(Vec<f32>, Arc<C::Prepared>)>>,
+}
+
+impl<C: PairwiseCost> PairwiseConsensus<C> {
+    pub fn new(cost: C, consensus: Consensus) -> Self {
+        PairwiseConsensus {
+            cost,
+            consensus,
+            prepared: Mutex::new(None),
+        }
+    }
+
+    fn prepared_for(&self, views: &SweepViews) -> Arc<C::Prepared> {
+        let image = &views.reference.image;
+        let mut slot = self.prepared.lock().unwrap_or_else(|p| p.into_inner());
+        if let Some((pixels, prepared)) = slot.as_ref()
+            && pixels.len() == image.data.len()
+            && pixels == &image.data
+        {
+            return prepared.clone();
+        }
+        // Computed under the lock so that concurrent first calls do it once.
+        let prepared = Arc::new(self.cost.prepare(image));
+        *slot = Some((image.data.clone(), prepared.clone()));
+        prepared
+    }
+}
+
+impl<C: PairwiseCost> PlaneCost for PairwiseConsensus<C> {
+    fn name(&self) -> String {
+        format!("{}-{}", self.cost.name(), self.consensus)
+    }
+
+    fn concurrent_calls(&self) -> bool {
+        true
+    }
+
+    fn cost_planes(
+        &self,
+        views: &SweepViews,
+        depth_planes: &DepthPlanes,
+        planes: Range<usize>,
+        out: &mut [f32],
+    ) -> Result<()> {
+        let reference = views.reference;
+        let (w, h) = (reference.image.width, reference.image.height);
+        let pixels = w * h;
+        if out.len() != planes.len() * pixels {
+            return Err(Error::config(format!(
+                "cost buffer holds {} values, {} planes of {w}×{h} need {}",
+                out.len(),
+                planes.len(),
+                planes.len() * pixels
+            )));
+        }
+        if views.sources.is_empty() {
+            return Err(Error::config("the sweep needs at least one source view"));
+        }
+        let prepared = self.prepared_for(views);
+        let homographies: Vec<PlaneHomography> = views
+            .sources
+            .iter()
+            .map(|s| PlaneHomography::new(&reference.camera, &s.camera))
+            .collect();
+        let mut pair = vec![0.0f32; pixels];
+        for (p, plane_out) in planes.zip(out.chunks_exact_mut(pixels)) {
+            let depth = depth_planes.depth(p);
+            let mut acc = Accumulator::new(self.consensus, pixels);
+            for (src, hom) in views.sources.iter().zip(&homographies) {
+                let warped = WarpedSource::new(&src.image, hom.at_depth(depth), w, h);
+                self.cost.pair_cost(&reference.image, &prepared, &warped, &mut pair);
+                acc.add(&pair); // [W·H] pairwise → running consensus
+            }
+            acc.finish(plane_out); // [W·H]
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    const INF: f32 = f32::INFINITY;
+
+    #[test]
+    fn consensus_parses_and_prints() {
+        assert_eq!("mean".parse::<Consensus>().unwrap(), Consensus::Mean);
+        assert_eq!("bestk:2".parse::<Consensus>().unwrap(), Consensus::BestK(2));
+        assert_eq!(Consensus::BestK(3).to_string(), "bestk:3");
+        for bad in ["bestk:0", "bestk:x", "best", "median"] {
+            let e = bad.parse::<Consensus>().unwrap_err().to_string();
+            assert!(e.contains(bad.split(':').next().unwrap()), "{bad}: {e}");
+        }
+    }
+
+    #[test]
+    fn mean_and_best_k_arithmetic() {
+        let c = [0.4f32, 0.1, INF, 0.7, 0.2];
+        assert!((Consensus::Mean.combine(&c) - (0.4 + 0.1 + 0.7 + 0.2) / 4.0).abs() < 1e-6);
+        assert!((Consensus::BestK(2).combine(&c) - 0.15).abs() < 1e-6);
+        assert!((Consensus::BestK(3).combine(&c) - (0.1 + 0.2 + 0.4) / 3.0).abs() < 1e-6);
+        // Fewer scored pairs than K: the mean of those that are scored.
+        assert!((Consensus::BestK(3).combine(&[INF, 0.5, INF, 0.3]) - 0.4).abs() < 1e-6);
+        assert_eq!(Consensus::Mean.combine(&[INF, INF]), INF);
+        assert_eq!(Consensus::BestK(2).combine(&[INF, INF]), INF);
+    }
+}

@@ -1,0 +1,133 @@
+//! The plane sweep: score every depth plane with a [`PlaneCost`], optionally box-filter each
+//! plane's costs, fold the planes near → far into a running winner-take-all, refine the winner
+//! with a parabola in inverse depth and report depth and confidence.
+//!
+//! Planes are processed in chunks (one plane per worker for costs that allow concurrent calls,
+//! `planes_per_call` for batched ones) and folded in order, so memory is one chunk of cost
+//! slices plus the per-pixel winner — never W×H×planes, let alone ×sources.
+
+use crate::depth_map::DepthMap;
+use crate::error::{Error, Result};
+use crate::sweep::cost::{PlaneCost, SweepViews};
+use crate::sweep::cost_filter::box_filter_plane;
+use crate::sweep::depth_planes::DepthPlanes;
+use crate::sweep::winner::RunningWinner;
+use rayon::prelude::*;
+
+#[derive(Clone, Debug)]
+pub struct SweepOptions {
+    /// Side of the box filter on each plane's costs; 0 or 1 = off.
+    pub box_filter: usize,
+    /// Parabola refinement of the winning plane.
+    pub subpixel: bool,
+}
+
+impl Default for SweepOptions {
+    fn default() -> Self {
+        SweepOptions {
+            box_filter: 0,
+            subpixel: true,
+        }
+    }
+}
+
+impl SweepOptions {
+    /// `width`, `height`: the reference image the sweep will run on.
+    pub fn validate_for(&self, width: usize, height: usize) -> Result<()> {
+        if self.box_filter > width.min(height) {
+            return Err(Error::config(format!(
+                "box filter {0}×{0} is larger than the {width}×{height} reference image",
+                self.box_filter
+            )));
+        }
+        Ok(())
+    }
+}
+
+/// One depth map and what came with it, at the reference's resolution.
+#[derive(Clone, Debug)]
+pub struct SweepResult {
+    /// Metric depth (camera z, the scene's unit), 0 where no plane had a score.
+    pub depth: DepthMap,
+    /// Peak-ratio confidence in [0, 1] (see [`crate::sweep::winner`]), 0 where no depth.
+    pub confidence: DepthMap,
+    /// Fractional winning plane index, NaN where no depth.  // [W·H]
+    pub plane: Vec<f32>,
+    /// Winning cost, INFINITY where no depth.  // [W·H]
+    pub cost: Vec<f32>,
+}
+
+pub struct PlaneSweep {
+    options: SweepOptions,
+}
+
+impl PlaneSweep {
+    pub fn new(options: SweepOptions) -> Self {
+        PlaneSweep { options }
+    }
+
+    pub fn run(&self, views: &SweepViews, planes: &DepthPlanes, cost: &dyn PlaneCost) -> Result<SweepResult> {
+        let reference = views.reference;
+        let (w, h) = (reference.image.width, reference.image.height);
+        let pixels = w * h;
+        if pixels == 0 {
+            return Err(Error::invalid(&reference.path, "reference image is empty"));
+        }
+        self.options.validate_for(w, h)?;
+        let per_call = cost.planes_per_call().max(1);
+        let concurrent = cost.concurrent_calls();
+        let calls_per_chunk = if concurrent {
+            rayon::current_num_threads().max(1)
+        } else {
+            1
+        };
+        let chunk_planes = per_call * calls_per_chunk;
+        let mut winner = RunningWinner::new(pixels, planes.len());
+        let mut chunk = vec![0.0f32; chunk_planes.min(planes.len()) * pixels];
+        let mut start = 0;
+        while start < planes.len() {
+            let end = (start + chunk_planes).min(planes.len());
+            let buf = &mut chunk[..(end - start) * pixels];
+            let calls: Vec<(usize, &mut [f32])> = buf
+                .chunks_mut(per_call * pixels)
+                .enumerate()
+                .map(|(i, b)| (start + i * per_call, b))
+                .collect();
+            let run_call = |(first, out): (usize, &mut [f32])| -> Result<()> {
+                let n = out.len() / pixels;
+                cost.cost_planes(views, planes, first..first + n, out)?;
+                if self.options.box_filter > 1 {
+                    for slice in out.chunks_exact_mut(pixels) {
+                        box_filter_plane(slice, w, h, self.options.box_filter);
+                    }
+                }
+                Ok(())
+            };
+            if concurrent {
+                calls.into_par_iter().try_for_each(run_call)?;
+            } else {
+                calls.into_iter().try_for_each(run_call)?;
+            }
+            winner.fold(buf);
+            start = end;
+        }
+        let maps = winner.finish(self.options.subpixel);
+        let depth = maps
+            .plane
+            .iter()
+            .map(|&p| {
+                if p.is_finite() {
+                    planes.depth_at(p as f64) as f32
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        Ok(SweepResult {
+            depth: DepthMap::from_vec(w, h, depth),
+            confidence: DepthMap::from_vec(w, h, maps.confidence),
+            plane: maps.plane,
+            cost: maps.cost,
+        })
+    }
+}

@@ -1,0 +1,162 @@
+//! A source view seen through a plane-induced homography, sampled on the reference pixel grid.
+//! Bilinear sampling with the same rule as [`GrayImage::sample`]: a sample whose position falls
+//! outside the source image (or behind the source camera) is invalid and comes out as NaN —
+//! never clamped or wrapped — so every cost can tell "no data" from "dark".
+
+use crate::gray_image::GrayImage;
+use nalgebra::Matrix3;
+
+/// One source view and the homography H (reference pixel → source pixel) of the current plane.
+#[derive(Clone, Copy)]
+pub struct WarpedSource<'a> {
+    pub image: &'a GrayImage,
+    pub homography: Matrix3<f64>,
+    /// Reference image size: the grid the source is warped onto.
+    pub width: usize,
+    pub height: usize,
+}
+
+impl<'a> WarpedSource<'a> {
+    pub fn new(image: &'a GrayImage, homography: Matrix3<f64>, width: usize, height: usize) -> Self {
+        WarpedSource {
+            image,
+            homography,
+            width,
+            height,
+        }
+    }
+
+    /// Warps reference row `y` into `out` (length W); NaN marks invalid samples.
+    #[inline(always)]
+    pub fn warp_row(&self, y: usize, out: &mut [f32]) {
+        warp_row(self.image, &self.homography, y, out);
+    }
+
+    /// The whole warped image (W·H, row-major, NaN = invalid), for costs that want it at once.
+    pub fn warp_all(&self) -> Vec<f32> {
+        let mut out = vec![0.0; self.width * self.height];
+        for (y, row) in out.chunks_exact_mut(self.width.max(1)).enumerate() {
+            self.warp_row(y, row);
+        }
+        out
+    }
+}
+
+/// Warps reference row `y` of the source `src` through `h` into `out`.
+#[inline(always)]
+pub fn warp_row(src: &GrayImage, h: &Matrix3<f64>, y: usize, out: &mut [f32]) {
+    let yf = y as f64;
+    let (bu, bv, bw) = (
+        h[(0, 1)] * yf + h[(0, 2)],
+        h[(1, 1)] * yf + h[(1, 2)],
+        h[(2, 1)] * yf + h[(2, 2)],
+    );
+    let (au, av, aw) = (h[(0, 0)], h[(1, 0)], h[(2, 0)]);
+    let max_u = src.width as f64 - 1.0;
+    let max_v = src.height as f64 - 1.0;
+    if src.width < 2 || src.height < 2 {
+        for (x, o) in out.iter_mut().enumerate() {
+            let xf = x as f64;
+            let w = aw * xf + bw;
+            *o = if w > 0.0 {
+                src.sample((au * xf + bu) / w, (av * xf + bv) / w).unwrap_or(f32::NAN)
+            } else {
+                f32::NAN
+            };
+        }
+        return;
+    }
+    if aw == 0.0 && bw > 0.0 {
+        // Affine along the row (parallel image planes, e.g. rectified sets): no division.
+        let inv = 1.0 / bw;
+        let (u0, du, v0, dv) = (bu * inv, au * inv, bv * inv, av * inv);
+        for (x, o) in out.iter_mut().enumerate() {
+            let xf = x as f64;
+            *o = bilinear(src, u0 + du * xf, v0 + dv * xf, max_u, max_v);
+        }
+        return;
+    }
+    for (x, o) in out.iter_mut().enumerate() {
+        let xf = x as f64;
+        let w = aw * xf + bw;
+        // `w > 0`: in front of the source camera.
+        *o = if w > 0.0 {
+            let inv = 1.0 / w;
+            bilinear(src, (au * xf + bu) * inv, (av * xf + bv) * inv, max_u, max_v)
+        } else {
+            f32::NAN
+        };
+    }
+}
+
+/// Bilinear sample with [`GrayImage::sample`]'s rule (NaN outside), for images ≥ 2×2.
+#[inline(always)]
+fn bilinear(src: &GrayImage, u: f64, v: f64, max_u: f64, max_v: f64) -> f32 {
+    if !(u >= 0.0 && v >= 0.0 && u <= max_u && v <= max_v) {
+        return f32::NAN;
+    }
+    let sw = src.width;
+    let x0 = (u as usize).min(sw - 2);
+    let y0 = (v as usize).min(src.height - 2);
+    let fx = (u - x0 as f64) as f32;
+    let fy = (v - y0 as f64) as f32;
+    let i = y0 * sw + x0;
+    debug_assert!(i + sw + 1 < src.data.len());
+    // SAFETY: x0 ≤ W − 2 and y0 ≤ H − 2, so i + W + 1 ≤ (H − 1)·W + W − 1 < W·H = data.len()
+    // (GrayImage keeps data.len() = width·height).
+    let (a, b, c, d) = unsafe {
+        (
+            *src.data.get_unchecked(i),
+            *src.data.get_unchecked(i + 1),
+            *src.data.get_unchecked(i + sw),
+            *src.data.get_unchecked(i + sw + 1),
+        )
+    };
+    let top = a + (b - a) * fx;
+    let bottom = c + (d - c) * fx;
+    top + (bottom - top) * fy
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    #[test]
+    fn warp_matches_image_sampling_and_marks_outside_invalid() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let src = GrayImage::from_vec(13, 9, (0..13 * 9).map(|_| rng.random_range(0.0..255.0)).collect());
+        // A shift by (+3.3, −1.6) with a slight projective term.
+        let h = Matrix3::new(1.01, 0.02, 3.3, -0.01, 0.99, -1.6, 0.001, -0.002, 1.0);
+        let ws = WarpedSource::new(&src, h, 15, 10);
+        let all = ws.warp_all();
+        let (mut inside, mut outside) = (0, 0);
+        for y in 0..10 {
+            for x in 0..15 {
+                let (u, v) = crate::sweep::homography::apply(&h, x as f64, y as f64);
+                let got = all[y * 15 + x];
+                match src.sample(u, v) {
+                    Some(want) => {
+                        inside += 1;
+                        assert!((got - want).abs() < 1e-3, "({x},{y}) {got} vs {want}");
+                    }
+                    None => {
+                        outside += 1;
+                        assert!(got.is_nan(), "({x},{y}) → ({u},{v}) must be invalid, got {got}");
+                    }
+                }
+            }
+        }
+        assert!(inside > 50 && outside > 10, "{inside} {outside}");
+    }
+
+    #[test]
+    fn points_behind_the_source_are_invalid() {
+        let src = GrayImage::from_vec(4, 4, vec![1.0; 16]);
+        // w = −1 everywhere: (u, v) = (−x−…)/−1 would land inside, but the point is behind.
+        let h = Matrix3::new(-1.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, -1.0);
+        let mut row = vec![0.0; 4];
+        warp_row(&src, &h, 1, &mut row);
+        assert!(row.iter().all(|v| v.is_nan()), "{row:?}");
+    }
+}

@@ -1,0 +1,246 @@
+//! Streaming winner-take-all: planes are folded in, near → far, into a per-pixel running
+//! winner that keeps exactly what the outputs need — the winner's cost and its two neighbours'
+//! (for the parabola) and the best cost away from the winner (for the confidence) — so the
+//! sweep never holds the cost volume.
+//!
+//! Confidence: the peak ratio 1 − c₁/c₂ ∈ [0, 1], with c₁ the winning cost and c₂ the lowest
+//! cost among planes that are not the winner or its direct neighbours (a neighbour of a
+//! sharp minimum is nearly as good and says nothing about ambiguity). 0: a second, equally
+//! good depth exists; 1: c₁ = 0 or no other plane has a score. This is the "naive peak ratio"
+//! (PKRN) of Hu & Mordohai's confidence survey, mapped to [0, 1]; it assumes costs ≥ 0 (SAD,
+//! 1 − ZNCC), and clips to [0, 1] otherwise.
+
+use crate::sweep::subpixel::parabola_offset;
+use rayon::prelude::*;
+
+const NONE: u32 = u32::MAX;
+
+#[derive(Clone, Copy, Debug)]
+struct PixelWinner {
+    best: f32,
+    best_plane: u32,
+    /// Cost of plane best − 1 and best + 1 (INFINITY until known / outside).
+    before: f32,
+    after: f32,
+    /// Lowest cost over planes with |p − best| > 1 seen so far.
+    second: f32,
+    /// Lowest cost over planes 0..=p−2 (p = next plane): `second` when a new winner appears at p.
+    lagged_min: f32,
+    /// Costs of planes p−1 and p−2.
+    prev1: f32,
+    prev2: f32,
+}
+
+impl PixelWinner {
+    const EMPTY: PixelWinner = PixelWinner {
+        best: f32::INFINITY,
+        best_plane: NONE,
+        before: f32::INFINITY,
+        after: f32::INFINITY,
+        second: f32::INFINITY,
+        lagged_min: f32::INFINITY,
+        prev1: f32::INFINITY,
+        prev2: f32::INFINITY,
+    };
+
+    #[inline]
+    fn fold(&mut self, p: u32, cost: f32) {
+        // NaN would compare false everywhere and silently lose the pixel: treat as no score.
+        let c = if cost.is_nan() { f32::INFINITY } else { cost };
+        if p >= 2 {
+            self.lagged_min = self.lagged_min.min(self.prev2);
+        }
+        if self.best_plane != NONE && p == self.best_plane + 1 {
+            self.after = c;
+        }
+        if c < self.best {
+            // Every plane ≤ p − 2 is non-adjacent to the new winner p.
+            self.second = self.lagged_min;
+            self.best = c;
+            self.best_plane = p;
+            self.before = self.prev1;
+            self.after = f32::INFINITY;
+        } else if self.best_plane == NONE || p > self.best_plane + 1 {
+            self.second = self.second.min(c);
+        }
+        self.prev2 = self.prev1;
+        self.prev1 = c;
+    }
+}
+
+/// The per-pixel running winner over planes folded in order.
+pub struct RunningWinner {
+    pixels: Vec<PixelWinner>,
+    planes: usize,
+    next_plane: usize,
+}
+
+/// What the winner-take-all produces per pixel.
+#[derive(Clone, Debug)]
+pub struct WinnerMaps {
+    /// Fractional plane index (parabola-refined when asked), NaN where no plane has a score.  // [W·H]
+    pub plane: Vec<f32>,
+    /// Winning cost, INFINITY where none.  // [W·H]
+    pub cost: Vec<f32>,
+    /// Peak-ratio confidence in [0, 1], 0 where none.  // [W·H]
+    pub confidence: Vec<f32>,
+}
+
+impl RunningWinner {
+    pub fn new(pixels: usize, planes: usize) -> Self {
+        RunningWinner {
+            pixels: vec![PixelWinner::EMPTY; pixels],
+            planes,
+            next_plane: 0,
+        }
+    }
+
+    /// Folds the costs of planes next..next+k (plane-major, `costs.len() = k·pixels`).
+    pub fn fold(&mut self, costs: &[f32]) {
+        let n = self.pixels.len();
+        if n == 0 {
+            return;
+        }
+        let k = costs.len() / n;
+        assert_eq!(costs.len(), k * n, "RunningWinner::fold: partial plane");
+        assert!(
+            self.next_plane + k <= self.planes,
+            "RunningWinner::fold: more planes than announced"
+        );
+        let first = self.next_plane as u32;
+        const CHUNK: usize = 4096;
+        self.pixels.par_chunks_mut(CHUNK).enumerate().for_each(|(ci, chunk)| {
+            let start = ci * CHUNK;
+            for j in 0..k {
+                let plane = &costs[j * n + start..j * n + start + chunk.len()];
+                for (px, &c) in chunk.iter_mut().zip(plane) {
+                    px.fold(first + j as u32, c);
+                }
+            }
+        });
+        self.next_plane += k;
+    }
+
+    /// The winner per pixel; `subpixel` refines the plane index with the parabola.
+    pub fn finish(self, subpixel: bool) -> WinnerMaps {
+        let last = self.planes.saturating_sub(1) as u32;
+        let n = self.pixels.len();
+        let mut maps = WinnerMaps {
+            plane: vec![f32::NAN; n],
+            cost: vec![f32::INFINITY; n],
+            confidence: vec![0.0; n],
+        };
+        for (i, px) in self.pixels.iter().enumerate() {
+            if px.best_plane == NONE {
+                continue;
+            }
+            let offset = if subpixel && px.best_plane > 0 && px.best_plane < last {
+                parabola_offset(px.before, px.best, px.after)
+            } else {
+                0.0
+            };
+            maps.plane[i] = px.best_plane as f32 + offset;
+            maps.cost[i] = px.best;
+            maps.confidence[i] = peak_ratio(px.best, px.second);
+        }
+        maps
+    }
+}
+
+/// 1 − c₁/c₂ clipped to [0, 1] (1 when there is no second score or c₂ = 0 = c₁).
+#[inline]
+pub fn peak_ratio(best: f32, second: f32) -> f32 {
+    if !second.is_finite() {
+        return 1.0;
+    }
+    if second <= 0.0 {
+        return if best < second { 1.0 } else { 0.0 };
+    }
+    (1.0 - best / second).clamp(0.0, 1.0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    /// Brute force over the whole cost curve of one pixel.
+    fn reference(curve: &[f32]) -> (usize, f32, f32) {
+        let (b, &best) = curve
+            .iter()
+            .enumerate()
+            .filter(|(_, c)| c.is_finite())
+            .min_by(|a, b| a.1.total_cmp(b.1).then(a.0.cmp(&b.0)))
+            .unwrap();
+        let second = curve
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| i.abs_diff(b) > 1)
+            .map(|(_, &c)| c)
+            .fold(f32::INFINITY, f32::min);
+        (b, best, second)
+    }
+
+    #[test]
+    fn streaming_winner_equals_brute_force_in_any_chunking() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let (pixels, planes) = (37, 23);
+        let mut vol = vec![0.0f32; pixels * planes];
+        for v in vol.iter_mut() {
+            *v = if rng.random_bool(0.1) {
+                f32::INFINITY
+            } else {
+                rng.random_range(0.0..1.0)
+            };
+        }
+        for chunk in [1, 2, 5, 23] {
+            let mut w = RunningWinner::new(pixels, planes);
+            let mut p = 0;
+            while p < planes {
+                let k = chunk.min(planes - p);
+                w.fold(&vol[p * pixels..(p + k) * pixels]);
+                p += k;
+            }
+            let maps = w.finish(true);
+            for i in 0..pixels {
+                let curve: Vec<f32> = (0..planes).map(|p| vol[p * pixels + i]).collect();
+                let (b, best, second) = reference(&curve);
+                assert_eq!(maps.cost[i], best);
+                let before = if b > 0 { curve[b - 1] } else { f32::INFINITY };
+                let after = if b + 1 < planes { curve[b + 1] } else { f32::INFINITY };
+                let off = if b > 0 && b + 1 < planes {
+                    parabola_offset(before, best, after)
+                } else {
+                    0.0
+                };
+                assert!(
+                    (maps.plane[i] - (b as f32 + off)).abs() < 1e-6,
+                    "pixel {i} chunk {chunk}"
+                );
+                assert!((maps.confidence[i] - peak_ratio(best, second)).abs() < 1e-6);
+            }
+        }
+    }
+
+    #[test]
+    fn pixel_without_scores_has_no_plane() {
+        let mut w = RunningWinner::new(1, 3);
+        w.fold(&[f32::INFINITY, f32::NAN, f32::INFINITY]);
+        let m = w.finish(true);
+        assert!(m.plane[0].is_nan() && m.confidence[0] == 0.0);
+    }
+
+    #[test]
+    fn ambiguous_curve_has_low_confidence_and_unique_high() {
+        let mut w = RunningWinner::new(2, 6);
+        // pixel 0: two equal minima far apart; pixel 1: one sharp minimum.
+        let curves = [[0.9, 0.2, 0.9, 0.9, 0.2, 0.9], [0.9, 0.9, 0.1, 0.5, 0.9, 0.9]];
+        let vol: Vec<f32> = (0..6).flat_map(|p| [curves[0][p], curves[1][p]]).collect();
+        w.fold(&vol);
+        let m = w.finish(false);
+        assert_eq!(m.plane[0], 1.0);
+        assert!(m.confidence[0] < 1e-6);
+        assert_eq!(m.plane[1], 2.0);
+        assert!((m.confidence[1] - (1.0 - 0.1 / 0.9)).abs() < 1e-6);
+    }
+}
