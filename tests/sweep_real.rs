@@ -8,6 +8,7 @@ use mpsim::scene::Scene;
 use mpsim::sweep::consensus::{Consensus, PairwiseConsensus};
 use mpsim::sweep::cost::{PlaneCost, SweepViews};
 use mpsim::sweep::depth_planes::DepthPlanes;
+use mpsim::sweep::gt_check::gt_summary;
 use mpsim::sweep::plane_sweep::{PlaneSweep, SweepOptions};
 use mpsim::sweep::sad::Sad;
 use mpsim::sweep::zncc::Zncc;
@@ -19,6 +20,7 @@ fn art_half() -> Scene {
 }
 
 /// Fraction of GT pixels whose plane index is more than 2 planes off (no estimate = bad).
+/// Times are printed for information only (the benchmark is `mpsim bench`).
 fn bad2(scene: &Scene, cost: &dyn PlaneCost) -> f64 {
     let r = scene.view_index("1").unwrap();
     let sources = ["0", "2", "3", "4"].map(|n| &scene.views[scene.view_index(n).unwrap()]);
@@ -33,23 +35,17 @@ fn bad2(scene: &Scene, cost: &dyn PlaneCost) -> f64 {
         .unwrap();
     let secs = t.elapsed().as_secs_f64();
     let gt = scene.views[r].gt_depth.as_ref().unwrap();
-    let (mut bad, mut n) = (0usize, 0usize);
-    for (d, g) in res.depth.data.iter().zip(&gt.data) {
-        if *g > 0.0 {
-            n += 1;
-            if !(*d > 0.0) || (planes.index_of(*d as f64) - planes.index_of(*g as f64)).abs() > 2.0 {
-                bad += 1;
-            }
-        }
-    }
+    let summary = gt_summary(&res.depth, gt, &planes);
     let evals = (gt.width * gt.height * 256 * 4) as f64;
     eprintln!(
-        "{}: bad-2 {:.2} % over {n} GT pixels, {secs:.2} s, {:.1} M pixel·plane·view/s",
+        "{}: bad-2 {:.2} % over {} GT pixels, {secs:.2} s, {:.1} M pixel·plane·view/s",
         cost.name(),
-        100.0 * bad as f64 / n as f64,
+        100.0 * summary.bad2,
+        summary.pixels,
         evals / secs / 1e6
     );
-    bad as f64 / n as f64
+    assert!(summary.pixels > 300_000, "{summary:?}");
+    summary.bad2
 }
 
 #[test]

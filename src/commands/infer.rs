@@ -2,7 +2,6 @@
 //! similarity (SAD, ZNCC, learned), winner-take-all — written as PFM depth and confidence,
 //! colourised PNGs, a coloured PLY and `sweep.json` (what the evaluator needs to know).
 
-use crate::depth_map::DepthMap;
 use crate::error::{Error, Result};
 use crate::io::atomic::write_bytes_atomic;
 use crate::io::pfm::write_pfm;
@@ -14,6 +13,7 @@ use crate::scene::{DepthRange, Scene};
 use crate::sweep::consensus::{Consensus, PairwiseConsensus};
 use crate::sweep::cost::{PlaneCost, SweepViews};
 use crate::sweep::depth_planes::DepthPlanes;
+use crate::sweep::gt_check::gt_summary;
 use crate::sweep::pairwise::{check_window, check_window_fits};
 use crate::sweep::plane_sweep::{PlaneSweep, SweepOptions, SweepResult};
 use crate::sweep::sad::Sad;
@@ -43,6 +43,7 @@ impl Similarity {
 }
 
 #[derive(clap::Args, Debug, Clone)]
+#[command(args_override_self = true)]
 pub struct InferArgs {
     /// Scene folder.
     #[arg(long)]
@@ -333,43 +334,6 @@ pub fn default_error_threshold(unit: &str, range: DepthRange) -> f64 {
     }
 }
 
-/// Share of GT pixels off by more than 1, 2, 4 planes (no estimate counts as off).
-#[derive(Clone, Copy, Debug)]
-pub struct GtSummary {
-    pub pixels: usize,
-    pub bad1: f64,
-    pub bad2: f64,
-    pub bad4: f64,
-    pub missing: f64,
-}
-
-pub fn gt_summary(depth: &DepthMap, gt: &DepthMap, planes: &DepthPlanes) -> GtSummary {
-    let (mut n, mut b1, mut b2, mut b4, mut miss) = (0usize, 0usize, 0usize, 0usize, 0usize);
-    for (&d, &g) in depth.data.iter().zip(&gt.data) {
-        if !DepthMap::is_valid(g) {
-            continue;
-        }
-        n += 1;
-        let e = if DepthMap::is_valid(d) {
-            (planes.index_of(d as f64) - planes.index_of(g as f64)).abs()
-        } else {
-            miss += 1;
-            f64::INFINITY
-        };
-        b1 += (e > 1.0) as usize;
-        b2 += (e > 2.0) as usize;
-        b4 += (e > 4.0) as usize;
-    }
-    let f = |k: usize| if n > 0 { k as f64 / n as f64 } else { 0.0 };
-    GtSummary {
-        pixels: n,
-        bad1: f(b1),
-        bad2: f(b2),
-        bad4: f(b4),
-        missing: f(miss),
-    }
-}
-
 /// Writes every output; if one fails, the ones already written are removed again so OUT never
 /// holds a partial result.
 fn write_outputs(
@@ -399,7 +363,6 @@ fn write_outputs(
     );
     let json = serde_json::to_string_pretty(meta).map_err(|e| Error::config(format!("sweep.json: {e}")))?;
     std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
-    type Writer<'a> = Box<dyn Fn(&Path) -> Result<()> + 'a>;
     let mut files: Vec<(&str, Writer)> = vec![
         ("depth.pfm", Box::new(|p| write_pfm(p, &result.depth))),
         ("confidence.pfm", Box::new(|p| write_pfm(p, &result.confidence))),
@@ -414,8 +377,11 @@ fn write_outputs(
     write_all_or_nothing(out, &files)
 }
 
+/// Writes one output file at the path it is given.
+type Writer<'a> = Box<dyn Fn(&Path) -> Result<()> + 'a>;
+
 /// Writes each (name, writer) into `dir`; on the first failure removes what was written.
-fn write_all_or_nothing(dir: &Path, files: &[(&str, Box<dyn Fn(&Path) -> Result<()> + '_>)]) -> Result<()> {
+fn write_all_or_nothing(dir: &Path, files: &[(&str, Writer)]) -> Result<()> {
     for (i, (name, write)) in files.iter().enumerate() {
         if let Err(e) = write(&dir.join(name)) {
             for (done, _) in &files[..i] {

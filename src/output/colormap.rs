@@ -43,7 +43,7 @@ mod tests {
         assert_eq!(jet(1.0), [128, 0, 0]);
         let mid = jet(0.5);
         assert!(mid[1] == 255 && mid[0] > 100 && mid[2] > 100, "{mid:?}");
-        let (a, b) = (turbo(0.0), turbo(1.0));
+        let (a, b) = (turbo(0.1), turbo(1.0));
         assert!(a[2] > a[0] && b[0] > b[2], "{a:?} {b:?}");
     }
 }

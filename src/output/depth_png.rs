@@ -1,5 +1,6 @@
-//! Colourised depth: Turbo over inverse depth across the swept range (near = red, far = blue,
-//! uniform in disparity like the planes), black where there is no depth.
+//! Colourised depth: Turbo over inverse depth across the swept range (near = dark red, far =
+//! blue, uniform in disparity like the planes), black where there is no depth. Turbo's
+//! near-black first 8 % is skipped so the far end stays distinguishable from "no depth".
 
 use crate::depth_map::DepthMap;
 use crate::error::{Error, Result};
@@ -16,7 +17,7 @@ pub fn colorize_depth(depth: &DepthMap, range: DepthRange) -> image::RgbImage {
             return image::Rgb([0, 0, 0]);
         }
         let t = ((1.0 / d as f64 - inv_far) / (inv_near - inv_far)) as f32;
-        image::Rgb(turbo(t))
+        image::Rgb(turbo(0.08 + 0.92 * t))
     })
 }
 

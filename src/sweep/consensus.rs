@@ -144,6 +144,9 @@ impl Accumulator {
     }
 }
 
+/// The last reference's prepared data, with a copy of its pixels to recognise it.
+type PreparedReference<P> = (Vec<f32>, Arc<P>);
+
 /// A [`PlaneCost`] made of a [`PairwiseCost`] between the reference and each source, combined
 /// per pixel by a [`Consensus`]. The sweep may call it from several threads at once (one plane
 /// per call); each call streams the sources one at a time, so memory is a few W×H buffers per
@@ -151,8 +154,7 @@ impl Accumulator {
 pub struct PairwiseConsensus<C: PairwiseCost> {
     pub cost: C,
     pub consensus: Consensus,
-    /// The last reference's prepared data, with a copy of its pixels to recognise it.
-    prepared: Mutex<Option<(Vec<f32>, Arc<C::Prepared>)>>,
+    prepared: Mutex<Option<PreparedReference<C::Prepared>>>,
 }
 
 impl<C: PairwiseCost> PairwiseConsensus<C> {

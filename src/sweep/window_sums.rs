@@ -205,6 +205,7 @@ mod tests {
                 counts: &'a mut [usize],
                 cols: &'a [usize],
             }
+            #[allow(clippy::needless_range_loop)]
             impl RowKernel<2> for Probe<'_> {
                 fn fill(&mut self, y: usize, row: &mut [[f32; 2]]) {
                     self.seen[y] += 1;

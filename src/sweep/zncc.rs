@@ -12,9 +12,9 @@ use crate::sweep::simd::multiversion;
 use crate::sweep::warp::WarpedSource;
 use crate::sweep::window_sums::{RowKernel, WindowSums};
 
-/// Grey-level² variance below which a window counts as flat (std 0.01 grey levels, far below
-/// 8-bit quantisation noise).
-pub const MIN_VARIANCE: f64 = 1e-4;
+/// Grey-level² variance below which a window counts as flat: std 0.1 grey levels, below the
+/// 8-bit quantisation noise (0.29) and well above the rounding of the f32 channels (~1e-3).
+pub const MIN_VARIANCE: f64 = 1e-2;
 
 /// Grey values are centred on this before squaring, so the f32 channel products stay small.
 const CENTRE: f32 = 128.0;
@@ -88,6 +88,7 @@ impl RowKernel<2> for ReferenceKernel<'_> {
     }
 
     #[inline(always)]
+    #[allow(clippy::needless_range_loop)] // x indexes parallel rows
     fn emit(&mut self, y: usize, s: &[[f64; 2]], rows: usize) {
         let w = self.reference.width;
         for x in 0..w {

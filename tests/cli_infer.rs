@@ -1,0 +1,174 @@
+//! `mpsim infer` end to end on real data, and its failure modes.
+mod common;
+
+use mpsim::io::pfm::read_pfm;
+use std::path::Path;
+use std::process::Command;
+
+/// `mpsim infer` on Middlebury Art view 1 with `extra` options (later options override earlier).
+fn infer(extra: &[&str], out: &Path) -> std::process::Output {
+    Command::new(common::mpsim_bin())
+        .args(["infer", "--ref", "1", "--scene"])
+        .arg(common::shared_data().join("middlebury2005/Art"))
+        .arg("--out")
+        .arg(out)
+        .args(extra)
+        .output()
+        .unwrap()
+}
+
+#[test]
+fn infer_on_art_writes_every_output_and_a_valid_sweep_json() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("art1");
+    let o = infer(
+        &[
+            "--similarity",
+            "zncc",
+            "--window",
+            "8",
+            "--planes",
+            "64",
+            "--scale",
+            "0.2",
+            "--consensus",
+            "bestk:2",
+        ],
+        &out,
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    for f in [
+        "depth.pfm",
+        "confidence.pfm",
+        "depth.png",
+        "error.png",
+        "points.ply",
+        "sweep.json",
+    ] {
+        assert!(out.join(f).is_file(), "{f} missing");
+    }
+    let meta: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("sweep.json")).unwrap()).unwrap();
+    let depth = read_pfm(&out.join("depth.pfm")).unwrap();
+    assert_eq!(
+        (
+            meta["width"].as_u64().unwrap() as usize,
+            meta["height"].as_u64().unwrap() as usize
+        ),
+        (depth.width, depth.height)
+    );
+    assert_eq!((depth.width, depth.height), (278, 222)); // 1390×1110 · 0.2
+    assert_eq!(meta["reference"], "1");
+    assert_eq!(meta["sources"], serde_json::json!(["0", "2", "3", "4"]));
+    assert_eq!(meta["planes"], 64);
+    assert_eq!(meta["window"], 8);
+    assert_eq!(meta["similarity"], "zncc");
+    assert_eq!(meta["consensus"], "bestk:2");
+    assert_eq!(meta["format"], "middlebury2005");
+    assert_eq!(meta["scale"], 0.2);
+    assert_eq!(meta["box_filter"], 0);
+    assert!(meta["seconds"].as_f64().unwrap() > 0.0);
+    assert!(meta["scene"].as_str().unwrap().ends_with("Art"));
+    let (dmin, dmax) = (meta["depth_min"].as_f64().unwrap(), meta["depth_max"].as_f64().unwrap());
+    // Middlebury 2005 Art: disparity 255..0 with dmin 200 → 3740·160/(d + 200) mm.
+    assert!((dmin - 3740.0 * 160.0 / 455.0).abs() < 1e-6 && (dmax - 3740.0 * 160.0 / 200.0).abs() < 1e-6);
+    let valid: Vec<f32> = depth.data.iter().copied().filter(|d| *d > 0.0).collect();
+    assert!(valid.len() > depth.data.len() * 95 / 100, "{} valid", valid.len());
+    assert!(
+        valid
+            .iter()
+            .all(|&d| d as f64 >= dmin - 1e-3 && d as f64 <= dmax + 1e-3)
+    );
+    let conf = read_pfm(&out.join("confidence.pfm")).unwrap();
+    assert!(conf.data.iter().all(|c| (0.0..=1.0).contains(c)));
+    let ply = std::fs::read(out.join("points.ply")).unwrap();
+    let header = String::from_utf8_lossy(&ply[..200.min(ply.len())]);
+    assert!(header.starts_with("ply\nformat binary_little_endian"), "{header}");
+    assert!(header.contains(&format!("element vertex {}", valid.len())), "{header}");
+    let png = image::open(out.join("error.png")).unwrap();
+    assert_eq!((png.width(), png.height()), (278, 222));
+}
+
+#[test]
+fn explicit_depth_range_and_sources_are_used() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("o");
+    let o = infer(
+        &[
+            "--similarity",
+            "sad",
+            "--window",
+            "5",
+            "--planes",
+            "16",
+            "--scale",
+            "0.1",
+            "--depth-range",
+            "1500",
+            "2500",
+            "--sources",
+            "2,0",
+            "--box-filter",
+            "3",
+        ],
+        &out,
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let meta: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("sweep.json")).unwrap()).unwrap();
+    assert_eq!(meta["sources"], serde_json::json!(["2", "0"]));
+    assert_eq!(
+        (meta["depth_min"].as_f64(), meta["depth_max"].as_f64()),
+        (Some(1500.0), Some(2500.0))
+    );
+    assert_eq!(meta["box_filter"], 3);
+    let depth = read_pfm(&out.join("depth.pfm")).unwrap();
+    assert!(
+        depth
+            .data
+            .iter()
+            .filter(|d| **d > 0.0)
+            .all(|&d| (1500.0 - 1e-2..=2500.0 + 1e-2).contains(&d))
+    );
+}
+
+#[test]
+fn bad_input_fails_with_a_message_and_leaves_no_output() {
+    let dir = tempfile::tempdir().unwrap();
+    let cases: &[(&[&str], &str)] = &[
+        (&["--ref", "9"], "no view named '9'"),
+        (&["--window", "0"], "window must be at least 1"),
+        (&["--window", "500"], "larger than the 278×222 reference"),
+        (&["--planes", "1"], "--planes must be at least 2"),
+        (&["--depth-range", "5", "2"], "--depth-range"),
+        (&["--depth-range", "-1", "2"], "0 < min < max"),
+        (&["--consensus", "bestk:5"], "bestk:5 needs at least 5 source views"),
+        (&["--consensus", "median"], "unknown consensus 'median'"),
+        (&["--similarity", "learned"], "--model"),
+        (&["--sources", "1,2"], "is the reference"),
+        (&["--sources", "0,x"], "no view named 'x'"),
+        (&["--views", "9"], "usable source views"),
+        (&["--scale", "0"], "--scale"),
+        (&["--box-filter", "400"], "box filter"),
+    ];
+    for (i, (extra, want)) in cases.iter().enumerate() {
+        let out = dir.path().join(format!("case{i}"));
+        let mut args: Vec<&str> = vec!["--scale", "0.2", "--planes", "8", "--window", "5"];
+        args.extend_from_slice(extra);
+        let o = infer(&args, &out);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success(), "{extra:?} should fail");
+        assert!(err.contains(want), "{extra:?}: expected '{want}' in: {err}");
+        assert!(!out.exists(), "{extra:?}: output folder must not be created");
+    }
+    // Missing scene folder.
+    let out = dir.path().join("missing");
+    let o = Command::new(common::mpsim_bin())
+        .args(["infer", "--scene", "/nonexistent/scene", "--ref", "1", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("/nonexistent/scene"), "{err}");
+    assert!(!out.exists());
+}

@@ -1,0 +1,268 @@
+//! Synthetic checks of the sweep's parts against brute force and known geometry.
+use mpsim::camera::Camera;
+use mpsim::gray_image::GrayImage;
+use mpsim::scene::{DepthRange, View};
+use mpsim::sweep::consensus::{Consensus, PairwiseConsensus};
+use mpsim::sweep::cost::SweepViews;
+use mpsim::sweep::depth_planes::DepthPlanes;
+use mpsim::sweep::homography::apply;
+use mpsim::sweep::pairwise::PairwiseCost;
+use mpsim::sweep::plane_sweep::{PlaneSweep, SweepOptions};
+use mpsim::sweep::sad::Sad;
+use mpsim::sweep::warp::WarpedSource;
+use mpsim::sweep::zncc::{MIN_VARIANCE, Zncc};
+use nalgebra::{Matrix3, Rotation3, Vector3};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+fn random_image(rng: &mut ChaCha8Rng, w: usize, h: usize) -> GrayImage {
+    GrayImage::from_vec(w, h, (0..w * h).map(|_| rng.random_range(0.0..255.0)).collect())
+}
+
+/// Brute-force window costs of `reference` against `source` warped by `h`, window S×S with the
+/// pixel at offset S/2 (clipped to the reference); None = no score.
+fn brute_force(reference: &GrayImage, source: &GrayImage, h: &Matrix3<f64>, s: usize, zncc: bool) -> Vec<Option<f64>> {
+    let (w, ht) = (reference.width, reference.height);
+    let (before, after) = (s / 2, s - 1 - s / 2);
+    let mut out = Vec::new();
+    for y in 0..ht {
+        for x in 0..w {
+            let mut pairs = Vec::new();
+            let mut invalid = false;
+            for yy in y.saturating_sub(before)..=(y + after).min(ht - 1) {
+                for xx in x.saturating_sub(before)..=(x + after).min(w - 1) {
+                    let (u, v) = apply(h, xx as f64, yy as f64);
+                    match source.sample(u, v) {
+                        Some(sv) => pairs.push((reference.get(xx, yy) as f64, sv as f64)),
+                        None => invalid = true,
+                    }
+                }
+            }
+            if invalid {
+                out.push(None);
+                continue;
+            }
+            let n = pairs.len() as f64;
+            if !zncc {
+                out.push(Some(pairs.iter().map(|(r, s)| (r - s).abs()).sum::<f64>() / n));
+                continue;
+            }
+            let mr = pairs.iter().map(|p| p.0).sum::<f64>() / n;
+            let ms = pairs.iter().map(|p| p.1).sum::<f64>() / n;
+            let vr = pairs.iter().map(|p| (p.0 - mr).powi(2)).sum::<f64>() / n;
+            let vs = pairs.iter().map(|p| (p.1 - ms).powi(2)).sum::<f64>() / n;
+            let cov = pairs.iter().map(|p| (p.0 - mr) * (p.1 - ms)).sum::<f64>() / n;
+            out.push(if vr <= MIN_VARIANCE || vs <= MIN_VARIANCE {
+                None
+            } else {
+                Some(1.0 - (cov / (vr * vs).sqrt()).clamp(-1.0, 1.0))
+            });
+        }
+    }
+    out
+}
+
+fn check_against_brute_force<C: PairwiseCost>(cost: &C, window: usize, zncc: bool) {
+    let mut rng = ChaCha8Rng::seed_from_u64(window as u64 * 7 + zncc as u64);
+    let reference = random_image(&mut rng, 23, 17);
+    let source = random_image(&mut rng, 21, 19);
+    // Shift, slight scale and a projective term: parts of the window fall outside the source.
+    let h = Matrix3::new(1.02, 0.03, 2.7, -0.02, 0.98, -1.3, 0.0008, -0.0005, 1.0);
+    let prepared = cost.prepare(&reference);
+    let mut got = vec![0.0f32; 23 * 17];
+    cost.pair_cost(&reference, &prepared, &WarpedSource::new(&source, h, 23, 17), &mut got);
+    let want = brute_force(&reference, &source, &h, window, zncc);
+    let (mut scored, mut unscored) = (0, 0);
+    for (i, (g, w)) in got.iter().zip(&want).enumerate() {
+        match w {
+            Some(w) => {
+                scored += 1;
+                assert!(
+                    (*g as f64 - w).abs() < 2e-4 * (1.0 + w.abs()),
+                    "{} pixel {i}: {g} vs {w}",
+                    cost.name()
+                );
+            }
+            None => {
+                unscored += 1;
+                assert_eq!(*g, f32::INFINITY, "{} pixel {i} must have no score", cost.name());
+            }
+        }
+    }
+    // (A 1×1 window is always flat for ZNCC: nothing is scored there.)
+    let min_scored = if zncc && window == 1 { 0 } else { 100 };
+    assert!(
+        scored >= min_scored && unscored > 20,
+        "{}: {scored} scored, {unscored} not",
+        cost.name()
+    );
+}
+
+#[test]
+fn box_sum_sad_and_zncc_equal_brute_force_windows() {
+    for window in [1, 3, 4, 7, 8] {
+        check_against_brute_force(&Sad::new(window).unwrap(), window, false);
+        check_against_brute_force(&Zncc::new(window).unwrap(), window, true);
+    }
+}
+
+#[test]
+fn flat_windows_have_no_zncc_score_and_never_nan() {
+    let reference = GrayImage::from_vec(12, 12, vec![90.0; 144]);
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let source = random_image(&mut rng, 12, 12);
+    let zncc = Zncc::new(5).unwrap();
+    let mut out = vec![0.0f32; 144];
+    let prep = zncc.prepare(&reference);
+    zncc.pair_cost(
+        &reference,
+        &prep,
+        &WarpedSource::new(&source, Matrix3::identity(), 12, 12),
+        &mut out,
+    );
+    assert!(out.iter().all(|v| *v == f32::INFINITY), "{out:?}");
+    // And the other way round: textured reference, flat source.
+    let prep = zncc.prepare(&source);
+    zncc.pair_cost(
+        &source,
+        &prep,
+        &WarpedSource::new(&reference, Matrix3::identity(), 12, 12),
+        &mut out,
+    );
+    assert!(out.iter().all(|v| *v == f32::INFINITY), "{out:?}");
+}
+
+#[test]
+fn samples_outside_the_source_are_invalid_not_wrapped() {
+    // Shifting by +5 px: windows of the last columns read past the right edge. A wrapped or
+    // clamped implementation would score them; ours must not.
+    let mut rng = ChaCha8Rng::seed_from_u64(2);
+    let img = random_image(&mut rng, 20, 10);
+    let h = Matrix3::new(1.0, 0.0, 5.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0);
+    let sad = Sad::new(3).unwrap();
+    let mut out = vec![0.0f32; 200];
+    sad.pair_cost(&img, &(), &WarpedSource::new(&img, h, 20, 10), &mut out);
+    for y in 0..10 {
+        for x in 0..20 {
+            // window columns x−1..x+1 sample x+4..x+6, all inside iff x + 6 ≤ 19
+            let inside = x + 1 + 5 <= 19;
+            assert_eq!(out[y * 20 + x].is_finite(), inside, "({x},{y}) = {}", out[y * 20 + x]);
+        }
+    }
+}
+
+/// A textured fronto-parallel plane at depth `depth` (reference frame), seen by `camera`.
+fn render_plane(camera: &Camera, reference: &Camera, depth: f64) -> GrayImage {
+    let texture = |u: f64, v: f64| {
+        // Smooth, aperiodic texture in reference-pixel units.
+        128.0
+            + 40.0 * (0.37 * u + 0.11 * v).sin()
+            + 30.0 * (0.23 * v - 0.05 * u + 1.0).sin()
+            + 25.0 * (0.71 * u * 0.6 + 0.53 * v * 0.4 + 2.0).sin() * (0.13 * v).cos()
+    };
+    let k_inv = camera.k.try_inverse().unwrap();
+    let c = camera.center();
+    let mut img = GrayImage::new(camera.width, camera.height);
+    for y in 0..camera.height {
+        for x in 0..camera.width {
+            // Ray in world (= reference camera) coordinates: X = C + λ·Rᵀ K⁻¹ (x, y, 1).
+            let dir = camera.r.transpose() * (k_inv * Vector3::new(x as f64, y as f64, 1.0));
+            let lambda = (depth - c.z) / dir.z;
+            let p = c + dir * lambda;
+            let (uv, _) = reference.project(&p);
+            img.data[y * camera.width + x] = texture(uv.x, uv.y) as f32;
+        }
+    }
+    img
+}
+
+fn view(name: &str, camera: Camera, image: GrayImage) -> View {
+    let rgb = image::RgbImage::new(image.width as u32, image.height as u32);
+    View {
+        name: name.into(),
+        path: name.into(),
+        image,
+        rgb,
+        camera,
+        gt_depth: None,
+        depth_range: None,
+    }
+}
+
+#[test]
+fn textured_plane_is_recovered_to_sub_plane_accuracy() {
+    let (w, h) = (96, 72);
+    let k = Matrix3::new(120.0, 0.0, 47.5, 0.0, 120.0, 35.5, 0.0, 0.0, 1.0);
+    let reference = Camera::new(k, Matrix3::identity(), Vector3::zeros(), w, h);
+    let planes = DepthPlanes::new(DepthRange::new(2.0, 8.0).unwrap(), 48).unwrap();
+    let true_index = 21.37;
+    let depth = planes.depth_at(true_index);
+    // Sources around the reference, slightly rotated towards the plane's centre.
+    let poses = [
+        (0.4, 0.0, 0.05),
+        (-0.4, 0.1, -0.04),
+        (0.1, -0.35, 0.03),
+        (-0.2, 0.3, 0.0),
+    ];
+    let mut views = vec![view(
+        "ref",
+        reference.clone(),
+        render_plane(&reference, &reference, depth),
+    )];
+    for (i, &(cx, cy, yaw)) in poses.iter().enumerate() {
+        let r = Rotation3::from_euler_angles(0.02 * i as f64, yaw, 0.01).into_inner();
+        let centre = Vector3::new(cx, cy, 0.0);
+        let cam = Camera::new(k, r, -(r * centre), w, h);
+        let img = render_plane(&cam, &reference, depth);
+        views.push(view(&format!("s{i}"), cam, img));
+    }
+    let sweep_views = SweepViews {
+        reference: &views[0],
+        sources: views[1..].iter().collect(),
+    };
+    for consensus in [Consensus::Mean, Consensus::BestK(2)] {
+        let cost = PairwiseConsensus::new(Zncc::new(7).unwrap(), consensus);
+        let result = PlaneSweep::new(SweepOptions::default())
+            .run(&sweep_views, &planes, &cost)
+            .unwrap();
+        let mut errors: Vec<f64> = result
+            .plane
+            .iter()
+            .filter(|p| p.is_finite())
+            .map(|&p| (p as f64 - true_index).abs())
+            .collect();
+        assert!(
+            errors.len() > w * h * 8 / 10,
+            "{} of {} pixels scored",
+            errors.len(),
+            w * h
+        );
+        errors.sort_by(f64::total_cmp);
+        let median = errors[errors.len() / 2];
+        let p90 = errors[errors.len() * 9 / 10];
+        assert!(
+            median < 0.15 && p90 < 0.4,
+            "{consensus}: median {median:.3}, p90 {p90:.3} planes"
+        );
+        // Without the parabola the error is the distance to the nearest plane, 0.37.
+        let depth_err = result
+            .depth
+            .data
+            .iter()
+            .filter(|d| **d > 0.0)
+            .map(|&d| (d as f64 - depth).abs() / depth)
+            .fold(0.0f64, |a, e| a + e)
+            / errors.len() as f64;
+        assert!(depth_err < 0.01, "mean relative depth error {depth_err}");
+    }
+    // The box filter keeps the plane (it averages equal-depth costs).
+    let cost = PairwiseConsensus::new(Sad::new(5).unwrap(), Consensus::Mean);
+    let result = PlaneSweep::new(SweepOptions {
+        box_filter: 5,
+        subpixel: false,
+    })
+    .run(&sweep_views, &planes, &cost)
+    .unwrap();
+    let good = result.plane.iter().filter(|p| p.is_finite() && **p == 21.0).count();
+    assert!(good > w * h * 8 / 10, "{good} of {} pixels at the nearest plane", w * h);
+}
