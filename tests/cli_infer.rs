@@ -147,6 +147,7 @@ fn bad_input_fails_with_a_message_and_leaves_no_output() {
         (&["--similarity", "learned"], "--model"),
         (&["--sources", "1,2"], "is the reference"),
         (&["--sources", "0,x"], "no view named 'x'"),
+        (&["--sources", "0,2,0"], "names view '0' twice"),
         (&["--views", "9"], "usable source views"),
         (&["--scale", "0"], "--scale"),
         (&["--box-filter", "400"], "box filter"),

@@ -218,6 +218,9 @@ pub fn prepare(args: &InferArgs) -> Result<PreparedSweep> {
             if s.is_empty() {
                 return Err(Error::config("--sources names no view"));
             }
+            if let Some((i, _)) = s.iter().enumerate().find(|(i, v)| s[..*i].contains(v)) {
+                return Err(Error::config(format!("--sources names view '{}' twice", names[i])));
+            }
             s
         }
         None => select_sources(&full, r, args.views - 1, &ViewSelectionOptions::default())?,
@@ -235,10 +238,20 @@ pub fn prepare(args: &InferArgs) -> Result<PreparedSweep> {
     };
     let planes = DepthPlanes::new(range, args.planes).map_err(Error::config)?;
     // Only the views that take part are scaled (a DTU scan has 49).
-    let mut views = vec![full.views[r].clone()];
-    views.extend(sources.iter().map(|&i| full.views[i].clone()));
+    let mut full = full;
+    let mut all: Vec<Option<crate::scene::View>> = std::mem::take(&mut full.views).into_iter().map(Some).collect();
+    let views: Vec<crate::scene::View> = std::iter::once(r)
+        .chain(sources.iter().copied())
+        .filter_map(|i| all[i].take())
+        .collect();
+    drop(all);
     let n = views.len();
-    let scene = Scene { views, ..full }.scaled(args.scale);
+    let scene = Scene { views, ..full };
+    let scene = if (args.scale - 1.0).abs() < 1e-12 {
+        scene
+    } else {
+        scene.scaled(args.scale)
+    };
     let reference = &scene.views[0].image;
     check_window_fits(args.window, reference.width, reference.height)?;
     SweepOptions {

@@ -69,8 +69,10 @@ impl Consensus {
 }
 
 /// Running per-pixel state of a consensus over the pairs of one plane (never all pairs at once).
+/// Its buffers are reused across planes (see [`Scratch`]).
+#[derive(Default)]
 struct Accumulator {
-    kind: Consensus,
+    kind: Option<Consensus>,
     pixels: usize,
     /// Mean: sum of scored costs. BestK: the K lowest costs so far, sorted, pixel-major.  // [W·H] or [W·H, K]
     values: Vec<f32>,
@@ -80,24 +82,28 @@ struct Accumulator {
 
 impl Accumulator {
     fn new(kind: Consensus, pixels: usize) -> Self {
+        let mut a = Accumulator::default();
+        a.reset(kind, pixels);
+        a
+    }
+
+    /// Starts a new plane (keeps the allocations).
+    fn reset(&mut self, kind: Consensus, pixels: usize) {
+        self.kind = Some(kind);
+        self.pixels = pixels;
+        self.values.clear();
+        self.counts.clear();
         match kind {
-            Consensus::Mean => Accumulator {
-                kind,
-                pixels,
-                values: vec![0.0; pixels],
-                counts: vec![0; pixels],
-            },
-            Consensus::BestK(k) => Accumulator {
-                kind,
-                pixels,
-                values: vec![f32::INFINITY; pixels * k],
-                counts: Vec::new(),
-            },
+            Consensus::Mean => {
+                self.values.resize(pixels, 0.0);
+                self.counts.resize(pixels, 0);
+            }
+            Consensus::BestK(k) => self.values.resize(pixels * k, f32::INFINITY),
         }
     }
 
     fn add(&mut self, pair: &[f32]) {
-        match self.kind {
+        match self.kind.unwrap_or(Consensus::Mean) {
             Consensus::Mean => {
                 for ((s, n), &c) in self.values.iter_mut().zip(self.counts.iter_mut()).zip(pair) {
                     if c.is_finite() {
@@ -124,7 +130,7 @@ impl Accumulator {
 
     fn finish(&self, out: &mut [f32]) {
         debug_assert_eq!(out.len(), self.pixels);
-        match self.kind {
+        match self.kind.unwrap_or(Consensus::Mean) {
             Consensus::Mean => {
                 for ((o, &s), &n) in out.iter_mut().zip(&self.values).zip(&self.counts) {
                     *o = if n > 0 { s / n as f32 } else { f32::INFINITY };
@@ -142,6 +148,18 @@ impl Accumulator {
             }
         }
     }
+}
+
+/// Per-thread buffers of [`PairwiseConsensus::cost_planes`], kept between planes: fresh
+/// W×H allocations per plane cost page faults (10 % of a full-resolution sweep).
+#[derive(Default)]
+struct Scratch {
+    pair: Vec<f32>, // [W·H]
+    acc: Accumulator,
+}
+
+thread_local! {
+    static SCRATCH: std::cell::RefCell<Scratch> = std::cell::RefCell::new(Scratch::default());
 }
 
 /// The last reference's prepared data, with a copy of its pixels to recognise it.
@@ -218,17 +236,20 @@ impl<C: PairwiseCost> PlaneCost for PairwiseConsensus<C> {
             .iter()
             .map(|s| PlaneHomography::new(&reference.camera, &s.camera))
             .collect();
-        let mut pair = vec![0.0f32; pixels];
-        for (p, plane_out) in planes.zip(out.chunks_exact_mut(pixels)) {
-            let depth = depth_planes.depth(p);
-            let mut acc = Accumulator::new(self.consensus, pixels);
-            for (src, hom) in views.sources.iter().zip(&homographies) {
-                let warped = WarpedSource::new(&src.image, hom.at_depth(depth), w, h);
-                self.cost.pair_cost(&reference.image, &prepared, &warped, &mut pair);
-                acc.add(&pair); // [W·H] pairwise → running consensus
+        SCRATCH.with_borrow_mut(|scratch| {
+            let Scratch { pair, acc } = scratch;
+            pair.resize(pixels, 0.0);
+            for (p, plane_out) in planes.zip(out.chunks_exact_mut(pixels)) {
+                let depth = depth_planes.depth(p);
+                acc.reset(self.consensus, pixels);
+                for (src, hom) in views.sources.iter().zip(&homographies) {
+                    let warped = WarpedSource::new(&src.image, hom.at_depth(depth), w, h);
+                    self.cost.pair_cost(&reference.image, &prepared, &warped, pair);
+                    acc.add(pair); // [W·H] pairwise → running consensus
+                }
+                acc.finish(plane_out); // [W·H]
             }
-            acc.finish(plane_out); // [W·H]
-        }
+        });
         Ok(())
     }
 }

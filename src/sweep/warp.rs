@@ -70,6 +70,10 @@ pub fn warp_row(src: &GrayImage, h: &Matrix3<f64>, y: usize, out: &mut [f32]) {
         // Affine along the row (parallel image planes, e.g. rectified sets): no division.
         let inv = 1.0 / bw;
         let (u0, du, v0, dv) = (bu * inv, au * inv, bv * inv, av * inv);
+        if (du - 1.0).abs() <= TRANSLATION_EPS && dv.abs() <= TRANSLATION_EPS {
+            translate_row(src, u0, v0, out);
+            return;
+        }
         for (x, o) in out.iter_mut().enumerate() {
             let xf = x as f64;
             *o = bilinear(src, u0 + du * xf, v0 + dv * xf, max_u, max_v);
@@ -86,6 +90,71 @@ pub fn warp_row(src: &GrayImage, h: &Matrix3<f64>, y: usize, out: &mut [f32]) {
         } else {
             f32::NAN
         };
+    }
+}
+
+/// Below this, a row's homography counts as a pure translation (u = u0 + x, v = v0): the
+/// position error over a 10⁵-pixel row stays under 10⁻⁷ px.
+const TRANSLATION_EPS: f64 = 1e-12;
+
+/// Row warp for a pure translation (rectified views with equal intrinsics — every plane of a
+/// rectified multi-baseline set): the bilinear weights are the same for the whole row, so the
+/// row is a weighted sum of two shifted source rows, with contiguous (vectorisable) loads.
+/// Same values and validity as [`bilinear`] up to rounding.
+#[inline(always)]
+fn translate_row(src: &GrayImage, u0: f64, v0: f64, out: &mut [f32]) {
+    let (sw, sh) = (src.width, src.height);
+    let max_v = (sh - 1) as f64;
+    out.fill(f32::NAN);
+    if !(v0 >= 0.0 && v0 <= max_v) {
+        return;
+    }
+    let y0 = (v0 as usize).min(sh - 2);
+    let fy = (v0 - y0 as f64) as f32;
+    // u = base + x + fx with integer base; a fraction within 1e-9 of an integer snaps to it
+    // (the rows then agree with `bilinear` to ~1e-9 px) so the index arithmetic below is exact.
+    let mut base = u0.floor();
+    let mut fx = u0 - base;
+    if fx < 1e-9 {
+        fx = 0.0;
+    } else if fx > 1.0 - 1e-9 {
+        base += 1.0;
+        fx = 0.0;
+    }
+    if !base.is_finite() || base.abs() >= 1e15 {
+        return;
+    }
+    let base = base as i64;
+    // Valid x: 0 ≤ base + x + fx ≤ W_s − 1, i.e. −base ≤ x ≤ W_s − 1 − base (W_s − 2 − base if fx > 0).
+    let last_col = sw as i64 - if fx > 0.0 { 2 } else { 1 };
+    let first = (-base).max(0);
+    let last = (last_col - base).min(out.len() as i64 - 1);
+    if first > last {
+        return;
+    }
+    let (first, last) = (first as usize, last as usize);
+    let fx = fx as f32;
+    // Source column of output column `first`: base + first ∈ [0, last_col].
+    let start = (base + first as i64) as usize;
+    let n = last - first + 1;
+    let top = &src.data[y0 * sw..(y0 + 1) * sw];
+    let bottom = &src.data[(y0 + 1) * sw..(y0 + 2) * sw];
+    let out = &mut out[first..=last];
+    if fx == 0.0 {
+        // Integer shift: no horizontal interpolation (and no read past the last column).
+        let (t, b) = (&top[start..start + n], &bottom[start..start + n]);
+        for ((o, &a), &c) in out.iter_mut().zip(t).zip(b) {
+            *o = a + (c - a) * fy;
+        }
+    } else {
+        // fx > 0 ⇒ start + n − 1 ≤ W_s − 2, so the `+ 1` reads stay inside the row.
+        let (t0, t1) = (&top[start..start + n], &top[start + 1..start + n + 1]);
+        let (b0, b1) = (&bottom[start..start + n], &bottom[start + 1..start + n + 1]);
+        for (i, o) in out.iter_mut().enumerate() {
+            let t = t0[i] + (t1[i] - t0[i]) * fx;
+            let b = b0[i] + (b1[i] - b0[i]) * fx;
+            *o = t + (b - t) * fy;
+        }
     }
 }
 
@@ -148,6 +217,51 @@ mod tests {
             }
         }
         assert!(inside > 50 && outside > 10, "{inside} {outside}");
+    }
+
+    #[test]
+    fn translation_rows_match_the_general_warp() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+        let src = GrayImage::from_vec(11, 7, (0..77).map(|_| rng.random_range(0.0..255.0)).collect());
+        let cases = [
+            (2.25, 0.0),
+            (-3.0, 1.5),
+            (0.0, 0.0),
+            (4.0, -0.5),
+            (-12.0, 0.0),
+            (7.75, 5.999),
+            // Fractions a rounding error away from an integer (the full-resolution Art case).
+            (5.0 + 1e-14, 0.0),
+            (-3.0 - 1e-14, 0.0),
+            (1.0 - 1e-13, 0.0),
+            (-0.5, 0.0),
+        ];
+        for &(tx, ty) in &cases {
+            let h = Matrix3::new(1.0, 0.0, tx, 0.0, 1.0, ty, 0.0, 0.0, 1.0);
+            for y in 0..7 {
+                let mut fast = vec![0.0; 13];
+                translate_row(&src, tx, y as f64 + ty, &mut fast);
+                for (x, &got) in fast.iter().enumerate() {
+                    let u = x as f64 + tx;
+                    if u.abs() < 1e-6 || (u - 10.0).abs() < 1e-6 {
+                        continue; // within the snapping tolerance of the image edge
+                    }
+                    match src.sample(u, y as f64 + ty) {
+                        Some(want) => assert!(
+                            (got - want).abs() < 1e-3,
+                            "({x},{y}) shift ({tx},{ty}): {got} vs {want}"
+                        ),
+                        None => assert!(got.is_nan(), "({x},{y}) shift ({tx},{ty}) must be invalid, got {got}"),
+                    }
+                }
+                // And warp_row picks this path for a translation homography.
+                let mut general = vec![0.0; 13];
+                warp_row(&src, &h, y, &mut general);
+                for (a, b) in fast.iter().zip(&general) {
+                    assert!((a.is_nan() && b.is_nan()) || (a - b).abs() < 1e-4);
+                }
+            }
+        }
     }
 
     #[test]
