@@ -203,7 +203,12 @@ fn explicit_range(args: &InferArgs) -> Result<Option<DepthRange>> {
 /// Loads the scene, picks the sources, scales the views that take part and fixes the planes.
 pub fn prepare(args: &InferArgs) -> Result<PreparedSweep> {
     check_args(args)?;
-    let full = load_scene(&args.scene, args.format.as_deref())?;
+    prepare_scene(args, load_scene(&args.scene, args.format.as_deref())?)
+}
+
+/// [`prepare`] for a scene already in memory.
+pub fn prepare_scene(args: &InferArgs, full: Scene) -> Result<PreparedSweep> {
+    check_args(args)?;
     let r = full.view_index(&args.reference).ok_or_else(|| {
         Error::config(format!(
             "--ref: no view named '{}' in {}; views are {}",
@@ -404,4 +409,84 @@ fn write_all_or_nothing(dir: &Path, files: &[(&str, Writer)]) -> Result<()> {
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::camera::Camera;
+    use crate::gray_image::GrayImage;
+    use crate::scene::{GroundTruthFiles, View};
+    use clap::Parser;
+    use nalgebra::{Matrix3, Vector3};
+
+    #[derive(Parser)]
+    struct Wrap {
+        #[command(flatten)]
+        args: InferArgs,
+    }
+
+    fn args(extra: &[&str]) -> InferArgs {
+        let mut v = vec!["mpsim", "--scene", "/s", "--ref", "a", "--out", "/o", "--window", "3"];
+        v.extend_from_slice(extra);
+        Wrap::parse_from(v).args
+    }
+
+    /// Two 16×12 views 1 unit apart, without a depth range (like Strecha's fountain).
+    fn rangeless_scene() -> Scene {
+        let k = Matrix3::new(20.0, 0.0, 7.5, 0.0, 20.0, 5.5, 0.0, 0.0, 1.0);
+        let view = |name: &str, x: f64| View {
+            name: name.into(),
+            path: name.into(),
+            image: GrayImage::new(16, 12),
+            rgb: image::RgbImage::new(16, 12),
+            camera: Camera::new(k, Matrix3::identity(), Vector3::new(-x, 0.0, 0.0), 16, 12),
+            gt_depth: None,
+            depth_range: None,
+        };
+        Scene {
+            name: "fountain".into(),
+            root: "/s".into(),
+            format: "strecha".into(),
+            unit: "m".into(),
+            views: vec![view("a", 0.0), view("b", 1.0)],
+            depth_range: None,
+            gt_files: GroundTruthFiles::default(),
+            pairs: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn missing_depth_range_asks_for_the_flag() {
+        let e = prepare_scene(&args(&["--views", "2"]), rangeless_scene())
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(
+            e.contains("defines no depth range") && e.contains("--depth-range MIN MAX"),
+            "{e}"
+        );
+        let p = prepare_scene(&args(&["--views", "2", "--depth-range", "2", "9"]), rangeless_scene()).unwrap();
+        assert_eq!(p.range, DepthRange::new(2.0, 9.0).unwrap());
+        assert_eq!(p.planes.len(), 256);
+        assert_eq!(p.scene.views.len(), 2);
+    }
+
+    #[test]
+    fn learned_needs_a_model_and_says_it_is_not_built_in() {
+        let e = build_cost(&args(&["--similarity", "learned"]), 4)
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(e.contains("--model FILE"), "{e}");
+        let e = build_cost(&args(&["--similarity", "learned", "--model", "m.bin"]), 4)
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(e.contains("m.bin") && e.contains("not in this build"), "{e}");
+        assert_eq!(
+            build_cost(&args(&["--similarity", "sad"]), 4).unwrap().name(),
+            "sad-3-mean"
+        );
+    }
 }
