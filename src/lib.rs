@@ -4,6 +4,7 @@
 //! Pipeline: [`readers`] load a calibrated [`scene::Scene`]; [`sweep`] scores depth planes with
 //! a [`sweep::cost::PlaneCost`] and picks the best per pixel; [`eval`] compares with ground truth.
 
+pub mod bench;
 pub mod camera;
 pub mod commands;
 pub mod config;
@@ -13,6 +14,7 @@ pub mod eval;
 pub mod gray_image;
 pub mod io;
 pub mod learned;
+pub mod output;
 pub mod prep;
 pub mod readers;
 pub mod scene;

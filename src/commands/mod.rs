@@ -1,7 +1,9 @@
 //! One file per `mpsim` subcommand: its clap arguments and the function that runs it. `main.rs`
 //! only parses and dispatches.
 
+pub mod bench;
 pub mod eval;
+pub mod infer;
 pub mod prep;
 pub mod train;
 
@@ -26,6 +28,10 @@ pub enum Command {
     Eval(eval::EvalArgs),
     /// Train the multi-patch similarity network from a training config.
     Train(train::TrainArgs),
+    /// One depth map by plane sweep (SAD, ZNCC or learned similarity) with PFM/PNG/PLY outputs.
+    Infer(infer::InferArgs),
+    /// Sweep throughput (pixel·plane·view evaluations per second) on a real scene.
+    Bench(bench::BenchArgs),
 }
 
 impl Cli {
@@ -34,6 +40,8 @@ impl Cli {
             Command::Prep(args) => prep::run(args),
             Command::Eval(args) => eval::run(args),
             Command::Train(args) => train::run(args),
+            Command::Infer(args) => infer::run(args),
+            Command::Bench(args) => bench::run(args),
         }
     }
 }

@@ -14,8 +14,8 @@ use crate::learned::backend::to_vec;
 use crate::learned::checkpoint::{self, LogRow, TrainState};
 use crate::learned::curves::{write_curves, write_log_csv};
 use crate::learned::data::{PatchBatch, PatchSource, check_sample, cut_batch};
-use crate::prep::{IndexMetadata, TRAIN_INDEX, VAL_INDEX, ensure_index};
 use crate::learned::model::{MultiPatchNet, MultiPatchNetConfig};
+use crate::prep::{IndexMetadata, TRAIN_INDEX, VAL_INDEX, ensure_index};
 use burn::module::Module;
 use burn::optim::decay::WeightDecayConfig;
 use burn::optim::momentum::MomentumConfig;
@@ -80,7 +80,11 @@ impl SampleSet {
         // records index them by position.
         let meta = IndexMetadata::from_index(path, &reader)?;
         if meta.scenes.len() != entries.len()
-            || meta.scenes.iter().zip(entries).any(|(a, b)| a.path != b.path || a.scale != b.scale)
+            || meta
+                .scenes
+                .iter()
+                .zip(entries)
+                .any(|(a, b)| a.path != b.path || a.scale != b.scale)
         {
             return Err(Error::invalid(
                 path,
