@@ -17,6 +17,9 @@ use crate::sweep::gt_check::gt_summary;
 use crate::sweep::pairwise::{check_window, check_window_fits};
 use crate::sweep::plane_sweep::{PlaneSweep, SweepOptions, SweepResult};
 use crate::sweep::sad::Sad;
+use crate::learned::backend::BackendKind;
+use crate::learned::inference::{LearnedCost, LearnedCostOptions};
+use crate::learned::stereo::LearnedStereo;
 use crate::sweep::zncc::Zncc;
 use crate::view_selection::{ViewSelectionOptions, select_sources, sources_by_name};
 use std::path::{Path, PathBuf};
@@ -30,6 +33,8 @@ pub enum Similarity {
     Zncc,
     /// The learned n-view similarity network (needs --model).
     Learned,
+    /// The learned network on (reference, source) pairs, combined by --consensus (paper Table 1).
+    LearnedStereo,
 }
 
 impl Similarity {
@@ -38,6 +43,7 @@ impl Similarity {
             Similarity::Sad => "sad",
             Similarity::Zncc => "zncc",
             Similarity::Learned => "learned",
+            Similarity::LearnedStereo => "learned-stereo",
         }
     }
 }
@@ -83,9 +89,18 @@ pub struct InferArgs {
     /// Source views by name, overriding the automatic selection (and --views).
     #[arg(long, value_delimiter = ',')]
     pub sources: Option<Vec<String>>,
-    /// Trained model for --similarity learned.
+    /// Trained model for --similarity learned / learned-stereo (model.bpk; model.json beside it).
     #[arg(long)]
     pub model: Option<PathBuf>,
+    /// Backend that runs the learned network (wgpu needs the `wgpu` cargo feature).
+    #[arg(long, value_enum, default_value_t = BackendKind::Flex)]
+    pub backend: BackendKind,
+    /// Input tile side of the fully convolutional learned sweep (paper: 128 → 25×25 scores).
+    #[arg(long, default_value_t = 128)]
+    pub tile: usize,
+    /// Planes the learned cost scores per network call (the reference features are shared).
+    #[arg(long, default_value_t = 8)]
+    pub planes_per_call: usize,
     /// Keep the integer winning plane (no parabola refinement).
     #[arg(long)]
     pub no_subpixel: bool,
@@ -114,14 +129,25 @@ pub fn build_cost(args: &InferArgs, sources: usize) -> Result<Box<dyn PlaneCost>
     Ok(match args.similarity {
         Similarity::Sad => Box::new(PairwiseConsensus::new(Sad::new(args.window)?, consensus)),
         Similarity::Zncc => Box::new(PairwiseConsensus::new(Zncc::new(args.window)?, consensus)),
-        Similarity::Learned => {
-            return Err(match &args.model {
-                None => Error::config("--similarity learned needs the trained model: pass --model FILE"),
-                Some(m) => Error::config(format!(
-                    "--similarity learned (model {}): learned scoring is not in this build; use sad or zncc",
-                    m.display()
-                )),
-            });
+        Similarity::Learned | Similarity::LearnedStereo => {
+            let model = args.model.as_ref().ok_or_else(|| {
+                Error::config(format!(
+                    "--similarity {} needs the trained model: pass --model FILE (e.g. runs/tiny/model.bpk)",
+                    args.similarity.name()
+                ))
+            })?;
+            let opts = LearnedCostOptions {
+                tile: args.tile,
+                planes_per_call: args.planes_per_call,
+                backend: args.backend,
+                ..LearnedCostOptions::default()
+            };
+            let cost = LearnedCost::load(model, opts)?;
+            if args.similarity == Similarity::LearnedStereo {
+                Box::new(LearnedStereo::new(cost, consensus)?)
+            } else {
+                Box::new(cost)
+            }
         }
     })
 }

@@ -10,4 +10,5 @@ pub mod data;
 pub mod gt_samples;
 pub mod inference;
 pub mod model;
+pub mod stereo;
 pub mod training;

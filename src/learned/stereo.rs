@@ -1,0 +1,62 @@
+//! The learned 2-view "stereo" mode of the paper's Table 1: the mean-fusion network scores each
+//! (reference, source) pair on its own and the classic consensus (mean or best-K) combines the
+//! pairs, exactly as for SAD and ZNCC. It isolates what the n-view fusion adds over pairwise use.
+
+use crate::error::{Error, Result};
+use crate::learned::inference::LearnedCost;
+use crate::sweep::consensus::Consensus;
+use crate::sweep::cost::{PlaneCost, SweepViews};
+use crate::sweep::depth_planes::DepthPlanes;
+use rayon::prelude::*;
+use std::ops::Range;
+
+pub struct LearnedStereo {
+    pair: LearnedCost,
+    consensus: Consensus,
+}
+
+impl LearnedStereo {
+    /// Fails unless the model accepts 2 views (mean fusion, or concat trained on 2).
+    pub fn new(pair: LearnedCost, consensus: Consensus) -> Result<Self> {
+        let cfg = pair.config();
+        if !(cfg.fusion == crate::learned::model::Fusion::Mean || cfg.views == 2) {
+            return Err(Error::config(format!(
+                "the 2-view stereo mode needs a mean-fusion model (or one trained on 2 views); this one is {} for {} views",
+                cfg.fusion, cfg.views
+            )));
+        }
+        Ok(LearnedStereo { pair, consensus })
+    }
+}
+
+impl PlaneCost for LearnedStereo {
+    fn name(&self) -> String {
+        format!("learned-stereo-{}", self.consensus)
+    }
+
+    fn planes_per_call(&self) -> usize {
+        self.pair.planes_per_call()
+    }
+
+    fn cost_planes(&self, views: &SweepViews, depth_planes: &DepthPlanes, planes: Range<usize>, out: &mut [f32]) -> Result<()> {
+        let m = views.sources.len();
+        // One pair at a time: [m, P·W·H] (P = planes in this call, a handful).
+        let len = out.len();
+        let mut pairs = vec![0f32; m * len];
+        for (k, buf) in pairs.chunks_mut(out.len()).enumerate() {
+            self.pair.pair_cost_planes(views.reference, views.sources[k], depth_planes, planes.clone(), buf)?;
+        }
+        out.par_chunks_mut(4096).enumerate().for_each(|(c, chunk)| {
+            let mut costs = vec![0f32; m];
+            for (i, o) in chunk.iter_mut().enumerate() {
+                let idx = c * 4096 + i;
+                for (k, v) in costs.iter_mut().enumerate() {
+                    *v = pairs[k * len + idx];
+                }
+                *o = self.consensus.combine(&costs);
+            }
+        });
+        Ok(())
+    }
+}
+
