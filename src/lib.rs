@@ -14,6 +14,7 @@ pub mod readers;
 pub mod scene;
 pub mod scene_check;
 pub mod sweep;
+pub mod synth;
 pub mod table;
 pub mod view_selection;
 

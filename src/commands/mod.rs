@@ -1,6 +1,8 @@
 //! One file per `mpsim` subcommand: its clap arguments and the function that runs it. `main.rs`
 //! only parses and dispatches.
 
+pub mod synth;
+
 use clap::{Parser, Subcommand};
 
 #[derive(Parser, Debug)]
@@ -15,10 +17,15 @@ pub struct Cli {
 }
 
 #[derive(Subcommand, Debug)]
-pub enum Command {}
+pub enum Command {
+    /// Render synthetic DTU-layout scans with exact ground-truth depth and point clouds.
+    Synth(synth::SynthArgs),
+}
 
 impl Cli {
     pub fn run(self) -> anyhow::Result<()> {
-        match self.command {}
+        match self.command {
+            Command::Synth(args) => synth::run(args),
+        }
     }
 }
