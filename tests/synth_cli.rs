@@ -37,7 +37,12 @@ fn tree(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
 
 fn synth(config: &Path, out: &Path, extra: &[&str], threads: Option<&str>) -> std::process::Output {
     let mut cmd = Command::new(common::mpsim_bin());
-    cmd.arg("synth").arg("--config").arg(config).arg("--out").arg(out).args(extra);
+    cmd.arg("synth")
+        .arg("--config")
+        .arg(config)
+        .arg("--out")
+        .arg(out)
+        .args(extra);
     if let Some(t) = threads {
         cmd.env("RAYON_NUM_THREADS", t);
     }
@@ -71,12 +76,20 @@ fn same_seed_gives_identical_files_and_another_seed_differs() {
         "Synth/scan1.json",
     ];
     for f in expected {
-        assert!(ta.contains_key(Path::new(f)), "missing {f}; have {:?}", ta.keys().collect::<Vec<_>>());
+        assert!(
+            ta.contains_key(Path::new(f)),
+            "missing {f}; have {:?}",
+            ta.keys().collect::<Vec<_>>()
+        );
     }
     assert!(!ta.keys().any(|k| k.to_string_lossy().ends_with(".tmp")));
     assert_eq!(ta.len(), tb.len());
     for (k, v) in &ta {
-        assert!(tb.get(k) == Some(v), "{} differs between two runs with the same seed", k.display());
+        assert!(
+            tb.get(k) == Some(v),
+            "{} differs between two runs with the same seed",
+            k.display()
+        );
     }
     // Scan 1 and scan 2 are different scenes.
     assert_ne!(
@@ -123,10 +136,22 @@ fn a_scan_is_the_same_alone_or_in_a_batch_and_other_rigs_are_refused() {
 fn bad_configs_are_rejected_naming_the_file_and_the_problem() {
     let tmp = tempfile::tempdir().unwrap();
     let cases = [
-        ("nan_radius.toml", "[cameras]\nradius_mm = nan\n", "cameras.radius_mm must be a finite number > 0, got NaN"),
-        ("zero_views.toml", "[cameras]\nviews = 0\n", "cameras.views must be at least 1"),
+        (
+            "nan_radius.toml",
+            "[cameras]\nradius_mm = nan\n",
+            "cameras.radius_mm must be a finite number > 0, got NaN",
+        ),
+        (
+            "zero_views.toml",
+            "[cameras]\nviews = 0\n",
+            "cameras.views must be at least 1",
+        ),
         ("cone.toml", "[[object]]\nkind = \"cone\"\n", "unknown variant `cone`"),
-        ("bad_range.toml", "[exposure]\ngain = [1.5, 0.5]\n", "exposure.gain must be [min, max]"),
+        (
+            "bad_range.toml",
+            "[exposure]\ngain = [1.5, 0.5]\n",
+            "exposure.gain must be [min, max]",
+        ),
         ("no_lights.toml", "[lights]\ncount = [0, 0]\n", "lights.count"),
     ];
     for (name, text, message) in cases {

@@ -12,7 +12,9 @@ use mpsim::synth::rect::Rect;
 use mpsim::synth::rig::{arc_cameras, intrinsics, look_at};
 use mpsim::synth::shape::Shape;
 use mpsim::synth::texture::{Pattern, Texture};
-use mpsim::synth::{DtuLayout, Exposure, RenderSettings, SynthConfig, SynthObject, SynthWorld, render_view, write_scan};
+use mpsim::synth::{
+    DtuLayout, Exposure, RenderSettings, SynthConfig, SynthObject, SynthWorld, render_view, write_scan,
+};
 use nalgebra::{Point3, Rotation3, Vector3};
 use std::path::Path;
 
@@ -129,7 +131,9 @@ fn gt_cloud_agrees_with_gt_depth_maps() {
     assert!(cloud.points.len() > 1000, "{} points", cloud.points.len());
     assert_eq!(cloud.colors.len(), cloud.points.len());
     let cams = arc_cameras(&config.cameras);
-    let depths: Vec<_> = (1..=cams.len()).map(|p| read_pfm(&layout.depth(1, p)).unwrap()).collect();
+    let depths: Vec<_> = (1..=cams.len())
+        .map(|p| read_pfm(&layout.depth(1, p)).unwrap())
+        .collect();
     // Every point was kept because some camera sees it: there, the GT depth at its pixel (or
     // a neighbour) is its depth, within a pixel footprint (~5 mm at 64 px) on slanted surfaces. In no view
     // does the map see a surface *behind* a point that projects into it, except at silhouettes
@@ -170,8 +174,14 @@ fn gt_cloud_agrees_with_gt_depth_maps() {
         seen += agrees as usize;
     }
     let n = cloud.points.len();
-    assert!(seen as f64 > 0.97 * n as f64, "{seen} of {n} points agree with some view");
-    assert!((behind as f64) < 0.03 * pairs as f64, "{behind} of {pairs} behind the map");
+    assert!(
+        seen as f64 > 0.97 * n as f64,
+        "{seen} of {n} points agree with some view"
+    );
+    assert!(
+        (behind as f64) < 0.03 * pairs as f64,
+        "{behind} of {pairs} behind the map"
+    );
 }
 
 #[test]

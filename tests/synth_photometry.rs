@@ -102,7 +102,11 @@ fn diffuse_scene_is_photometrically_consistent_under_gt_warps() {
             &imgs[src],
             &views[src].depth,
         );
-        assert!(pairs.len() > 160 * 128 / 2, "only {} pixels visible in both", pairs.len());
+        assert!(
+            pairs.len() > 160 * 128 / 2,
+            "only {} pixels visible in both",
+            pairs.len()
+        );
         let warped = mean_abs(&pairs);
         // Without the warp (same pixel in the other view) the images disagree a lot.
         let unwarped = pairs
@@ -110,7 +114,10 @@ fn diffuse_scene_is_photometrically_consistent_under_gt_warps() {
             .map(|(a, _, i)| (a - imgs[src].data[*i]).abs() as f64)
             .sum::<f64>()
             / pairs.len() as f64;
-        assert!(warped < 1.5, "view {src} → 1: mean |Δgrey| {warped:.2} under the GT warp");
+        assert!(
+            warped < 1.5,
+            "view {src} → 1: mean |Δgrey| {warped:.2} under the GT warp"
+        );
         assert!(unwarped > 4.0 * warped, "unwarped {unwarped:.2} vs warped {warped:.2}");
     }
 }
@@ -142,7 +149,11 @@ fn exposure_gain_scales_grey_values_between_views() {
     assert!(ratios.len() > 1000);
     ratios.sort_by(f64::total_cmp);
     let median = ratios[ratios.len() / 2];
-    assert!((median - g0 / g1).abs() < 0.02 * g0 / g1, "median ratio {median:.4}, gains give {:.4}", g0 / g1);
+    assert!(
+        (median - g0 / g1).abs() < 0.02 * g0 / g1,
+        "median ratio {median:.4}, gains give {:.4}",
+        g0 / g1
+    );
 }
 
 #[test]
@@ -270,7 +281,10 @@ fn specular_highlights_move_between_views_while_the_texture_does_not() {
             assert!(added > 60.0, "view {v}: highlight adds only {added} grey levels");
             let (x, y) = (i % 160, i / 160);
             let p = cams[v].unproject(x as f64, y as f64, s[v].depth.get(x, y) as f64);
-            assert!(((p - Point3::new(0.0, 0.0, 40.0)).norm() - 40.0).abs() < 1.0, "peak not on the sphere");
+            assert!(
+                ((p - Point3::new(0.0, 0.0, 40.0)).norm() - 40.0).abs() < 1.0,
+                "peak not on the sphere"
+            );
             p
         })
         .collect();
@@ -303,5 +317,8 @@ fn specular_highlights_move_between_views_while_the_texture_does_not() {
     };
     let (matte_tail, shiny_tail) = (p995(&matte_pairs), p995(&shiny_pairs));
     assert!(matte_tail < 12.0, "matte 99.5 % warp error {matte_tail}");
-    assert!(shiny_tail > 3.0 * matte_tail, "shiny tail {shiny_tail} vs matte {matte_tail}");
+    assert!(
+        shiny_tail > 3.0 * matte_tail,
+        "shiny tail {shiny_tail} vs matte {matte_tail}"
+    );
 }

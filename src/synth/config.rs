@@ -286,7 +286,13 @@ impl Default for ExposureConfig {
 impl Default for TextureConfig {
     fn default() -> Self {
         TextureConfig {
-            patterns: vec![Pattern::Noise, Pattern::Noise, Pattern::Checker, Pattern::Stripes, Pattern::Plain],
+            patterns: vec![
+                Pattern::Noise,
+                Pattern::Noise,
+                Pattern::Checker,
+                Pattern::Stripes,
+                Pattern::Plain,
+            ],
             wavelength_mm: [2.0, 40.0],
             contrast: [0.05, 0.9],
             brightness: [0.5, 0.95],
@@ -342,7 +348,10 @@ impl SynthConfig {
             return bad("cameras.views must be at least 1, got 0".into());
         }
         if c.arcs == 0 || c.arcs > c.views {
-            return bad(format!("cameras.arcs must be in 1..=views ({}), got {}", c.views, c.arcs));
+            return bad(format!(
+                "cameras.arcs must be in 1..=views ({}), got {}",
+                c.views, c.arcs
+            ));
         }
         positive(path, "cameras.radius_mm", c.radius_mm)?;
         range(path, "cameras.elevation_deg", c.elevation_deg, 0.0, 89.0)?;
@@ -396,7 +405,13 @@ impl SynthConfig {
         if let Some(t) = &g.texture {
             t.validate(path, "ground.texture")?;
         }
-        within(path, "layout.placement_radius_mm", self.layout.placement_radius_mm, 0.0, 1e5)?;
+        within(
+            path,
+            "layout.placement_radius_mm",
+            self.layout.placement_radius_mm,
+            0.0,
+            1e5,
+        )?;
 
         for (i, o) in self.objects.iter().enumerate() {
             let key = format!("object[{i}] ({})", o.kind.name());
@@ -462,7 +477,10 @@ fn positive(path: &Path, key: &str, v: f64) -> Result<()> {
     if v.is_finite() && v > 0.0 {
         Ok(())
     } else {
-        Err(Error::invalid(path, format!("{key} must be a finite number > 0, got {v}")))
+        Err(Error::invalid(
+            path,
+            format!("{key} must be a finite number > 0, got {v}"),
+        ))
     }
 }
 
@@ -481,7 +499,10 @@ fn range(path: &Path, key: &str, r: Range, lo: f64, hi: f64) -> Result<()> {
     } else {
         Err(Error::invalid(
             path,
-            format!("{key} must be [min, max] with {lo} ≤ min ≤ max ≤ {hi}, got [{}, {}]", r[0], r[1]),
+            format!(
+                "{key} must be [min, max] with {lo} ≤ min ≤ max ≤ {hi}, got [{}, {}]",
+                r[0], r[1]
+            ),
         ))
     }
 }
@@ -510,14 +531,21 @@ mod tests {
     #[test]
     fn misplaced_option_is_rejected() {
         let text = "[[object]]\nkind = \"sphere\"\nradius_mm = [1.0, 2.0]\n";
-        let e = SynthConfig::from_toml(text, Path::new("c.toml")).unwrap_err().to_string();
-        assert!(e.contains("c.toml") && e.contains("radius_mm applies to cylinder only"), "{e}");
+        let e = SynthConfig::from_toml(text, Path::new("c.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("c.toml") && e.contains("radius_mm applies to cylinder only"),
+            "{e}"
+        );
     }
 
     #[test]
     fn typo_in_a_key_is_rejected_with_its_line() {
         let text = "seed = 3\n[cameras]\nveiws = 4\n";
-        let e = SynthConfig::from_toml(text, Path::new("c.toml")).unwrap_err().to_string();
+        let e = SynthConfig::from_toml(text, Path::new("c.toml"))
+            .unwrap_err()
+            .to_string();
         assert!(e.starts_with("c.toml:3:") && e.contains("veiws"), "{e}");
     }
 }

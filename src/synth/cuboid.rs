@@ -73,7 +73,11 @@ mod tests {
 
     #[test]
     fn turned_box_is_hit_on_its_rotated_face() {
-        let b = Cuboid::new(Point3::new(0.0, 0.0, 0.0), Vector3::new(1.0, 1.0, 1.0), 45f64.to_radians());
+        let b = Cuboid::new(
+            Point3::new(0.0, 0.0, 0.0),
+            Vector3::new(1.0, 1.0, 1.0),
+            45f64.to_radians(),
+        );
         // Along −x towards the box: the rotated box's vertical edge is at x = √2.
         let hit = b
             .intersect(&Ray::new(Point3::new(10.0, 0.0, 0.0), -Vector3::x()), 100.0)

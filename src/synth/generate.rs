@@ -12,8 +12,10 @@ use super::world::SynthWorld;
 use crate::camera::Camera;
 use crate::depth_map::DepthMap;
 use crate::error::{Error, Result};
+use crate::gray_image::GrayImage;
 use crate::io::atomic::write_bytes_atomic;
 use crate::io::pfm::write_pfm;
+use crate::scene::{DepthRange, GroundTruthFiles, Scene, View};
 use rayon::prelude::*;
 use std::path::Path;
 use std::time::Instant;
@@ -77,6 +79,49 @@ impl SynthScene {
             &Self::render_settings(config),
             &self.exposures[i],
         )
+    }
+}
+
+impl SynthScene {
+    /// Renders every view into an in-memory [`Scene`] (views named "1", "2", … by position,
+    /// GT depth attached, depth range from the GT with a 5 % margin), for tests and
+    /// experiments that need no files. `root` is only recorded as the scene's folder.
+    pub fn to_scene(&self, config: &SynthConfig, root: &Path) -> Scene {
+        let layout = DtuLayout::new(root);
+        let views: Vec<View> = (0..self.cameras.len())
+            .into_par_iter()
+            .map(|i| {
+                let r = self.render(config, i);
+                View {
+                    name: (i + 1).to_string(),
+                    path: layout.image(self.scan, i + 1),
+                    image: GrayImage::from_rgb(&r.rgb),
+                    rgb: r.rgb,
+                    camera: self.cameras[i].clone(),
+                    gt_depth: Some(r.depth),
+                    depth_range: None,
+                }
+            })
+            .collect();
+        let (lo, hi) = views
+            .iter()
+            .filter_map(|v| v.gt_depth.as_ref())
+            .map(depth_stats)
+            .fold((f32::INFINITY, 0f32), |(a, b), (lo, hi, _)| (a.min(lo), b.max(hi)));
+        Scene {
+            name: format!("scan{}", self.scan),
+            root: root.to_path_buf(),
+            format: "synth".into(),
+            unit: "mm".into(),
+            views,
+            depth_range: DepthRange::new(lo as f64 * 0.95, hi as f64 * 1.05).ok(),
+            gt_files: GroundTruthFiles {
+                cloud: Some(layout.cloud(self.scan)),
+                obs_mask: None,
+                plane: None,
+            },
+            pairs: Vec::new(),
+        }
     }
 }
 
@@ -165,7 +210,9 @@ fn depth_stats(d: &DepthMap) -> (f32, f32, usize) {
     d.data
         .iter()
         .filter(|v| DepthMap::is_valid(**v))
-        .fold((f32::INFINITY, 0f32, 0usize), |(lo, hi, n), &v| (lo.min(v), hi.max(v), n + 1))
+        .fold((f32::INFINITY, 0f32, 0usize), |(lo, hi, n), &v| {
+            (lo.min(v), hi.max(v), n + 1)
+        })
 }
 
 /// Provenance of a scan: its seed, the config, and the drawn objects, lights and gains.

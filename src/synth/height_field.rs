@@ -257,8 +257,16 @@ fn cell_bound(bumps: &[Bump], base: f64, lo: &Vector2<f64>, hi: &Vector2<f64>) -
         let nearest = Vector2::new(b.center.x.clamp(lo.x, hi.x), b.center.y.clamp(lo.y, hi.y));
         let r_min = (nearest - b.center).norm();
         let far = Vector2::new(
-            if (b.center.x - lo.x).abs() > (b.center.x - hi.x).abs() { lo.x } else { hi.x },
-            if (b.center.y - lo.y).abs() > (b.center.y - hi.y).abs() { lo.y } else { hi.y },
+            if (b.center.x - lo.x).abs() > (b.center.x - hi.x).abs() {
+                lo.x
+            } else {
+                hi.x
+            },
+            if (b.center.y - lo.y).abs() > (b.center.y - hi.y).abs() {
+                lo.y
+            } else {
+                hi.y
+            },
         );
         let r_max = (far - b.center).norm();
         let s2 = b.sigma * b.sigma;

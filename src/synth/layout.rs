@@ -75,7 +75,10 @@ pub fn build_world(config: &SynthConfig, scene_seed: u64) -> (SynthWorld, Layout
             let r_fp = shape_draw.footprint();
             let spot = (0..PLACEMENT_TRIES).find_map(|_| {
                 let reach = (radius - r_fp).max(0.0);
-                let (rho, phi) = (reach * rng.random::<f64>().sqrt(), rng.random_range(0.0..std::f64::consts::TAU));
+                let (rho, phi) = (
+                    reach * rng.random::<f64>().sqrt(),
+                    rng.random_range(0.0..std::f64::consts::TAU),
+                );
                 let c = Vector2::new(rho * phi.cos(), rho * phi.sin());
                 footprints
                     .iter()
@@ -123,11 +126,30 @@ pub fn view_gains(config: &SynthConfig, scene_seed: u64, views: usize) -> Vec<f6
 
 /// A shape's drawn dimensions, before it is put at a ground position.
 enum ShapeDraw {
-    Sphere { radius: f64 },
-    Box { half: Vector3<f64>, yaw: f64 },
-    Panel { w: f64, h: f64, tilt: f64, yaw: f64 },
-    Stick { length: f64, radius: f64, tilt: f64, azimuth: f64 },
-    Relief { half: f64, yaw: f64, bumps: Vec<Bump> },
+    Sphere {
+        radius: f64,
+    },
+    Box {
+        half: Vector3<f64>,
+        yaw: f64,
+    },
+    Panel {
+        w: f64,
+        h: f64,
+        tilt: f64,
+        yaw: f64,
+    },
+    Stick {
+        length: f64,
+        radius: f64,
+        tilt: f64,
+        azimuth: f64,
+    },
+    Relief {
+        half: f64,
+        yaw: f64,
+        bumps: Vec<Bump>,
+    },
 }
 
 fn draw_shape_params(rng: &mut ChaCha8Rng, o: &ObjectConfig) -> ShapeDraw {
@@ -309,7 +331,12 @@ mod tests {
         let (a, sa) = build_world(&config, 11);
         let (b, _) = build_world(&config, 11);
         let (c, _) = build_world(&config, 12);
-        let describe = |w: &SynthWorld| format!("{:?}", w.objects.iter().map(|o| o.shape.bounding_sphere()).collect::<Vec<_>>());
+        let describe = |w: &SynthWorld| {
+            format!(
+                "{:?}",
+                w.objects.iter().map(|o| o.shape.bounding_sphere()).collect::<Vec<_>>()
+            )
+        };
         assert_eq!(describe(&a), describe(&b));
         assert_ne!(describe(&a), describe(&c));
         assert!(sa.placed >= 1 && sa.placed <= sa.requested);

@@ -63,7 +63,12 @@ const NONE: u32 = u32::MAX;
 /// alias). Pixels next to a change of object or of shadowing are re-shaded from n×n
 /// sub-pixel rays (`samples_per_axis`), which antialiases silhouettes and shadow edges at a
 /// fraction of the cost of supersampling everything.
-pub fn render_view(world: &SynthWorld, camera: &Camera, settings: &RenderSettings, exposure: &Exposure) -> RenderedView {
+pub fn render_view(
+    world: &SynthWorld,
+    camera: &Camera,
+    settings: &RenderSettings,
+    exposure: &Exposure,
+) -> RenderedView {
     let (w, h) = (camera.width, camera.height);
     let kinv = camera.k.try_inverse().unwrap_or_else(nalgebra::Matrix3::identity);
     let rt = camera.r.transpose();
@@ -90,11 +95,7 @@ pub fn render_view(world: &SynthWorld, camera: &Camera, settings: &RenderSetting
                 };
                 (rgb.map(|v| v * 255.0), key, hit.t as f32)
             }
-            None => (
-                [settings.background; 3],
-                CentreKey { object: NONE, lit: 0 },
-                0.0,
-            ),
+            None => ([settings.background; 3], CentreKey { object: NONE, lit: 0 }, 0.0),
         }
     };
 

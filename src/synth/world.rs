@@ -12,12 +12,20 @@ pub struct SynthObject {
     pub shape: Shape,
     pub material: Material,
     bound: (Point3<f64>, f64),
+    /// n·h below which the specular lobe adds less than 1e-4 of the peak (skips the `powf`).
+    specular_cutoff: f64,
 }
 
 impl SynthObject {
     pub fn new(shape: Shape, material: Material) -> Self {
         let bound = shape.bounding_sphere();
-        SynthObject { shape, material, bound }
+        let specular_cutoff = 1e-4f64.powf(1.0 / material.shininess.max(1e-6));
+        SynthObject {
+            shape,
+            material,
+            bound,
+            specular_cutoff,
+        }
     }
 }
 
@@ -61,6 +69,7 @@ impl SynthWorld {
     /// the texture.
     pub fn radiance(&self, ray: &Ray, hit: &Hit, object: usize, footprint: f64) -> ([f64; 3], u32) {
         let material = &self.objects[object].material;
+        let cutoff = self.objects[object].specular_cutoff;
         let p = ray.at(hit.t);
         let view = -ray.dir.normalize();
         // Shade the side that faces the viewer (panels are two-sided).
@@ -91,8 +100,10 @@ impl SynthWorld {
             let e = light.intensity_at(dist);
             diffuse += e * n_dot_l;
             if material.specular > 0.0 {
-                let h = (l + view).normalize();
-                specular += e * material.specular * n.dot(&h).max(0.0).powf(material.shininess);
+                let n_dot_h = n.dot(&(l + view).normalize());
+                if n_dot_h > cutoff {
+                    specular += e * material.specular * n_dot_h.powf(material.shininess);
+                }
             }
         }
         (albedo.map(|a| a * diffuse + specular), lit)
