@@ -185,6 +185,61 @@ fn gt_cloud_agrees_with_gt_depth_maps() {
 }
 
 #[test]
+fn dtu_calibration_rig_keeps_dtus_relative_poses() {
+    let cal = common::shared_data().join("dtu/Calibration/cal18");
+    let dir = tempfile::tempdir().unwrap();
+    let text = format!(
+        "[cameras]\nviews = 49\nwidth = 640\nheight = 512\ndtu_calibration = {:?}\n",
+        cal.to_str().unwrap()
+    );
+    let path = dir.path().join("dtu_rig.toml");
+    std::fs::write(&path, &text).unwrap();
+    let config = SynthConfig::load(&path).unwrap();
+    let cams = mpsim::synth::rig::rig_cameras(&config.cameras).unwrap();
+    assert_eq!(cams.len(), 49);
+    let target = Point3::new(0.0, 0.0, config.cameras.look_at_height_mm);
+    for (i, cam) in cams.iter().enumerate() {
+        cam.validate().unwrap();
+        let real = Camera::from_projection(
+            &read_projection(&cal.join(format!("pos_{:03}.txt", i + 1))).unwrap(),
+            1600,
+            1200,
+        )
+        .unwrap();
+        // DTU's robot keeps every camera ≈608 mm from the common focus, and above the ground.
+        let dist = (cam.center() - target).norm();
+        assert!((dist - 608.0).abs() < 5.0, "position {}: {dist:.1} mm", i + 1);
+        assert!(cam.center().z > 100.0, "position {} below the scene", i + 1);
+        // Relative rotations and distances between cameras are DTU's.
+        let first = Camera::from_projection(&read_projection(&cal.join("pos_001.txt")).unwrap(), 1600, 1200).unwrap();
+        let rel_real = real.r * first.r.transpose();
+        let rel_ours = cam.r * cams[0].r.transpose();
+        assert!((rel_real - rel_ours).abs().max() < 1e-9);
+        let d_real = (real.center() - first.center()).norm();
+        let d_ours = (cam.center() - cams[0].center()).norm();
+        assert!((d_real - d_ours).abs() < 1e-6);
+        // 1600×1200 → 682.7×512, centre-cropped to 640×512: focal × 0.4267.
+        assert!((cam.k[(0, 0)] / real.k[(0, 0)] - 512.0 / 1200.0).abs() < 1e-9);
+        // The look-at point projects near the image centre, as in DTU.
+        let (px, _) = cam.project(&target);
+        assert!(
+            (px.x - 320.0).abs() < 160.0 && (px.y - 256.0).abs() < 128.0,
+            "position {}: {px:?}",
+            i + 1
+        );
+    }
+    // A missing calibration file is named.
+    let text = format!(
+        "[cameras]\nviews = 50\nwidth = 64\nheight = 48\ndtu_calibration = {:?}\n",
+        cal.to_str().unwrap()
+    );
+    std::fs::write(&path, &text).unwrap();
+    let config = SynthConfig::load(&path).unwrap();
+    let e = mpsim::synth::rig::rig_cameras(&config.cameras).unwrap_err().to_string();
+    assert!(e.contains("pos_050.txt"), "{e}");
+}
+
+#[test]
 fn layout_paths_and_calibration_format_match_real_dtu() {
     let dtu = common::shared_data().join("dtu");
     let layout = DtuLayout::new(&dtu);

@@ -90,7 +90,7 @@ fn mean_abs(pairs: &[(f32, f32, usize)]) -> f64 {
 #[test]
 fn diffuse_scene_is_photometrically_consistent_under_gt_warps() {
     let config = SynthConfig::from_toml(DIFFUSE, Path::new("diffuse.toml")).unwrap();
-    let scene = SynthScene::new(&config, 1);
+    let scene = SynthScene::new(&config, 1).unwrap();
     let views: Vec<_> = (0..3).map(|i| scene.render(&config, i)).collect();
     let imgs: Vec<_> = views.iter().map(|v| grey(&v.rgb)).collect();
     for src in [0, 2] {
@@ -126,7 +126,7 @@ fn diffuse_scene_is_photometrically_consistent_under_gt_warps() {
 fn exposure_gain_scales_grey_values_between_views() {
     let text = DIFFUSE.replace("gain = [1.0, 1.0]", "gain = [0.7, 1.4]");
     let config = SynthConfig::from_toml(&text, Path::new("gain.toml")).unwrap();
-    let scene = SynthScene::new(&config, 1);
+    let scene = SynthScene::new(&config, 1).unwrap();
     let (g0, g1) = (scene.exposures[0].gain, scene.exposures[1].gain);
     assert!((g0 - g1).abs() > 0.01, "gains {g0} and {g1} should differ");
     let v0 = scene.render(&config, 0);
@@ -159,7 +159,7 @@ fn exposure_gain_scales_grey_values_between_views() {
 #[test]
 fn sensor_noise_has_the_configured_sigma_and_is_seeded() {
     let config = SynthConfig::from_toml(DIFFUSE, Path::new("diffuse.toml")).unwrap();
-    let scene = SynthScene::new(&config, 1);
+    let scene = SynthScene::new(&config, 1).unwrap();
     let settings = SynthScene::render_settings(&config);
     let clean = render_view(&scene.world, &scene.cameras[0], &settings, &Exposure::ideal());
     let noisy_exposure = Exposure {

@@ -19,7 +19,9 @@ gain = [1.0, 1.0]
 noise_sigma = 0.5
 ";
     let config = SynthConfig::from_toml(text, Path::new("scene.toml")).unwrap();
-    let scene = SynthScene::new(&config, 7).to_scene(&config, Path::new("/nowhere"));
+    let scene = SynthScene::new(&config, 7)
+        .unwrap()
+        .to_scene(&config, Path::new("/nowhere"));
     assert_eq!(scene.views.len(), 4);
     assert_eq!(scene.name, "scan7");
     assert_eq!(scene.view_index("2"), Some(1));

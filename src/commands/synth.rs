@@ -67,7 +67,8 @@ pub fn run(args: SynthArgs) -> anyhow::Result<()> {
         {
             eprintln!(
                 "synth: warning: scan{} has GT depths {lo:.0}–{hi:.0} mm, outside DTU's 450–1000 mm \
-                 sweep range; adjust cameras.radius_mm or ground.size_mm",
+                 sweep range (the board seen from low cameras is nearest); adjust cameras.radius_mm, \
+                 cameras.elevation_deg or ground.size_mm",
                 s.scan
             );
         }

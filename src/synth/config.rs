@@ -7,7 +7,7 @@
 use super::texture::Pattern;
 use crate::error::{Error, Result};
 use serde::{Deserialize, Serialize};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 pub type Range = [f64; 2];
 
@@ -49,6 +49,11 @@ pub struct RigConfig {
     pub height: usize,
     /// Horizontal field of view (degrees); square pixels, principal point at the centre.
     pub fov_x_deg: f64,
+    /// Use DTU's real camera poses instead of generated arcs: a `Calibration/cal18` folder
+    /// (relative to the config file). `views` picks positions 1..=views; `arcs`, `radius_mm`,
+    /// `elevation_deg`, `azimuth_span_deg` and `fov_x_deg` are then unused, and the 1600×1200
+    /// intrinsics are scaled and centre-cropped to `width`×`height`.
+    pub dtu_calibration: Option<PathBuf>,
 }
 
 #[derive(Clone, Debug, Deserialize, Serialize)]
@@ -247,6 +252,7 @@ impl Default for RigConfig {
             width: 640,
             height: 512,
             fov_x_deg: 31.0,
+            dtu_calibration: None,
         }
     }
 }
@@ -324,7 +330,22 @@ impl SynthConfig {
     /// Reads, parses and validates a TOML config; every error names `path`.
     pub fn load(path: &Path) -> Result<SynthConfig> {
         let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-        Self::from_toml(&text, path)
+        let mut config = Self::from_toml(&text, path)?;
+        // Paths in the file are relative to the file.
+        if let (Some(dir), Some(parent)) = (&config.cameras.dtu_calibration, path.parent())
+            && dir.is_relative()
+        {
+            config.cameras.dtu_calibration = Some(parent.join(dir));
+        }
+        if let Some(dir) = &config.cameras.dtu_calibration
+            && !dir.is_dir()
+        {
+            return Err(Error::invalid(
+                path,
+                format!("cameras.dtu_calibration: {} is not a folder", dir.display()),
+            ));
+        }
+        Ok(config)
     }
 
     /// Parses and validates TOML text; `path` is named in errors.
@@ -347,7 +368,7 @@ impl SynthConfig {
         if c.views == 0 {
             return bad("cameras.views must be at least 1, got 0".into());
         }
-        if c.arcs == 0 || c.arcs > c.views {
+        if c.dtu_calibration.is_none() && (c.arcs == 0 || c.arcs > c.views) {
             return bad(format!(
                 "cameras.arcs must be in 1..=views ({}), got {}",
                 c.views, c.arcs

@@ -6,7 +6,7 @@ use super::config::SynthConfig;
 use super::dtu_layout::{DtuLayout, write_calibration};
 use super::layout::{LayoutStats, NOISE_STREAM, build_world, view_gains};
 use super::render::{Exposure, RenderSettings, RenderedView, render_view};
-use super::rig::arc_cameras;
+use super::rig::rig_cameras;
 use super::seed::derive;
 use super::world::SynthWorld;
 use crate::camera::Camera;
@@ -39,10 +39,11 @@ pub fn scene_seed(config_seed: u64, scan: u32) -> u64 {
 }
 
 impl SynthScene {
-    pub fn new(config: &SynthConfig, scan: u32) -> Self {
+    /// Fails only when the rig's calibration files (`cameras.dtu_calibration`) are unusable.
+    pub fn new(config: &SynthConfig, scan: u32) -> Result<Self> {
         let seed = scene_seed(config.seed, scan);
         let (world, layout) = build_world(config, seed);
-        let cameras = arc_cameras(&config.cameras);
+        let cameras = rig_cameras(&config.cameras)?;
         let gains = view_gains(config, seed, cameras.len());
         let noise = derive(seed, NOISE_STREAM);
         let exposures = gains
@@ -54,14 +55,14 @@ impl SynthScene {
                 noise_seed: derive(noise, i as u64),
             })
             .collect();
-        SynthScene {
+        Ok(SynthScene {
             scan,
             seed,
             world,
             cameras,
             exposures,
             layout,
-        }
+        })
     }
 
     pub fn render_settings(config: &SynthConfig) -> RenderSettings {
@@ -147,7 +148,7 @@ pub struct ScanSummary {
 /// Renders scan `scan` of `config` into `out` (DTU layout).
 pub fn write_scan(config: &SynthConfig, out: &Path, scan: u32) -> Result<ScanSummary> {
     let layout = DtuLayout::new(out);
-    let scene = SynthScene::new(config, scan);
+    let scene = SynthScene::new(config, scan)?;
     write_calibration(&layout, &scene.cameras)?;
 
     let t0 = Instant::now();

@@ -14,6 +14,7 @@ pub mod config;
 pub mod cuboid;
 pub mod cylinder;
 pub mod dtu_layout;
+pub mod dtu_rig;
 pub mod generate;
 pub mod height_field;
 pub mod layout;

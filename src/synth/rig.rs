@@ -2,10 +2,21 @@
 //! in arcs of constant elevation, all facing the point with the world z axis up.
 
 use super::config::RigConfig;
+use super::dtu_rig::dtu_cameras;
 use crate::camera::Camera;
+use crate::error::Result;
 use nalgebra::{Matrix3, Point3, Vector3};
 
-/// The cameras of the rig, in file order (position 1 first).
+/// The cameras of the rig, in file order (position 1 first): DTU's own poses when
+/// `dtu_calibration` names a calibration folder, generated arcs otherwise.
+pub fn rig_cameras(rig: &RigConfig) -> Result<Vec<Camera>> {
+    match &rig.dtu_calibration {
+        Some(dir) => dtu_cameras(dir, rig.views, rig.width, rig.height, rig.look_at_height_mm),
+        None => Ok(arc_cameras(rig)),
+    }
+}
+
+/// The generated arcs, in file order (position 1 first).
 pub fn arc_cameras(rig: &RigConfig) -> Vec<Camera> {
     let target = Point3::new(0.0, 0.0, rig.look_at_height_mm);
     let k = intrinsics(rig);
