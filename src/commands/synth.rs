@@ -48,7 +48,7 @@ pub fn run(args: SynthArgs) -> anyhow::Result<()> {
         };
         eprintln!(
             "synth: scan{}: {} views {}×{} rendered in {:.2} s ({} threads), {}/{} objects, {} lights, \
-             {}, GT cloud {} points in {:.2} s",
+             {}, GT cloud {} points at {:.2} mm in {:.2} s",
             s.scan,
             s.views,
             s.width,
@@ -60,6 +60,7 @@ pub fn run(args: SynthArgs) -> anyhow::Result<()> {
             s.lights,
             depth,
             s.cloud_points,
+            s.cloud_spacing_mm,
             s.cloud_seconds,
         );
         if let Some((lo, hi)) = s.depth_range

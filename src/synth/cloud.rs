@@ -11,6 +11,18 @@ use rayon::prelude::*;
 /// A point closer than this (mm) to the first hit along the camera ray counts as that hit.
 const VISIBILITY_EPS_MM: f64 = 0.01;
 
+/// Most surface samples tested (≈ 40 bytes each while testing); a finer requested spacing is
+/// coarsened to stay below it.
+pub const MAX_SURFACE_SAMPLES: f64 = 20e6;
+
+/// The spacing actually used for `requested`: coarser when the surfaces would need more than
+/// [`MAX_SURFACE_SAMPLES`] samples.
+pub fn effective_spacing(world: &SynthWorld, requested: f64) -> f64 {
+    let area: f64 = world.objects.iter().map(|o| o.shape.area()).sum();
+    requested.max((area / MAX_SURFACE_SAMPLES).sqrt())
+}
+
+/// The visible surface points at `spacing` (mm) apart.
 pub fn visible_surface_cloud(world: &SynthWorld, cameras: &[Camera], spacing: f64) -> PointCloud {
     let centers: Vec<_> = cameras.iter().map(|c| c.center()).collect();
     let mut points = Vec::new();
@@ -51,4 +63,85 @@ pub fn visible_surface_cloud(world: &SynthWorld, cameras: &[Camera], spacing: f6
         }
     }
     PointCloud { points, colors }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::synth::material::Material;
+    use crate::synth::rect::Rect;
+    use crate::synth::rig::look_at;
+    use crate::synth::shape::Shape;
+    use crate::synth::sphere::Sphere;
+    use crate::synth::texture::{Pattern, Texture};
+    use crate::synth::world::SynthObject;
+    use nalgebra::{Matrix3, Point3, Rotation3, Vector3};
+
+    fn material() -> Material {
+        Material {
+            texture: Texture {
+                pattern: Pattern::Plain,
+                wavelength: 1.0,
+                light: [0.5, 0.5, 0.5],
+                dark: [0.5, 0.5, 0.5],
+                frame: Rotation3::identity(),
+                offset: Vector3::zeros(),
+                seed: 0,
+            },
+            specular: 0.0,
+            shininess: 1.0,
+        }
+    }
+
+    fn sphere_on_board(board_half: f64) -> SynthWorld {
+        let board = Rect {
+            center: Point3::origin(),
+            u: Vector3::x(),
+            v: Vector3::y(),
+            half_u: board_half,
+            half_v: board_half,
+        };
+        let sphere = Sphere {
+            center: Point3::new(0.0, 0.0, 30.0),
+            radius: 30.0,
+        };
+        SynthWorld {
+            objects: vec![
+                SynthObject::new(Shape::Rect(board), material()),
+                SynthObject::new(Shape::Sphere(sphere), material()),
+            ],
+            lights: vec![],
+            ambient: 1.0,
+            shadows: false,
+        }
+    }
+
+    #[test]
+    fn only_what_a_camera_sees_is_kept() {
+        let world = sphere_on_board(100.0);
+        let k = Matrix3::new(300.0, 0.0, 99.5, 0.0, 300.0, 99.5, 0.0, 0.0, 1.0);
+        // Straight above, looking down (the look-at helper needs a non-vertical axis).
+        let cam = look_at(k, &Point3::new(0.0, 1.0, 600.0), &Point3::origin(), 200, 200);
+        let cloud = visible_surface_cloud(&world, &[cam], 2.0);
+        assert!(!cloud.points.is_empty());
+        for p in &cloud.points {
+            if p.z > 0.5 {
+                // On the sphere: only the upper part faces a camera 600 mm above.
+                assert!(p.z > 30.0 - 1e-9, "hidden sphere point kept: {p:?}");
+            } else {
+                // On the board: not under the sphere.
+                assert!(p.coords.xy().norm() > 1.0, "board point under the sphere kept: {p:?}");
+            }
+        }
+        // Half the sphere (≈5655 mm² at 4 mm²) and the board (40000 mm² minus a shadow).
+        let on_sphere = cloud.points.iter().filter(|p| p.z > 0.5).count();
+        assert!((1200..1600).contains(&on_sphere), "{on_sphere} sphere points");
+    }
+
+    #[test]
+    fn huge_surfaces_get_a_coarser_spacing() {
+        assert_eq!(effective_spacing(&sphere_on_board(100.0), 0.5), 0.5);
+        let huge = effective_spacing(&sphere_on_board(10_000.0), 0.5);
+        assert!((huge - (4e8f64 / MAX_SURFACE_SAMPLES).sqrt()).abs() < 0.01, "{huge}");
+    }
 }

@@ -1,7 +1,7 @@
 //! One synthetic scan end to end: layout → render every view → GT cloud → files in the DTU
 //! layout, each written atomically.
 
-use super::cloud::visible_surface_cloud;
+use super::cloud::{effective_spacing, visible_surface_cloud};
 use super::config::SynthConfig;
 use super::dtu_layout::{DtuLayout, write_calibration};
 use super::layout::{LayoutStats, NOISE_STREAM, build_world, view_gains};
@@ -137,6 +137,8 @@ pub struct ScanSummary {
     pub objects_requested: usize,
     pub lights: usize,
     pub cloud_points: usize,
+    /// Spacing of the cloud samples (mm): the config's, or coarser for very large surfaces.
+    pub cloud_spacing_mm: f64,
     /// Smallest and largest GT depth over all views (mm); `None` if no view sees a surface.
     pub depth_range: Option<(f32, f32)>,
     /// Fraction of pixels with GT depth, over all views.
@@ -172,7 +174,8 @@ pub fn write_scan(config: &SynthConfig, out: &Path, scan: u32) -> Result<ScanSum
     }
 
     let t1 = Instant::now();
-    let cloud = visible_surface_cloud(&scene.world, &scene.cameras, config.render.cloud_spacing_mm);
+    let cloud_spacing = effective_spacing(&scene.world, config.render.cloud_spacing_mm);
+    let cloud = visible_surface_cloud(&scene.world, &scene.cameras, cloud_spacing);
     let cloud_path = layout.cloud(scan);
     data_prep::ply::write_point_cloud(&cloud_path, &cloud).map_err(|e| Error::invalid(&cloud_path, e.to_string()))?;
     let cloud_seconds = t1.elapsed().as_secs_f64();
@@ -192,6 +195,7 @@ pub fn write_scan(config: &SynthConfig, out: &Path, scan: u32) -> Result<ScanSum
         objects_requested: scene.layout.requested,
         lights: scene.world.lights.len(),
         cloud_points: cloud.points.len(),
+        cloud_spacing_mm: cloud_spacing,
         depth_range: (covered > 0).then_some((lo, hi)),
         coverage: covered as f64 / (w * h * scene.cameras.len()) as f64,
         render_seconds,

@@ -86,6 +86,11 @@ impl HeightField {
         }
     }
 
+    /// Upper bound of |∇h| over the patch.
+    pub fn slope_bound(&self) -> f64 {
+        self.cells.iter().map(|c| c.slope).fold(0.0, f64::max)
+    }
+
     pub fn bounding_sphere(&self) -> (Point3<f64>, f64) {
         let mid = self.center + Vector3::z() * (0.5 * self.top);
         (mid, Vector3::new(self.half_x, self.half_y, 0.5 * self.top).norm())

@@ -70,6 +70,18 @@ impl Shape {
         matches!(self, Shape::Rect(_) | Shape::HeightField(_))
     }
 
+    /// Surface area (mm²), exact except for height fields (bounded by their slope).
+    pub fn area(&self) -> f64 {
+        use std::f64::consts::PI;
+        match self {
+            Shape::Sphere(s) => 4.0 * PI * s.radius * s.radius,
+            Shape::Cuboid(s) => 8.0 * (s.half.x * s.half.y + s.half.y * s.half.z + s.half.x * s.half.z),
+            Shape::Rect(s) => 4.0 * s.half_u * s.half_v,
+            Shape::Cylinder(s) => 2.0 * PI * s.radius * (s.length + s.radius),
+            Shape::HeightField(s) => 4.0 * s.half_x * s.half_y * (1.0 + s.slope_bound().powi(2)).sqrt(),
+        }
+    }
+
     /// Points covering the whole surface at roughly `spacing` apart.
     pub fn surface_samples(&self, spacing: f64) -> Vec<SurfacePoint> {
         match self {
