@@ -5,6 +5,7 @@ pub mod bench;
 pub mod eval;
 pub mod infer;
 pub mod prep;
+pub mod synth;
 pub mod train;
 
 use clap::{Parser, Subcommand};
@@ -32,6 +33,8 @@ pub enum Command {
     Infer(infer::InferArgs),
     /// Sweep throughput (pixel·plane·view evaluations per second) on a real scene.
     Bench(bench::BenchArgs),
+    /// Render synthetic DTU-layout scans with exact ground-truth depth and point clouds.
+    Synth(synth::SynthArgs),
 }
 
 impl Cli {
@@ -42,6 +45,7 @@ impl Cli {
             Command::Train(args) => train::run(args),
             Command::Infer(args) => infer::run(args),
             Command::Bench(args) => bench::run(args),
+            Command::Synth(args) => synth::run(args),
         }
     }
 }

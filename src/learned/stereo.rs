@@ -38,13 +38,20 @@ impl PlaneCost for LearnedStereo {
         self.pair.planes_per_call()
     }
 
-    fn cost_planes(&self, views: &SweepViews, depth_planes: &DepthPlanes, planes: Range<usize>, out: &mut [f32]) -> Result<()> {
+    fn cost_planes(
+        &self,
+        views: &SweepViews,
+        depth_planes: &DepthPlanes,
+        planes: Range<usize>,
+        out: &mut [f32],
+    ) -> Result<()> {
         let m = views.sources.len();
         // One pair at a time: [m, P·W·H] (P = planes in this call, a handful).
         let len = out.len();
         let mut pairs = vec![0f32; m * len];
         for (k, buf) in pairs.chunks_mut(out.len()).enumerate() {
-            self.pair.pair_cost_planes(views.reference, views.sources[k], depth_planes, planes.clone(), buf)?;
+            self.pair
+                .pair_cost_planes(views.reference, views.sources[k], depth_planes, planes.clone(), buf)?;
         }
         out.par_chunks_mut(4096).enumerate().for_each(|(c, chunk)| {
             let mut costs = vec![0f32; m];
@@ -59,4 +66,3 @@ impl PlaneCost for LearnedStereo {
         Ok(())
     }
 }
-
