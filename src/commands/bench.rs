@@ -1,9 +1,13 @@
-//! `mpsim bench`: throughput of the classic sweep (SAD, ZNCC at several windows) on a real
-//! scene, in pixel·plane·view evaluations per second, printed as a Markdown table.
+//! `mpsim bench`: throughput tables. `classic`: the sweep (SAD, ZNCC at several windows) on a
+//! real scene, in pixel·plane·view evaluations per second. `learned`: training samples/s and
+//! learned-sweep scores/s for the paper and tiny networks, with counted GFLOP/s beside a
+//! matrix-multiply peak measured in the same run (`learned::bench`).
 
 use crate::bench::{Throughput, measure, table};
 use crate::commands::infer::{InferArgs, Similarity, build_cost, prepare, thread_pool};
 use crate::error::{Error, Result};
+use crate::learned::backend::BackendKind;
+use crate::learned::bench::{LearnedBenchOptions, run_learned_bench};
 use crate::sweep::plane_sweep::SweepOptions;
 use std::path::PathBuf;
 
@@ -44,9 +48,25 @@ pub struct BenchArgs {
     /// Runs per configuration; the fastest is reported.
     #[arg(long, default_value_t = 1)]
     pub repeats: usize,
-    /// Also write the table as CSV (or JSON for a .json name).
+    /// Also write the table as CSV (or JSON for a .json name); the learned table goes to
+    /// NAME-learned.EXT beside it.
     #[arg(long)]
     pub output: Option<PathBuf>,
+    /// Which benchmarks to run.
+    #[arg(long, value_enum, value_delimiter = ',', default_values_t = [Suite::Classic, Suite::Learned])]
+    pub suite: Vec<Suite>,
+    /// Leave the paper-size network (2048-wide head, slow on CPU) out of the learned benchmark.
+    #[arg(long)]
+    pub no_paper_model: bool,
+    /// Backend for the learned benchmark.
+    #[arg(long, value_enum, default_value_t = BackendKind::Flex)]
+    pub backend: BackendKind,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Suite {
+    Classic,
+    Learned,
 }
 
 fn default_scene() -> PathBuf {
@@ -58,7 +78,34 @@ fn default_scene() -> PathBuf {
 
 pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     let pool = thread_pool(args.threads)?;
-    pool.install(|| bench(&args))?;
+    if args.suite.contains(&Suite::Classic) {
+        pool.install(|| bench(&args))?;
+    }
+    if args.suite.contains(&Suite::Learned) {
+        let opts = LearnedBenchOptions {
+            backend: args.backend,
+            paper_model: !args.no_paper_model,
+            ..LearnedBenchOptions::default()
+        };
+        let t = pool.install(|| run_learned_bench(&opts))?;
+        println!(
+            "\nLearned similarity on {} ({} threads)\n",
+            args.backend,
+            rayon::current_num_threads()
+        );
+        print!("{}", t.to_markdown());
+        if let Some(path) = &args.output {
+            let stem = path
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            let ext = path
+                .extension()
+                .map(|e| e.to_string_lossy().into_owned())
+                .unwrap_or_else(|| "csv".into());
+            t.write(&path.with_file_name(format!("{stem}-learned.{ext}")))?;
+        }
+    }
     Ok(())
 }
 
