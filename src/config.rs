@@ -158,7 +158,7 @@ impl TrainSection {
         if self.lr_step == 0 || !(self.lr_gamma > 0.0 && self.lr_gamma <= 1.0) {
             return Err("[train] need lr_step > 0 and 0 < lr_gamma ≤ 1".into());
         }
-        if !(0.0..1.0).contains(&self.momentum) || !(self.weight_decay >= 0.0 && self.weight_decay.is_finite()) {
+        if !((0.0..1.0).contains(&self.momentum) && self.weight_decay >= 0.0 && self.weight_decay.is_finite()) {
             return Err("[train] need 0 ≤ momentum < 1 and weight_decay ≥ 0".into());
         }
         if self.validate_every == 0 || self.checkpoint_every == 0 || self.log_every == 0 {
@@ -298,7 +298,7 @@ impl DataConfig {
                 1 + data_prep::sample::MAX_SOURCES
             ));
         }
-        if self.window < 8 || self.window % 4 != 0 {
+        if self.window < 8 || !self.window.is_multiple_of(4) {
             return Err(format!("window = {} must be a multiple of 4 and ≥ 8", self.window));
         }
         if self.planes < 2 || self.negative_offset == 0 || self.negative_offset >= self.planes {

@@ -146,8 +146,7 @@ fn divergence_stops_with_a_clear_message() {
     cfg.data.samples_per_reference = 100;
     let dir = tempfile::tempdir().unwrap();
     let e = train(&cfg, &options(dir.path()))
-        .err()
-        .expect("a 1e12 learning rate must diverge")
+        .expect_err("a 1e12 learning rate must diverge")
         .to_string();
     assert!(e.contains("diverged") && e.contains("learning_rate"), "{e}");
 }

@@ -60,7 +60,7 @@ impl Default for LearnedCostOptions {
 impl LearnedCostOptions {
     pub fn validate(&self, model: &MultiPatchNetConfig) -> Result<()> {
         let p = model.patch_size();
-        if self.tile < p || (self.tile - p) % 4 != 0 {
+        if self.tile < p || !(self.tile - p).is_multiple_of(4) {
             return Err(Error::config(format!(
                 "tile = {} must be ≥ the patch size {p} and differ from it by a multiple of 4",
                 self.tile

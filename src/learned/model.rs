@@ -70,7 +70,7 @@ impl MultiPatchNetConfig {
         if b.channels1 == 0 || b.channels2 == 0 || self.head_channels == 0 {
             return Err("model widths must be > 0".into());
         }
-        if b.kernel == 0 || b.kernel % 2 == 0 || self.head_kernel == 0 {
+        if b.kernel == 0 || b.kernel.is_multiple_of(2) || self.head_kernel == 0 {
             return Err(format!(
                 "kernel = {} must be odd and head_kernel = {} > 0",
                 b.kernel, self.head_kernel

@@ -215,7 +215,7 @@ fn model_device(model: &MultiPatchNet) -> Device {
 
 fn optimizer(cfg: &TrainingConfig) -> ModuleOptimizer {
     let t = &cfg.train;
-    let decay = (t.weight_decay > 0.0).then(|| WeightDecayConfig {
+    let decay = (t.weight_decay > 0.0).then_some(WeightDecayConfig {
         penalty: t.weight_decay as f32,
     });
     if t.optimizer == Optimizer::Adam {
@@ -395,7 +395,7 @@ pub fn train(cfg: &TrainingConfig, opts: &TrainOptions) -> Result<TrainReport> {
         bar.inc(1);
 
         let done = state.step == end;
-        let validate = val_set.is_some() && (state.step % t.validate_every == 0 || state.step == t.iterations);
+        let validate = val_set.is_some() && (state.step.is_multiple_of(t.validate_every) || state.step == t.iterations);
         if validate && let Some(vs) = &val_set {
             let valid = model.valid();
             last_val = evaluate(&valid, vs, t.validation_samples, t.batch_size, window)?;
@@ -406,7 +406,7 @@ pub fn train(cfg: &TrainingConfig, opts: &TrainOptions) -> Result<TrainReport> {
                 100.0 * last_val.1
             ));
         }
-        if state.step % t.log_every == 0 || validate || done {
+        if state.step.is_multiple_of(t.log_every) || validate || done {
             let secs = win_start.elapsed().as_secs_f64().max(1e-9);
             let row = LogRow {
                 step: state.step,
@@ -432,7 +432,7 @@ pub fn train(cfg: &TrainingConfig, opts: &TrainOptions) -> Result<TrainReport> {
             (win_loss, win_acc, win_n) = (0.0, 0.0, 0);
             win_start = Instant::now();
         }
-        if state.step % t.checkpoint_every == 0 || done {
+        if state.step.is_multiple_of(t.checkpoint_every) || done {
             checkpoint::save_checkpoint(run_dir, &model, &optim, &state, t.keep_checkpoints)?;
         }
     }
