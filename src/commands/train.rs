@@ -11,7 +11,7 @@ pub struct TrainArgs {
     /// Training config (TOML), e.g. configs/middlebury.toml.
     pub config: PathBuf,
     /// Run folder for checkpoints, log.csv, curves.png and the final model.bpk
-    /// (default: runs/<config name>).
+    /// (default: `runs/<config name>`).
     #[arg(long)]
     pub run_dir: Option<PathBuf>,
     /// Continue from the newest checkpoint in the run folder.

@@ -1,6 +1,20 @@
-//! The learned multi-patch similarity: the network ([`model`]), training patches cut with the
-//! sweep's warp ([`data`]), the trainer ([`training`]) and the network as a sweep cost
-//! ([`inference`]).
+//! The learned multi-patch similarity (Hartmann et al., ICCV 2017).
+//!
+//! - [`model`]: the network (shared tanh branch, mean/concat fusion, fully convolutional head).
+//! - [`data`]: per-view normalisation and patch cutting through the sweep's plane homography.
+//! - [`gt_samples`]: fallback sampler for scenes with dense GT depth maps (`train.idx`/`val.idx`).
+//! - [`training`]: the training loop; [`checkpoint`]: model files and resumable checkpoints;
+//!   [`curves`]: `log.csv` and `curves.png`.
+//! - [`inference`]: [`inference::LearnedCost`], the network as a [`crate::sweep::cost::PlaneCost`]
+//!   (128×128 tiles → 25×25 scores at stride 4, shared reference features), plus the 2-view pair
+//!   scorer for the pairwise consensus.
+//! - [`bench`](mod@bench): training and sweep throughput against a measured matmul peak.
+//! - [`backend`]: which burn device runs it (Flex CPU by default).
+//!
+//! ```text
+//! mpsim train configs/middlebury.toml            # → runs/middlebury/model.bpk + model.json
+//! mpsim train configs/middlebury.toml --resume   # continue a killed run exactly
+//! ```
 
 pub mod backend;
 pub mod bench;

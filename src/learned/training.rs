@@ -169,7 +169,7 @@ pub fn batch_tensors(batch: &PatchBatch, device: &Device) -> (Tensor<4>, Tensor<
     (x, Tensor::from_data(TensorData::new(onehot, [b, 2]), device))
 }
 
-/// Mean softmax cross-entropy [1] and the logits [B, 2] of a batch.
+/// Mean softmax cross-entropy (shape `[1]`) and the logits (`[B, 2]`) of a batch.
 pub fn loss_and_logits(model: &MultiPatchNet, x: Tensor<4>, target: Tensor<2>) -> (Tensor<1>, Tensor<2>) {
     let [b, ..] = x.dims();
     let logits = model.forward(x).reshape([b, 2]); // [B, 2]
