@@ -308,6 +308,17 @@ pub fn train(cfg: &TrainingConfig, opts: &TrainOptions) -> Result<TrainReport> {
         eprintln!("resuming {} at iteration {}", run_dir.display(), state.step);
     }
 
+    eprintln!(
+        "training '{}' on {}: {} training / {} validation tuples, {} parameters, {} iterations of {} → {}",
+        cfg.name,
+        t.backend,
+        train_set.len(),
+        val_set.as_ref().map_or(0, |v| v.len()),
+        model.num_params(),
+        t.iterations,
+        t.batch_size,
+        run_dir.display()
+    );
     let mut order = SampleOrder::new(train_set.len(), state.order_seed);
     let end = match opts.stop_after {
         Some(n) => (state.step + n).min(t.iterations),
