@@ -176,7 +176,7 @@ pub fn batch_tensors(batch: &PatchBatch, device: &Device) -> (Tensor<4>, Tensor<
     (x, Tensor::from_data(TensorData::new(onehot, [b, 2]), device))
 }
 
-/// Mean softmax cross-entropy [1] and the logits [B, 2] of a batch.
+/// Mean softmax cross-entropy (shape `[1]`) and the logits (`[B, 2]`) of a batch.
 pub fn loss_and_logits(model: &MultiPatchNet, x: Tensor<4>, target: Tensor<2>) -> (Tensor<1>, Tensor<2>) {
     let [b, ..] = x.dims();
     let logits = model.forward(x).reshape([b, 2]); // [B, 2]
@@ -222,7 +222,7 @@ fn model_device(model: &MultiPatchNet) -> Device {
 
 fn optimizer(cfg: &TrainingConfig) -> ModuleOptimizer {
     let t = &cfg.train;
-    let decay = (t.weight_decay > 0.0).then(|| WeightDecayConfig {
+    let decay = (t.weight_decay > 0.0).then_some(WeightDecayConfig {
         penalty: t.weight_decay as f32,
     });
     if t.optimizer == Optimizer::Adam {
@@ -322,6 +322,17 @@ pub fn train(cfg: &TrainingConfig, opts: &TrainOptions) -> Result<TrainReport> {
         eprintln!("resuming {} at iteration {}", run_dir.display(), state.step);
     }
 
+    eprintln!(
+        "training '{}' on {}: {} training / {} validation tuples, {} parameters, {} iterations of {} → {}",
+        cfg.name,
+        t.backend,
+        train_set.len(),
+        val_set.as_ref().map_or(0, |v| v.len()),
+        model.num_params(),
+        t.iterations,
+        t.batch_size,
+        run_dir.display()
+    );
     let mut order = SampleOrder::new(train_set.len(), state.order_seed);
     let end = match opts.stop_after {
         Some(n) => (state.step + n).min(t.iterations),
@@ -409,7 +420,7 @@ pub fn train(cfg: &TrainingConfig, opts: &TrainOptions) -> Result<TrainReport> {
         bar.inc(1);
 
         let done = state.step == end;
-        let validate = val_set.is_some() && (state.step % t.validate_every == 0 || state.step == t.iterations);
+        let validate = val_set.is_some() && (state.step.is_multiple_of(t.validate_every) || state.step == t.iterations);
         if validate && let Some(vs) = &val_set {
             let valid = model.valid();
             last_val = evaluate(&valid, vs, t.validation_samples, t.batch_size, window)?;
@@ -420,7 +431,7 @@ pub fn train(cfg: &TrainingConfig, opts: &TrainOptions) -> Result<TrainReport> {
                 100.0 * last_val.1
             ));
         }
-        if state.step % t.log_every == 0 || validate || done {
+        if state.step.is_multiple_of(t.log_every) || validate || done {
             let secs = win_start.elapsed().as_secs_f64().max(1e-9);
             let row = LogRow {
                 step: state.step,
@@ -446,7 +457,7 @@ pub fn train(cfg: &TrainingConfig, opts: &TrainOptions) -> Result<TrainReport> {
             (win_loss, win_acc, win_n) = (0.0, 0.0, 0);
             win_start = Instant::now();
         }
-        if state.step % t.checkpoint_every == 0 || done {
+        if state.step.is_multiple_of(t.checkpoint_every) || done {
             checkpoint::save_checkpoint(run_dir, &model, &optim, &state, t.keep_checkpoints)?;
         }
     }
