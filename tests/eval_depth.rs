@@ -72,7 +72,7 @@ fn perturbed_art() -> Perturbed {
                     *hit += (k.abs() <= limit) as usize;
                 }
                 bad2 += (k.abs() > 2.0) as usize;
-                data.push(depth_from_disparity(d + k, dmin) as f32);
+                data.push(depth_from_disparity(d + k, dmin, 1.0) as f32);
             }
             None => {
                 bad2 += 1; // Middlebury counts a missing disparity as bad

@@ -4,44 +4,31 @@
 mod common;
 
 use data_prep::index::IndexReader;
-use mpsim::config::{DataConfig, SceneEntry};
+use mpsim::config::TrainingConfig;
 use mpsim::learned::data::{PatchSource, cut_batch};
-use mpsim::learned::gt_samples::{load_entry, write_index};
-
-fn art_entry() -> SceneEntry {
-    SceneEntry {
-        path: common::shared_data().join("middlebury2005/Art"),
-        format: None,
-        references: vec!["1".into()],
-        scale: 0.5,
-    }
-}
-
-fn data_config(entry: &SceneEntry) -> DataConfig {
-    let text = format!(
-        "scenes = [{{ path = {:?}, scale = 0.5, references = [\"1\"] }}]\nsamples_per_reference = 400\nseed = 7\n",
-        entry.path.display().to_string()
-    );
-    toml::from_str(&text).unwrap()
-}
+use mpsim::prep::{TRAIN_INDEX, prepare};
+use mpsim::readers::load_scene;
 
 #[test]
-fn gt_positives_match_photometrically_and_negatives_do_not() {
-    let entry = art_entry();
-    let data = data_config(&entry);
-    let scene = load_entry(&entry).unwrap();
+fn prep_positives_match_photometrically_and_negatives_do_not() {
+    // The real pipeline: `mpsim prep` (lifted GT cloud, Katz visibility, pairs) then the
+    // trainer's patch cutter.
     let dir = tempfile::tempdir().unwrap();
-    let idx = dir.path().join("train.idx");
-    let n = write_index(
-        &idx,
-        std::slice::from_ref(&entry),
-        std::slice::from_ref(&scene),
-        &data,
-        7,
+    let art = common::shared_data().join("middlebury2005/Art");
+    let cfg_path = dir.path().join("c.toml");
+    std::fs::write(
+        &cfg_path,
+        format!(
+            "name = \"t\"\n[data]\nscenes = [{{ path = {:?}, scale = 0.5, references = [\"1\"] }}]\nsamples_per_reference = 400\nseed = 7\nmax_hull_points = 50000\n",
+            art.display().to_string()
+        ),
     )
     .unwrap();
+    let cfg = TrainingConfig::load(&cfg_path).unwrap();
+    prepare(&cfg, &cfg_path, dir.path()).unwrap();
+    let reader = IndexReader::open(&dir.path().join(TRAIN_INDEX)).unwrap();
+    let n = reader.len();
     assert_eq!(n, 800, "400 positives, each with one negative");
-    let reader = IndexReader::open(&idx).unwrap();
     let specs = reader.read_range(0, n as usize).unwrap();
     assert!(
         specs
@@ -49,6 +36,7 @@ fn gt_positives_match_photometrically_and_negatives_do_not() {
             .all(|p| p[0].label == 1 && p[1].label == 0 && p[0].x == p[1].x)
     );
     assert!(specs.iter().all(|s| s.source_count == 4 && s.reference == 1));
+    let scene = load_scene(&art, None).unwrap().scaled(0.5);
 
     let source = PatchSource::new(scene);
     let batch = cut_batch(std::slice::from_ref(&source), &specs, 32);

@@ -2,7 +2,6 @@
 //!
 //! - [`model`]: the network (shared tanh branch, mean/concat fusion, fully convolutional head).
 //! - [`data`]: per-view normalisation and patch cutting through the sweep's plane homography.
-//! - [`gt_samples`]: fallback sampler for scenes with dense GT depth maps (`train.idx`/`val.idx`).
 //! - [`training`]: the training loop; [`checkpoint`]: model files and resumable checkpoints;
 //!   [`curves`]: `log.csv` and `curves.png`.
 //! - [`inference`]: [`inference::LearnedCost`], the network as a [`crate::sweep::cost::PlaneCost`]
@@ -21,7 +20,6 @@ pub mod bench;
 pub mod checkpoint;
 pub mod curves;
 pub mod data;
-pub mod gt_samples;
 pub mod inference;
 pub mod model;
 pub mod stereo;
