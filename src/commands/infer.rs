@@ -499,17 +499,36 @@ mod tests {
     }
 
     #[test]
-    fn learned_needs_a_model_and_says_it_is_not_built_in() {
+    fn learned_needs_a_model_and_names_a_missing_one() {
         let e = build_cost(&args(&["--similarity", "learned"]), 4)
             .err()
             .unwrap()
             .to_string();
         assert!(e.contains("--model FILE"), "{e}");
-        let e = build_cost(&args(&["--similarity", "learned", "--model", "m.bin"]), 4)
-            .err()
-            .unwrap()
-            .to_string();
-        assert!(e.contains("m.bin") && e.contains("not in this build"), "{e}");
+        let e = build_cost(
+            &args(&["--similarity", "learned-stereo", "--model", "missing/m.bpk"]),
+            4,
+        )
+        .err()
+        .unwrap()
+        .to_string();
+        assert!(e.contains("missing/m"), "{e}");
+        let model = concat!(env!("CARGO_MANIFEST_DIR"), "/runs/tiny/model.bpk");
+        let cost = build_cost(&args(&["--similarity", "learned", "--model", model]), 4).unwrap();
+        assert!(cost.name().starts_with("learned"), "{}", cost.name());
+        let cost = build_cost(
+            &args(&[
+                "--similarity",
+                "learned-stereo",
+                "--model",
+                model,
+                "--consensus",
+                "bestk:2",
+            ]),
+            4,
+        )
+        .unwrap();
+        assert_eq!(cost.name(), "learned-stereo-bestk:2");
         assert_eq!(
             build_cost(&args(&["--similarity", "sad"]), 4).unwrap().name(),
             "sad-3-mean"
