@@ -6,7 +6,7 @@
 //! (sensor noise, mismatched SfM points); the margin keeps surfaces at the percentile edges
 //! inside the sweep rather than on its last plane.
 
-use crate::scene::DepthRange;
+use crate::scene::{DepthRange, View};
 
 pub const LOW_PERCENTILE: f64 = 0.01;
 pub const HIGH_PERCENTILE: f64 = 0.99;
@@ -28,6 +28,16 @@ pub fn robust_depth_range(samples: impl IntoIterator<Item = f64>) -> Option<Dept
 }
 
 /// The smallest range containing both.
+/// [`robust_depth_range`] of every `stride`-th GT depth pixel of all views that have GT depth.
+pub fn gt_depth_range(views: &[View], stride: usize) -> Option<DepthRange> {
+    robust_depth_range(
+        views
+            .iter()
+            .filter_map(|v| v.gt_depth.as_ref())
+            .flat_map(|d| d.data.iter().step_by(stride.max(1)).map(|&z| z as f64)),
+    )
+}
+
 pub fn union(a: Option<DepthRange>, b: Option<DepthRange>) -> Option<DepthRange> {
     match (a, b) {
         (Some(a), Some(b)) => Some(DepthRange {

@@ -17,10 +17,9 @@
 //! ([`PAPER_DEPTH_RANGE_MM`]).
 
 use crate::camera::Camera;
-use crate::depth_map::DepthMap;
 use crate::error::{Error, Result};
 use crate::io::pfm::read_pfm;
-use crate::readers::depth_stats::robust_depth_range;
+use crate::readers::depth_stats::gt_depth_range;
 use crate::readers::{folder_name, load_images, parse_line, read_text};
 use crate::scene::{DepthRange, GroundTruthFiles, Scene, View};
 use nalgebra::Matrix3x4;
@@ -174,11 +173,7 @@ pub fn load(dir: &Path) -> Result<Scene> {
             depth_range: None,
         });
     }
-    let gt_samples = views
-        .iter()
-        .filter_map(|v| v.gt_depth.as_ref())
-        .flat_map(|d: &DepthMap| d.data.iter().step_by(3).map(|&z| z as f64));
-    let depth_range = match robust_depth_range(gt_samples) {
+    let depth_range = match gt_depth_range(&views, 3) {
         Some(r) => r,
         None => DepthRange::new(PAPER_DEPTH_RANGE_MM.0, PAPER_DEPTH_RANGE_MM.1).map_err(Error::config)?,
     };

@@ -12,7 +12,7 @@
 use crate::camera::Camera;
 use crate::depth_map::DepthMap;
 use crate::error::{Error, Result};
-use crate::readers::depth_stats::robust_depth_range;
+use crate::readers::depth_stats::gt_depth_range;
 use crate::readers::{
     check_camera, check_image_size, folder_name, list_files, load_images, parse_line, parse_numbers, read_text, stem,
 };
@@ -82,11 +82,7 @@ pub fn load(dir: &Path) -> Result<Scene> {
             depth_range: None,
         });
     }
-    let samples = views
-        .iter()
-        .filter_map(|v| v.gt_depth.as_ref())
-        .flat_map(|d| d.data.iter().step_by(DEPTH_RANGE_STRIDE).map(|&z| z as f64));
-    let depth_range = robust_depth_range(samples);
+    let depth_range = gt_depth_range(&views, DEPTH_RANGE_STRIDE);
     Ok(Scene {
         name: folder_name(dir),
         root: dir.to_path_buf(),
