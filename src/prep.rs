@@ -347,17 +347,11 @@ fn reference_indices(scene: &Scene, entry: &SceneEntry) -> Result<Vec<usize>> {
                 // A cloud lifted from other views' depth maps has holes wherever only this view
                 // sees the surface; HPR would then call occluded points visible.
                 if !has_cloud && scene.views[i].gt_depth.is_none() {
-                    let with_gt: Vec<&str> = scene
-                        .views
-                        .iter()
-                        .filter(|v| v.gt_depth.is_some())
-                        .map(|v| v.name.as_str())
-                        .collect();
                     return Err(Error::invalid(
                         &scene.root,
                         format!(
                             "reference view '{name}' has no ground-truth depth and the scene has no GT point cloud; views with GT: {}",
-                            if with_gt.is_empty() { "none".to_string() } else { with_gt.join(", ") }
+                            scene.views_with_gt()
                         ),
                     ));
                 }

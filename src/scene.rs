@@ -90,6 +90,21 @@ impl Scene {
         }
     }
 
+    /// Names of the views that carry GT depth ("none" if none), for "views with GT: ..." errors.
+    pub fn views_with_gt(&self) -> String {
+        let names: Vec<&str> = self
+            .views
+            .iter()
+            .filter(|v| v.gt_depth.is_some())
+            .map(|v| v.name.as_str())
+            .collect();
+        if names.is_empty() {
+            "none".into()
+        } else {
+            names.join(", ")
+        }
+    }
+
     /// The scene resampled by `s` (images, cameras and GT depth together).
     pub fn scaled(&self, s: f64) -> Scene {
         if (s - 1.0).abs() < 1e-12 {

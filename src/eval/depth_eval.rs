@@ -79,20 +79,10 @@ pub fn evaluate_depth_file(scene: &Scene, req: &DepthEvalRequest) -> Result<Dept
         .view_index(&reference)
         .ok_or_else(|| Error::config(format!("no view named '{reference}'; views are {}", scene.view_names())))?];
     let gt_full = view.gt_depth.as_ref().ok_or_else(|| {
-        let with_gt: Vec<&str> = scene
-            .views
-            .iter()
-            .filter(|v| v.gt_depth.is_some())
-            .map(|v| v.name.as_str())
-            .collect();
         Error::config(format!(
             "view '{reference}' of {} has no ground-truth depth; views with GT: {}",
             scene.root.display(),
-            if with_gt.is_empty() {
-                "none".to_string()
-            } else {
-                with_gt.join(", ")
-            }
+            scene.views_with_gt()
         ))
     })?;
 

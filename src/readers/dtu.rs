@@ -18,8 +18,8 @@
 
 use crate::camera::Camera;
 use crate::error::{Error, Result};
-use crate::io::pfm::read_pfm;
 use crate::readers::depth_stats::gt_depth_range;
+use crate::readers::read_gt_depth;
 use crate::readers::{folder_name, load_images, parse_line, read_text};
 use crate::scene::{DepthRange, GroundTruthFiles, Scene, View};
 use nalgebra::Matrix3x4;
@@ -145,21 +145,7 @@ pub fn load(dir: &Path) -> Result<Scene> {
         let camera = Camera::from_projection(&p, image.width, image.height).map_err(|m| Error::invalid(&cal, m))?;
         let depth_path = depth_dir.join(format!("depth_{pos:03}.pfm"));
         let gt_depth = if depth_path.is_file() {
-            let d = read_pfm(&depth_path)?;
-            if (d.width, d.height) != (image.width, image.height) {
-                return Err(Error::invalid(
-                    &depth_path,
-                    format!(
-                        "depth map is {}×{}, its image {} is {}×{}",
-                        d.width,
-                        d.height,
-                        path.display(),
-                        image.width,
-                        image.height
-                    ),
-                ));
-            }
-            Some(d)
+            Some(read_gt_depth(&depth_path, &path, image.width, image.height)?)
         } else {
             None
         };

@@ -234,3 +234,25 @@ pub(crate) fn check_image_size(path: &Path, image: &GrayImage, w: usize, h: usiz
     }
     Ok(())
 }
+
+/// Reads a GT depth PFM that belongs to `image_path` and checks it has the image's size.
+pub(crate) fn read_gt_depth(
+    path: &Path,
+    image_path: &Path,
+    width: usize,
+    height: usize,
+) -> Result<crate::depth_map::DepthMap> {
+    let d = crate::io::pfm::read_pfm(path)?;
+    if (d.width, d.height) != (width, height) {
+        return Err(Error::invalid(
+            path,
+            format!(
+                "depth map is {}×{}, its image {} is {width}×{height}",
+                d.width,
+                d.height,
+                image_path.display()
+            ),
+        ));
+    }
+    Ok(d)
+}

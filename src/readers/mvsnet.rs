@@ -15,8 +15,8 @@
 
 use crate::camera::Camera;
 use crate::error::{Error, Result};
-use crate::io::pfm::read_pfm;
 use crate::readers::depth_stats::union;
+use crate::readers::read_gt_depth;
 use crate::readers::{folder_name, load_images, parse_line, read_text};
 use crate::scene::{DepthRange, GroundTruthFiles, Scene, View};
 use nalgebra::{Matrix3, Matrix4};
@@ -102,23 +102,7 @@ pub fn load(dir: &Path) -> Result<Scene> {
         );
         camera.validate().map_err(|m| Error::invalid(cam_path, m))?;
         let gt_depth = match depth_dir.as_ref().map(|d| d.join(format!("{name}.pfm"))) {
-            Some(p) if p.is_file() => {
-                let d = read_pfm(&p)?;
-                if (d.width, d.height) != (image.width, image.height) {
-                    return Err(Error::invalid(
-                        &p,
-                        format!(
-                            "depth map is {}×{}, its image {} is {}×{}",
-                            d.width,
-                            d.height,
-                            path.display(),
-                            image.width,
-                            image.height
-                        ),
-                    ));
-                }
-                Some(d)
-            }
+            Some(p) if p.is_file() => Some(read_gt_depth(&p, &path, image.width, image.height)?),
             _ => None,
         };
         scene_range = union(scene_range, Some(cam.depth_range));
