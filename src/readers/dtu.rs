@@ -20,7 +20,7 @@ use crate::camera::Camera;
 use crate::error::{Error, Result};
 use crate::readers::depth_stats::gt_depth_range;
 use crate::readers::read_gt_depth;
-use crate::readers::{folder_name, load_images, parse_line, read_text};
+use crate::readers::{folder_name, load_images, read_number_rows};
 use crate::scene::{DepthRange, GroundTruthFiles, Scene, View};
 use nalgebra::Matrix3x4;
 use std::collections::{BTreeMap, BTreeSet};
@@ -183,32 +183,14 @@ pub fn load(dir: &Path) -> Result<Scene> {
 
 /// Reads a DTU `pos_PPP.txt`: three lines of four numbers.
 pub fn read_projection(path: &Path) -> Result<Matrix3x4<f64>> {
-    let text = read_text(path)?;
-    let mut rows = Vec::new();
-    for (i, line) in text.lines().enumerate() {
-        if line.trim().is_empty() {
-            continue;
-        }
-        let v = parse_line(path, i + 1, line)?;
-        if v.len() != 4 {
-            return Err(Error::parse(
-                path,
-                i + 1,
-                format!(
-                    "expected 4 numbers per row of the 3×4 projection matrix, found {}",
-                    v.len()
-                ),
-            ));
-        }
-        rows.push(v);
-    }
+    let rows = read_number_rows(path, 4, "one row of the 3×4 projection matrix")?;
     if rows.len() != 3 {
         return Err(Error::invalid(
             path,
             format!("expected 3 rows of the 3×4 projection matrix, found {}", rows.len()),
         ));
     }
-    let flat: Vec<f64> = rows.concat();
+    let flat: Vec<f64> = rows.into_iter().flat_map(|(_, v)| v).collect();
     Ok(Matrix3x4::from_row_slice(&flat))
 }
 

@@ -172,6 +172,28 @@ pub(crate) fn parse_line(path: &Path, line: usize, text: &str) -> Result<Vec<f64
         .collect()
 }
 
+/// The non-empty lines of `path`, each parsed as exactly `count` finite numbers, with their
+/// 1-based line numbers; `what` names a row in the error ("row-major 4×4 pose").
+pub(crate) fn read_number_rows(path: &Path, count: usize, what: &str) -> Result<Vec<(usize, Vec<f64>)>> {
+    let text = read_text(path)?;
+    let mut rows = Vec::new();
+    for (i, line) in text.lines().enumerate() {
+        if line.trim().is_empty() {
+            continue;
+        }
+        let v = parse_line(path, i + 1, line)?;
+        if v.len() != count {
+            return Err(Error::parse(
+                path,
+                i + 1,
+                format!("expected {count} numbers ({what}), found {}", v.len()),
+            ));
+        }
+        rows.push((i + 1, v));
+    }
+    Ok(rows)
+}
+
 /// Parses one token as a finite f64, naming file and line otherwise.
 pub(crate) fn parse_number(path: &Path, line: usize, tok: &str) -> Result<f64> {
     let v: f64 = tok

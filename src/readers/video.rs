@@ -14,7 +14,8 @@ use crate::depth_map::DepthMap;
 use crate::error::{Error, Result};
 use crate::readers::depth_stats::gt_depth_range;
 use crate::readers::{
-    check_camera, check_image_size, folder_name, list_files, load_images, parse_line, parse_numbers, read_text, stem,
+    check_camera, check_image_size, folder_name, list_files, load_images, parse_numbers, read_number_rows, read_text,
+    stem,
 };
 use crate::scene::{GroundTruthFiles, Scene, View};
 use nalgebra::{Matrix3, Matrix4, Vector3};
@@ -112,30 +113,18 @@ pub fn read_intrinsics(path: &Path) -> Result<Matrix3<f64>> {
 
 /// `poses.txt`: one row-major 4×4 camera→world matrix per non-empty line, with its line number.
 pub fn read_poses(path: &Path) -> Result<Vec<(usize, Matrix4<f64>)>> {
-    let text = read_text(path)?;
     let mut out = Vec::new();
-    for (i, line) in text.lines().enumerate() {
-        if line.trim().is_empty() {
-            continue;
-        }
-        let v = parse_line(path, i + 1, line)?;
-        if v.len() != 16 {
-            return Err(Error::parse(
-                path,
-                i + 1,
-                format!("expected 16 numbers (row-major 4×4 pose), found {}", v.len()),
-            ));
-        }
+    for (line, v) in read_number_rows(path, 16, "row-major 4×4 pose")? {
         let m = Matrix4::from_row_slice(&v);
         let bottom = [m[(3, 0)], m[(3, 1)], m[(3, 2)], m[(3, 3)]];
         if bottom != [0.0, 0.0, 0.0, 1.0] {
             return Err(Error::parse(
                 path,
-                i + 1,
+                line,
                 format!("pose bottom row must be 0 0 0 1, found {bottom:?}"),
             ));
         }
-        out.push((i + 1, m));
+        out.push((line, m));
     }
     Ok(out)
 }
