@@ -12,11 +12,12 @@ use mpsim::depth_map::DepthMap;
 use mpsim::gray_image::GrayImage;
 use mpsim::learned::backend::to_vec;
 use mpsim::learned::data::{PatchSource, cut_tuple};
-use mpsim::learned::inference::{LearnedCost, LearnedCostOptions, winner_take_all};
+use mpsim::learned::inference::{LearnedCost, LearnedCostOptions};
 use mpsim::readers::load_scene;
 use mpsim::scene::{Scene, View};
 use mpsim::sweep::cost::{PlaneCost, SweepViews};
 use mpsim::sweep::depth_planes::DepthPlanes;
+use mpsim::sweep::plane_sweep::{PlaneSweep, SweepOptions};
 use std::path::PathBuf;
 
 fn tiny_model() -> PathBuf {
@@ -148,7 +149,12 @@ fn tiny_model_recovers_depth_on_held_out_dolls() {
     )
     .unwrap();
     assert_eq!(cost.name(), "learned-mean");
-    let depth = winner_take_all(&cost, &views, &planes).unwrap();
+    // The sweep's own winner-take-all, without sub-plane refinement.
+    let sweep = PlaneSweep::new(SweepOptions {
+        box_filter: 0,
+        subpixel: false,
+    });
+    let depth = sweep.run(&views, &planes, &cost).unwrap().depth;
     let gt = reference.gt_depth.as_ref().unwrap();
     let (mut good, mut valid) = (0usize, 0usize);
     for (d, g) in depth.data.iter().zip(&gt.data) {
@@ -172,7 +178,7 @@ fn tiny_model_recovers_depth_on_held_out_dolls() {
         reference: &reference,
         sources: views.sources[..2].to_vec(),
     };
-    let d3 = winner_take_all(&cost, &three, &planes).unwrap();
+    let d3 = sweep.run(&three, &planes, &cost).unwrap().depth;
     assert_eq!((d3.width, d3.height), (160, 128));
     let mut pair = vec![0f32; 160 * 128];
     cost.pair_cost_planes(&reference, views.sources[0], &planes, 50..51, &mut pair)

@@ -281,34 +281,3 @@ impl PlaneCost for LearnedCost {
         Ok(())
     }
 }
-
-/// Winner-take-all over all planes with `cost` (a minimal sweep for tests and tools; the sweep
-/// driver adds sub-plane refinement and box filtering). Returns depth per pixel, 0 = no score.
-pub fn winner_take_all(
-    cost: &dyn PlaneCost,
-    views: &SweepViews,
-    planes: &DepthPlanes,
-) -> Result<crate::depth_map::DepthMap> {
-    let (w, h) = (views.reference.image.width, views.reference.image.height);
-    let mut best = vec![(f32::INFINITY, 0f32); w * h];
-    let step = cost.planes_per_call().max(1);
-    let mut buf = Vec::new();
-    for start in (0..planes.len()).step_by(step) {
-        let range = start..(start + step).min(planes.len());
-        buf.resize(range.len() * w * h, 0.0);
-        cost.cost_planes(views, planes, range.clone(), &mut buf)?;
-        for (k, p) in range.enumerate() {
-            let d = planes.depth(p) as f32;
-            for (b, &c) in best.iter_mut().zip(&buf[k * w * h..(k + 1) * w * h]) {
-                if c < b.0 {
-                    *b = (c, d);
-                }
-            }
-        }
-    }
-    Ok(crate::depth_map::DepthMap::from_vec(
-        w,
-        h,
-        best.into_iter().map(|b| b.1).collect(),
-    ))
-}
