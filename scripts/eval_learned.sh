@@ -1,55 +1,260 @@
 #!/usr/bin/env bash
-# The learned similarity beside ZNCC (same sweep, same planes, same scale) on scenes the model
-# never trained on: Middlebury Art view 1 (3 and 5 views; the set has 7) and five HoloLens
-# frames (3, 5 and 9 views), plus the 2-view "stereo" mode with mean consensus (Table 1).
+# The learned similarity against the BEST classic configuration chosen on the same data, on
+# scenes held out of training, at the same resolution and planes, for 3, 5 and 9 views (9 only
+# where the scene has ≥ 9 views). The classic grid: SAD/ZNCC × window {5, 9, 15, 32} ×
+# consensus {mean, bestk:2} × box filter {none, 5} (bestk:2 is left out at 3 views, where it is
+# the mean of the same two pairs). Choosing the classic configuration on the evaluation data
+# favours the classic side; the learned side has one fixed model.
 #
-#   scripts/eval_learned.sh [OUT_DIR]     (default out/eval_learned; needs ../shared/data)
+# Metrics (one per scene family, both over all GT-valid pixels; a pixel without an estimate is
+# a miss):
+#   Middlebury   bad-2: % of GT pixels more than 2 px of full-resolution disparity off, lower is
+#                better. With the scene's own depth range and 256 planes, 1 plane step = 1 px of
+#                full-resolution disparity (2005 and 2006 layouts), so bad-2 = 100 − "≤2 planes %".
+#   video        % of GT pixels within 5 % of the GT depth, higher is better.
+# For a scene with several frames (video) a configuration's metric is its mean over the frames,
+# and the classic configuration is chosen on that mean.
 #
-# Environment: MPSIM, MODEL (default runs/cpu_mix/model.bpk), DATA, SCALE (default 0.5),
-# PLANES (default 256), FRAMES (default "00110 00120 00130 00140 00150"), PARTS (default
-# "art hololens"; their CSVs are rewritten).
+#   scripts/eval_learned.sh [OUT_DIR]        (default $OUT or out/eval_learned; needs ../shared/data)
+#
+# Prints ONE Markdown table at the end (also $OUT/summary.md, $OUT/summary.csv); the per-run
+# metrics are in $OUT/metrics-<scene>.csv (one CSV per scene: their units differ).
+#
+# Environment:
+#   MPSIM      binary (default target/release/mpsim)
+#   MODEL      model.bpk for the learned runs (default: none, i.e. mpsim's default model)
+#   DATA       shared data (default ../shared/data)
+#   OUT        output folder (default out/eval_learned; the first argument wins)
+#   PARTS      scene groups to run (default "mb2005 mb2006 hololens sun3d")
+#   PLANES     depth planes (default 256; bad-2 = 100 − "≤2 planes %" holds only at 256)
+#   SCALE      one image scale for every part, overriding the three below
+#   SCALE_MB2005 (default 0.5), SCALE_MB2006 (default 1: the folders are ThirdSize already),
+#   SCALE_VIDEO (default 0.5)
+#   MB2005_SCENES "Art", MB2006_SCENES "Midd2 Rocks1 Wood2" (reference view 1 in both)
+#   HOLOLENS_FRAMES "00110 00120 00130 00140 00150", SUN3D_FRAMES "000945 000960 000975"
+#   VIEWS "3 5 9"; SIMS "sad zncc"; WINDOWS "5 9 15 32"; CONSENSUS "mean bestk:2"; BOXES "0 5"
+#   LEARNED    1 (default) runs the learned similarity, 0 the classic grid only
+#   REUSE=1    keep a run whose folder already holds depth.pfm + sweep.json (resume a long run)
+#   TABLE_ONLY=1  print the table from the files in $OUT without running anything
 set -euo pipefail
 cd "$(dirname "$0")/.."
 MPSIM=${MPSIM:-target/release/mpsim}
-MODEL=${MODEL:-runs/cpu_mix/model.bpk}
 DATA=${DATA:-../shared/data}
-OUT=${1:-out/eval_learned}
-SCALE=${SCALE:-0.5}
+OUT=${1:-${OUT:-out/eval_learned}}
+PARTS=${PARTS:-mb2005 mb2006 hololens sun3d}
 PLANES=${PLANES:-256}
-FRAMES=${FRAMES:-00110 00120 00130 00140 00150}
+SCALE_MB2005=${SCALE:-${SCALE_MB2005:-0.5}}
+SCALE_MB2006=${SCALE:-${SCALE_MB2006:-1}}
+SCALE_VIDEO=${SCALE:-${SCALE_VIDEO:-0.5}}
+MB2005_SCENES=${MB2005_SCENES:-Art}
+MB2006_SCENES=${MB2006_SCENES:-Midd2 Rocks1 Wood2}
+HOLOLENS_FRAMES=${HOLOLENS_FRAMES:-00110 00120 00130 00140 00150}
+SUN3D_FRAMES=${SUN3D_FRAMES:-000945 000960 000975}
+VIEWS=${VIEWS:-3 5 9}
+SIMS=${SIMS:-sad zncc}
+WINDOWS=${WINDOWS:-5 9 15 32}
+CONSENSUS=${CONSENSUS:-mean bestk:2}
+BOXES=${BOXES:-0 5}
+LEARNED=${LEARNED:-1}
+REUSE=${REUSE:-0}
+TABLE_ONLY=${TABLE_ONLY:-0}
 mkdir -p "$OUT"
-# One CSV per scene (their units differ): $OUT/metrics-<scene folder>.csv.
-csv_of() { echo "$OUT/metrics-$(basename "$1").csv"; }
+failed=0
 
-one() { # scene ref views similarity tag [extra args...]
-  local scene=$1 ref=$2 views=$3 sim=$4 tag=$5
-  shift 5
-  local dir="$OUT/$tag"
+# One line per run in $OUT/runs-<part>.tsv: scene, metric, frame, views, kind, config, label, csv.
+# The table is built from these files and the metric CSVs.
+one() { # part scene_tag scene_dir format ref views scale metric kind config [infer args...]
+  local part=$1 tag=$2 dir=$3 fmt=$4 ref=$5 views=$6 scale=$7 metric=$8 kind=$9 config=${10}
+  shift 10
+  local label="$tag-$ref-n$views-$config"
+  local run="$OUT/runs/$label" csv="$OUT/metrics-$tag.csv"
+  local fmt_args=()
+  [ -n "$fmt" ] && fmt_args=(--format "$fmt")
   local t0=$SECONDS
-  "$MPSIM" infer --scene "$scene" --ref "$ref" --views "$views" --similarity "$sim" --scale "$SCALE" \
-    --planes "$PLANES" --out "$dir" "$@" >/dev/null
-  "$MPSIM" eval --depth "$dir/depth.pfm" --scene "$scene" --ref "$ref" --label "$tag" --csv "$(csv_of "$scene")" --append >/dev/null
-  echo "$tag: $((SECONDS - t0)) s" >&2
+  if [ "$REUSE" = 1 ] && [ -f "$run/depth.pfm" ] && [ -f "$run/sweep.json" ]; then
+    :
+  elif ! "$MPSIM" infer --scene "$dir" "${fmt_args[@]}" --ref "$ref" --views "$views" --scale "$scale" \
+    --planes "$PLANES" --out "$run" "$@" >"$OUT/logs/$label.log" 2>&1; then
+    echo "FAILED: $label (see $OUT/logs/$label.log)" >&2
+    failed=$((failed + 1))
+    return 0
+  fi
+  if ! "$MPSIM" eval --depth "$run/depth.pfm" --scene "$dir" "${fmt_args[@]}" --ref "$ref" --label "$label" \
+    --csv "$csv" --append >>"$OUT/logs/$label.log" 2>&1; then
+    echo "FAILED: eval of $label (see $OUT/logs/$label.log)" >&2
+    failed=$((failed + 1))
+    return 0
+  fi
+  printf '%s\t%s\t%s\t%s\t%s\t%s\t%s\t%s\n' "$tag" "$metric" "$ref" "$views" "$kind" "$config" "$label" "$csv" \
+    >>"$OUT/runs-$part.tsv"
+  echo "$label: $((SECONDS - t0)) s" >&2
 }
 
-for part in ${PARTS:-art hololens}; do
-  case $part in
-    art)
-      rm -f "$OUT/metrics-Art.csv"
-      for views in 3 5; do
-        one "$DATA/middlebury2005/Art" 1 "$views" zncc "Art-v1-n$views-zncc"
-        one "$DATA/middlebury2005/Art" 1 "$views" learned "Art-v1-n$views-learned" --model "$MODEL"
-      done
-      one "$DATA/middlebury2005/Art" 1 5 learned-stereo "Art-v1-n5-learned-stereo" --model "$MODEL" ;;
-    hololens)
-      rm -f "$OUT/metrics-000.csv"
-      for f in $FRAMES; do
-        for views in 3 5 9; do
-          one "$DATA/hololens/000" "$f" "$views" zncc "HoloLens-$f-n$views-zncc"
-          one "$DATA/hololens/000" "$f" "$views" learned "HoloLens-$f-n$views-learned" --model "$MODEL"
+unit() { # part scene_tag scene_dir format ref views scale metric: the classic grid + the learned run
+  local part=$1 tag=$2 dir=$3 fmt=$4 ref=$5 views=$6 scale=$7 metric=$8
+  for sim in $SIMS; do
+    for win in $WINDOWS; do
+      for cons in $CONSENSUS; do
+        [ "$cons" = bestk:2 ] && [ "$views" -le 3 ] && continue
+        for box in $BOXES; do
+          one "$part" "$tag" "$dir" "$fmt" "$ref" "$views" "$scale" "$metric" classic \
+            "$sim-w$win-${cons/:/}-box$box" \
+            --similarity "$sim" --window "$win" --consensus "$cons" --box-filter "$box"
         done
-      done ;;
-    *) echo "unknown part '$part'" >&2; exit 2 ;;
-  esac
+      done
+    done
+  done
+  if [ "$LEARNED" = 1 ]; then
+    local model_args=()
+    [ -n "${MODEL:-}" ] && model_args=(--model "$MODEL")
+    one "$part" "$tag" "$dir" "$fmt" "$ref" "$views" "$scale" "$metric" learned learned \
+      --similarity learned "${model_args[@]}"
+  fi
+}
+
+views_of() { # scene view count → the VIEWS that fit
+  local n=$1 v out=""
+  for v in $VIEWS; do [ "$v" -le "$n" ] && out="$out $v"; done
+  echo "$out"
+}
+
+# A part's CSVs and run list are rewritten when it runs.
+start_part() { # part scene_tag...
+  local part=$1
+  shift
+  rm -f "$OUT/runs-$part.tsv"
+  for tag in "$@"; do rm -f "$OUT/metrics-$tag.csv"; done
+  : >"$OUT/runs-$part.tsv"
+}
+
+if [ "$TABLE_ONLY" != 1 ]; then
+  mkdir -p "$OUT/runs" "$OUT/logs"
+  for part in $PARTS; do
+    case $part in
+      mb2005)
+        start_part mb2005 $MB2005_SCENES
+        for s in $MB2005_SCENES; do
+          for v in $(views_of 7); do
+            unit mb2005 "$s" "$DATA/middlebury2005/$s" middlebury2005 1 "$v" "$SCALE_MB2005" bad2
+          done
+        done ;;
+      mb2006)
+        start_part mb2006 $MB2006_SCENES
+        for s in $MB2006_SCENES; do
+          for v in $(views_of 7); do
+            unit mb2006 "$s" "$DATA/middlebury2006/$s" middlebury2006 1 "$v" "$SCALE_MB2006" bad2
+          done
+        done ;;
+      hololens)
+        start_part hololens HoloLens
+        n=$(find "$DATA/hololens/000/images" -name '*.png' | wc -l)
+        for f in $HOLOLENS_FRAMES; do
+          for v in $(views_of "$n"); do
+            unit hololens HoloLens "$DATA/hololens/000" video "$f" "$v" "$SCALE_VIDEO" rel5
+          done
+        done ;;
+      sun3d)
+        start_part sun3d SUN3D
+        n=$(find "$DATA/sun3d/fragment-1/images" -name '*.png' | wc -l)
+        for f in $SUN3D_FRAMES; do
+          for v in $(views_of "$n"); do
+            unit sun3d SUN3D "$DATA/sun3d/fragment-1" video "$f" "$v" "$SCALE_VIDEO" rel5
+          done
+        done ;;
+      *) echo "unknown part '$part' (parts: mb2005 mb2006 hololens sun3d)" >&2; exit 2 ;;
+    esac
+  done
+fi
+
+tsvs=()
+for part in $PARTS; do
+  [ -f "$OUT/runs-$part.tsv" ] && tsvs+=("$OUT/runs-$part.tsv")
 done
-echo "wrote $OUT/metrics-*.csv" >&2
+if [ ${#tsvs[@]} -eq 0 ]; then
+  echo "no runs in $OUT for parts: $PARTS" >&2
+  exit 1
+fi
+python3 - "$OUT" "$PLANES" "${tsvs[@]}" <<'EOF'
+import csv, sys
+out, planes, tsvs = sys.argv[1], int(sys.argv[2]), sys.argv[3:]
+COLUMN = {"bad2": "≤2 planes %", "rel5": "≤5% of depth %"}
+NAME = {"bad2": "bad-2 %", "rel5": "≤5 % of depth %"}
+
+rows_by_csv = {}
+def metric_of(path, label, metric):
+    if path not in rows_by_csv:
+        with open(path, newline="") as f:
+            rows_by_csv[path] = {r["label"]: r for r in csv.DictReader(f)}
+    r = rows_by_csv[path].get(label)
+    if r is None:
+        sys.exit(f"{path}: no row labelled {label}")
+    col = COLUMN[metric]
+    if col not in r:
+        sys.exit(f"{path}: no column '{col}' (an mpsim eval without it?)")
+    v = float(r[col])
+    return 100.0 - v if metric == "bad2" else v
+
+# (scene, views) → {(kind, config): [metric per frame]}, in the order runs were made.
+units, metric_kind, frames = {}, {}, {}
+for tsv in tsvs:
+    with open(tsv) as f:
+        for line in f:
+            scene, metric, ref, views, kind, config, label, path = line.rstrip("\n").split("\t")
+            key = (scene, int(views))
+            units.setdefault(key, {}).setdefault((kind, config), []).append(metric_of(path, label, metric))
+            metric_kind[key] = metric
+            frames.setdefault(key, set()).add(ref)
+
+better = lambda metric, a, b: a < b if metric == "bad2" else a > b
+table = []
+for (scene, views), runs in units.items():
+    metric = metric_kind[(scene, views)]
+    n = len(frames[(scene, views)])
+    mean = lambda xs: sum(xs) / len(xs)
+    # Only configurations measured on every frame compete.
+    classic = {c: mean(v) for (k, c), v in runs.items() if k == "classic" and len(v) == n}
+    learned = [mean(v) for (k, c), v in runs.items() if k == "learned" and len(v) == n]
+    best = None
+    for c, v in classic.items():
+        if best is None or better(metric, v, best[1]):
+            best = (c, v)
+    l = learned[0] if learned else None
+    if best is None and l is None:
+        continue
+    if best is None or l is None:
+        winner = "n/a"
+    elif abs(best[1] - l) < 0.05:
+        winner = "tie"
+    else:
+        winner = "learned" if better(metric, l, best[1]) else "classic"
+    table.append([scene, str(views), str(n), NAME[metric],
+                  best[0] if best else "n/a", f"{best[1]:.2f}" if best else "n/a",
+                  f"{l:.2f}" if l is not None else "n/a", winner])
+
+head = ["scene", "views", "frames", "metric", "best classic", "classic", "learned", "winner"]
+w = [max(len(r[i]) for r in table + [head]) for i in range(len(head))]
+fmt = lambda cells: "| " + " | ".join(c.ljust(w[i]) for i, c in enumerate(cells)) + " |"
+md = [fmt(head), "|" + "|".join("-" * (x + 2) for x in w) + "|"] + [fmt(r) for r in table]
+notes = ["", "bad-2: % of GT pixels > 2 px of full-resolution disparity off (lower is better); "
+             "≤5 % of depth: % of GT pixels within 5 % of the GT depth (higher is better). "
+             "Several frames: mean over the frames; the best classic configuration is chosen on that mean."]
+if planes != 256:
+    notes.append(f"{planes} planes: bad-2 here is 100 − '≤2 planes %', which is 2 px of disparity only at 256 planes.")
+text = "\n".join(md + notes) + "\n"
+print(text, end="")
+import io, os
+def write_atomic(path, data):  # temp + rename, as mpsim writes its outputs
+    with open(path + ".tmp", "w", newline="") as f:
+        f.write(data)
+    os.replace(path + ".tmp", path)
+write_atomic(f"{out}/summary.md", text)
+buf = io.StringIO()
+wr = csv.writer(buf)
+wr.writerow(head)
+wr.writerows(table)
+write_atomic(f"{out}/summary.csv", buf.getvalue())
+EOF
+if [ "$failed" -gt 0 ]; then
+  echo "$failed run(s) failed; see $OUT/logs" >&2
+  exit 1
+fi

@@ -19,6 +19,10 @@ pub struct TrainingConfig {
     /// the paper's values.
     #[serde(default)]
     pub train: TrainSection,
+    /// Photometric augmentation of the training patches (see `learned::augment`); default: off
+    /// (the paper trains without it).
+    #[serde(default)]
+    pub augment: AugmentSection,
     /// The file this config was loaded from (for error messages); empty when built in code.
     #[serde(skip)]
     pub source: PathBuf,
@@ -38,6 +42,10 @@ pub struct ModelSection {
     pub head_channels: usize,
     /// `mean` (any number of views at test time) or `concat` (exactly `data.views`).
     pub fusion: crate::learned::model::Fusion,
+    /// 2×2 max-pooling after each branch convolution (the paper: true, scores at stride 4).
+    /// `false` scores every pixel with a small window (`window` = 2·(kernel − 1) + the head
+    /// kernel, e.g. 11 for kernel 5 and a 3×3 head kernel).
+    pub pool: bool,
 }
 
 impl Default for ModelSection {
@@ -48,6 +56,7 @@ impl Default for ModelSection {
             kernel: 5,
             head_channels: 2048,
             fusion: crate::learned::model::Fusion::Mean,
+            pool: true,
         }
     }
 }
@@ -64,10 +73,12 @@ impl ModelSection {
         let branch = BranchConfig::new()
             .with_channels1(self.channels1)
             .with_channels2(self.channels2)
-            .with_kernel(self.kernel);
+            .with_kernel(self.kernel)
+            .with_pool(self.pool);
         // The head's first kernel covers whatever the branch leaves of one window.
         let k = self.kernel.saturating_sub(1);
-        let left = (window.saturating_sub(k) / 2).saturating_sub(k) / 2;
+        let pool = if self.pool { 2 } else { 1 };
+        let left = (window.saturating_sub(k) / pool).saturating_sub(k) / pool;
         let cfg = MultiPatchNetConfig::new()
             .with_branch(branch)
             .with_head_channels(self.head_channels)
@@ -77,8 +88,10 @@ impl ModelSection {
         cfg.validate().map_err(|m| format!("[model] {m}"))?;
         if left == 0 || cfg.patch_size() != window {
             return Err(format!(
-                "[model] window = {window} does not reduce to an integer score grid with kernel {} (try 32)",
-                self.kernel
+                "[model] window = {window} does not reduce to an integer score grid with kernel {} and pool = {} (try {})",
+                self.kernel,
+                self.pool,
+                if self.pool { "32" } else { "11" }
             ));
         }
         Ok(cfg)
@@ -137,6 +150,95 @@ impl Default for TrainSection {
             seed: 0,
             backend: crate::learned::backend::BackendKind::Flex,
         }
+    }
+}
+
+/// `[augment]`: photometric augmentation of training patches, drawn independently for every
+/// patch (view) of every tuple; never applied to validation or inference. All off by default.
+/// Ops run in this order (see `learned::augment` for the maths): blur (optics), gamma (camera
+/// response, on the raw 0–1 intensity), gain and offset (contrast and brightness in the
+/// normalised patch), noise (last, so its sigma is exactly the configured one). Each op fires
+/// with its `*_probability` and then draws its parameter from its `[min, max]` range.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct AugmentSection {
+    /// Master switch; `false` (the default) leaves every patch exactly as cut.
+    pub enabled: bool,
+    /// Probability that a patch is scaled by a gain.
+    pub gain_probability: f64,
+    /// Gain range (normalised intensity × g, g log-uniform in the range; > 0).
+    pub gain: [f64; 2],
+    /// Probability that a patch gets a brightness offset.
+    pub offset_probability: f64,
+    /// Offset range in units of the view's grey-level standard deviation (uniform).
+    pub offset: [f64; 2],
+    /// Probability that a patch goes through a gamma curve.
+    pub gamma_probability: f64,
+    /// Gamma range (raw intensity in 0–1 raised to γ, γ log-uniform; in [0.2, 5]).
+    pub gamma: [f64; 2],
+    /// Probability that a patch gets additive Gaussian noise.
+    pub noise_probability: f64,
+    /// Noise standard deviation range, normalised units (uniform; ≥ 0).
+    pub noise_sigma: [f64; 2],
+    /// Probability that a patch is blurred.
+    pub blur_probability: f64,
+    /// Gaussian blur sigma range in pixels (uniform; in [0, 3]).
+    pub blur_sigma: [f64; 2],
+}
+
+impl Default for AugmentSection {
+    fn default() -> Self {
+        AugmentSection {
+            enabled: false,
+            gain_probability: 0.0,
+            gain: [0.8, 1.25],
+            offset_probability: 0.0,
+            offset: [-0.2, 0.2],
+            gamma_probability: 0.0,
+            gamma: [0.8, 1.25],
+            noise_probability: 0.0,
+            noise_sigma: [0.0, 0.05],
+            blur_probability: 0.0,
+            blur_sigma: [0.3, 1.0],
+        }
+    }
+}
+
+impl AugmentSection {
+    /// Whether any patch can change (enabled and some probability > 0).
+    pub fn is_active(&self) -> bool {
+        self.enabled
+            && [
+                self.gain_probability,
+                self.offset_probability,
+                self.gamma_probability,
+                self.noise_probability,
+                self.blur_probability,
+            ]
+            .iter()
+            .any(|p| *p > 0.0)
+    }
+
+    pub fn validate(&self) -> std::result::Result<(), String> {
+        let checks: [(&str, f64, [f64; 2], f64, f64); 5] = [
+            ("gain", self.gain_probability, self.gain, 1e-3, 1e3),
+            ("offset", self.offset_probability, self.offset, -1e3, 1e3),
+            ("gamma", self.gamma_probability, self.gamma, 0.2, 5.0),
+            ("noise_sigma", self.noise_probability, self.noise_sigma, 0.0, 1e3),
+            ("blur_sigma", self.blur_probability, self.blur_sigma, 0.0, 3.0),
+        ];
+        for (name, p, [lo, hi], min, max) in checks {
+            let key = name.trim_end_matches("_sigma");
+            if !(0.0..=1.0).contains(&p) {
+                return Err(format!("[augment] {key}_probability = {p} must be in [0, 1]"));
+            }
+            if !(lo.is_finite() && hi.is_finite() && min <= lo && lo <= hi && hi <= max) {
+                return Err(format!(
+                    "[augment] {name} = [{lo}, {hi}] must be a range [min, max] within [{min}, {max}]"
+                ));
+            }
+        }
+        Ok(())
     }
 }
 
@@ -199,20 +301,151 @@ pub struct SceneEntry {
     /// may be a reference.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cloud: Option<PathBuf>,
+    /// Mixture weight: each reference gets `round(samples_per_reference × weight)` pairs, so
+    /// the weights set the share of each source in the index.
+    #[serde(default = "one", skip_serializing_if = "is_one")]
+    pub weight: f64,
+}
+
+impl SceneEntry {
+    /// Positive samples (= pairs) drawn per reference view of this scene.
+    pub fn pairs_per_reference(&self, samples_per_reference: usize) -> usize {
+        (samples_per_reference as f64 * self.weight).round() as usize
+    }
 }
 
 fn one() -> f64 {
     1.0
 }
 
+fn is_one(x: &f64) -> bool {
+    *x == 1.0
+}
+
+fn first_scan() -> u32 {
+    1
+}
+
+/// `[data] synth`: synthetic scans in the training data, rendered on demand into `cache`
+/// (see `synth::cache`) and then sampled like `scenes` (appended after them, in scan order).
+/// Scan N is `cache/scanN`, the same files as `mpsim synth --config CONFIG --seed SEED
+/// --first-scan N --scenes 1`.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SynthEntry {
+    /// Generator config (`configs/synth.toml`'s keys).
+    pub config: PathBuf,
+    /// How many scans: numbers `first_scan ..= first_scan + scans − 1`.
+    pub scans: u32,
+    #[serde(default = "first_scan")]
+    pub first_scan: u32,
+    /// Overrides the generator config's seed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub seed: Option<u64>,
+    /// Cache folder of the rendered scans (one generator config per folder).
+    pub cache: PathBuf,
+    /// Reference views per scan, evenly spread over the views from an offset drawn from the
+    /// scan's seed; absent = every view.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub references_per_scan: Option<usize>,
+    /// Resolution factor applied when loading the scans.
+    #[serde(default = "one")]
+    pub scale: f64,
+    /// Mixture weight of every synthetic scan (as a scene's `weight`).
+    #[serde(default = "one")]
+    pub weight: f64,
+}
+
+impl SynthEntry {
+    /// The generator config, with `seed` applied.
+    pub fn generator(&self) -> Result<crate::synth::SynthConfig> {
+        let mut config = crate::synth::SynthConfig::load(&self.config)?;
+        if let Some(seed) = self.seed {
+            config.seed = seed;
+        }
+        Ok(config)
+    }
+
+    /// The scan numbers, in order (empty if the range is invalid; see `validate`).
+    pub fn scan_numbers(&self) -> Vec<u32> {
+        match self.first_scan.checked_add(self.scans.saturating_sub(1)) {
+            Some(last) if self.scans > 0 => (self.first_scan..=last).collect(),
+            _ => Vec::new(),
+        }
+    }
+
+    /// One scene entry per scan: its cache folder, read as "dtu", with its reference views.
+    pub fn scene_entries(&self, generator: &crate::synth::SynthConfig) -> Vec<SceneEntry> {
+        use crate::synth::cache::{reference_names, scan_dir};
+        self.scan_numbers()
+            .into_iter()
+            .map(|scan| SceneEntry {
+                path: scan_dir(&self.cache, scan),
+                format: Some("dtu".into()),
+                references: reference_names(generator, scan, self.references_per_scan),
+                scale: self.scale,
+                cloud: None,
+                weight: self.weight,
+            })
+            .collect()
+    }
+
+    /// Checks the keys (and that the generator config loads); messages name `[data] synth.KEY`.
+    pub fn validate(&self, samples_per_reference: usize) -> std::result::Result<(), String> {
+        if self.scans == 0 {
+            return Err("[data] synth.scans must be ≥ 1".into());
+        }
+        if self.first_scan.checked_add(self.scans - 1).is_none() {
+            return Err(format!(
+                "[data] synth.first_scan = {} + synth.scans = {} overflows the scan number",
+                self.first_scan, self.scans
+            ));
+        }
+        if self.cache.as_os_str().is_empty() {
+            return Err("[data] synth.cache must name a folder".into());
+        }
+        if !(self.scale.is_finite() && self.scale > 0.0 && self.scale <= 4.0) {
+            return Err(format!("[data] synth.scale = {} must be in (0, 4]", self.scale));
+        }
+        if !(self.weight.is_finite() && self.weight > 0.0) {
+            return Err(format!("[data] synth.weight = {} must be > 0", self.weight));
+        }
+        if (samples_per_reference as f64 * self.weight).round() < 1.0 {
+            return Err(format!(
+                "[data] synth.weight = {} × samples_per_reference = {samples_per_reference} rounds to 0 pairs",
+                self.weight
+            ));
+        }
+        let generator = self.generator().map_err(|e| format!("[data] synth.config: {e}"))?;
+        match self.references_per_scan {
+            Some(0) => {
+                return Err("[data] synth.references_per_scan must be ≥ 1 (leave it out for every view)".into());
+            }
+            Some(n) if n > generator.cameras.views => {
+                return Err(format!(
+                    "[data] synth.references_per_scan = {n} exceeds the {} views of {}",
+                    generator.cameras.views,
+                    self.config.display()
+                ));
+            }
+            _ => {}
+        }
+        Ok(())
+    }
+}
+
 /// What `mpsim prep` samples and how patches are cut.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct DataConfig {
+    #[serde(default)]
     pub scenes: Vec<SceneEntry>,
     /// Held-out scenes for validation (never sampled for training).
     #[serde(default)]
     pub validation: Vec<SceneEntry>,
+    /// Synthetic training scans rendered on demand (see [`SynthEntry`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub synth: Option<SynthEntry>,
     /// Views per tuple (reference + nearest n−1 sources); the paper uses 5.
     #[serde(default = "default_views")]
     pub views: usize,
@@ -225,6 +458,15 @@ pub struct DataConfig {
     /// Negatives sit this many planes before or after the GT plane (the paper: 15).
     #[serde(default = "default_negative_offset")]
     pub negative_offset: usize,
+    /// Instead of one offset, a list (planes, e.g. `[1, 2, 3, 5, 8, 15]`): each negative draws
+    /// one of them, uniformly or by `negative_weights`, then a random side as with one offset.
+    /// Empty (the default) = `[negative_offset]`. Left out of the index metadata when empty,
+    /// so indices made before this key existed stay valid.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub negative_offsets: Vec<usize>,
+    /// Relative probabilities of `negative_offsets` (same length, all > 0); empty = uniform.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub negative_weights: Vec<f64>,
     /// Positive samples per reference view (each gets one negative).
     #[serde(default = "default_samples_per_reference")]
     pub samples_per_reference: usize,
@@ -296,6 +538,7 @@ impl TrainingConfig {
         cfg.source = path.to_path_buf();
         cfg.data.validate().map_err(|m| Error::invalid(path, m))?;
         cfg.train.validate().map_err(|m| Error::invalid(path, m))?;
+        cfg.augment.validate().map_err(|m| Error::invalid(path, m))?;
         cfg.model
             .net_config(cfg.data.views, cfg.data.window)
             .map_err(|m| Error::invalid(path, m))?;
@@ -315,9 +558,55 @@ impl TrainingConfig {
 }
 
 impl DataConfig {
+    /// The plane offsets negatives draw from: `negative_offsets`, or `[negative_offset]`.
+    pub fn negative_offsets(&self) -> Vec<usize> {
+        if self.negative_offsets.is_empty() {
+            vec![self.negative_offset]
+        } else {
+            self.negative_offsets.clone()
+        }
+    }
+
+    fn validate_negative_offsets(&self) -> std::result::Result<(), String> {
+        let list = &self.negative_offsets;
+        if list.is_empty() {
+            if !self.negative_weights.is_empty() {
+                return Err("negative_weights needs a negative_offsets list of the same length".into());
+            }
+            return Ok(());
+        }
+        if self.negative_offset != default_negative_offset() {
+            return Err(format!(
+                "set either negative_offset ({}) or negative_offsets ({list:?}), not both",
+                self.negative_offset
+            ));
+        }
+        if let Some(o) = list.iter().find(|&&o| o == 0 || o >= self.planes) {
+            return Err(format!(
+                "negative_offsets {list:?}: {o} is not in 1..{} (0 < offset < planes)",
+                self.planes
+            ));
+        }
+        if let Some((_, o)) = list.iter().enumerate().find(|(i, o)| list[..*i].contains(o)) {
+            return Err(format!("negative_offsets {list:?}: {o} is listed twice"));
+        }
+        let weights = &self.negative_weights;
+        if !weights.is_empty() && weights.len() != list.len() {
+            return Err(format!(
+                "negative_weights has {} entries, negative_offsets has {}",
+                weights.len(),
+                list.len()
+            ));
+        }
+        if let Some(w) = weights.iter().find(|w| !(w.is_finite() && **w > 0.0)) {
+            return Err(format!("negative_weights {weights:?}: {w} is not a positive number"));
+        }
+        Ok(())
+    }
+
     pub fn validate(&self) -> std::result::Result<(), String> {
-        if self.scenes.is_empty() {
-            return Err("[data] scenes is empty".into());
+        if self.scenes.is_empty() && self.synth.is_none() {
+            return Err("[data] scenes is empty (and there is no synth entry)".into());
         }
         for s in self.scenes.iter().chain(&self.validation) {
             if !(s.scale.is_finite() && s.scale > 0.0 && s.scale <= 4.0) {
@@ -327,6 +616,18 @@ impl DataConfig {
                     s.scale
                 ));
             }
+            if !(s.weight.is_finite() && s.weight > 0.0)
+                || s.pairs_per_reference(self.samples_per_reference.max(1)) == 0
+            {
+                return Err(format!(
+                    "scene {}: weight {} must be > 0 and give ≥ 1 pair per reference (× samples_per_reference)",
+                    s.path.display(),
+                    s.weight
+                ));
+            }
+        }
+        if let Some(synth) = &self.synth {
+            synth.validate(self.samples_per_reference.max(1))?;
         }
         if !(2..=1 + data_prep::sample::MAX_SOURCES).contains(&self.views) {
             return Err(format!(
@@ -335,8 +636,9 @@ impl DataConfig {
                 1 + data_prep::sample::MAX_SOURCES
             ));
         }
-        if self.window < 8 || !self.window.is_multiple_of(4) {
-            return Err(format!("window = {} must be a multiple of 4 and ≥ 8", self.window));
+        // Whether the window suits the network ([model] kernel, pool) is checked with the model.
+        if !(5..=256).contains(&self.window) {
+            return Err(format!("window = {} must be in 5..=256 pixels", self.window));
         }
         if self.planes < 2 || self.negative_offset == 0 || self.negative_offset >= self.planes {
             return Err(format!(
@@ -344,6 +646,7 @@ impl DataConfig {
                 self.planes, self.negative_offset
             ));
         }
+        self.validate_negative_offsets()?;
         if self.samples_per_reference == 0 {
             return Err("samples_per_reference must be > 0".into());
         }
@@ -363,5 +666,17 @@ impl DataConfig {
             return Err("lift_stride must be ≥ 1".into());
         }
         Ok(())
+    }
+}
+
+impl DataConfig {
+    /// The training scenes: `scenes`, then one entry per `synth` scan (its cache folder). prep
+    /// samples these and the trainer reloads them, in this order.
+    pub fn expanded_scenes(&self) -> Result<Vec<SceneEntry>> {
+        let mut scenes = self.scenes.clone();
+        if let Some(synth) = &self.synth {
+            scenes.extend(synth.scene_entries(&synth.generator()?));
+        }
+        Ok(scenes)
     }
 }

@@ -118,6 +118,8 @@ pub struct SplitSummary {
 #[derive(Clone, Debug, Serialize)]
 pub struct PrepSummary {
     pub splits: Vec<SplitSummary>,
+    /// The `[data] synth` scans: which were rendered and which came from the cache.
+    pub synth: Option<crate::synth::cache::CacheReport>,
     pub seconds: f64,
 }
 
@@ -189,7 +191,7 @@ pub fn ensure_index(config: &TrainingConfig, config_path: &Path, out_dir: &Path)
             .ok()
             .and_then(|r| IndexMetadata::from_index(&path, &r).ok())
             .is_some_and(|m| m.data == data)
-    });
+    }) && synth_cached(&config.data)?;
     if fresh {
         return Ok(IndexStatus::UpToDate);
     }
@@ -201,7 +203,9 @@ pub fn ensure_index(config: &TrainingConfig, config_path: &Path, out_dir: &Path)
 pub fn prepare(config: &TrainingConfig, config_path: &Path, out_dir: &Path) -> Result<PrepSummary> {
     let start = Instant::now();
     config.data.validate().map_err(|m| Error::invalid(config_path, m))?;
-    let total_refs_hint = config.data.scenes.len() + config.data.validation.len();
+    let synth = render_synth(&config.data)?;
+    let train_scenes = config.data.expanded_scenes()?;
+    let total_refs_hint = train_scenes.len() + config.data.validation.len();
     let progress = indicatif::ProgressBar::new(total_refs_hint as u64);
     progress.set_style(
         indicatif::ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} references {msg} ({elapsed})")
@@ -210,7 +214,7 @@ pub fn prepare(config: &TrainingConfig, config_path: &Path, out_dir: &Path) -> R
     );
     progress.set_prefix("prep");
     let mut splits = Vec::new();
-    for (split, entries) in [("train", &config.data.scenes), ("val", &config.data.validation)] {
+    for (split, entries) in [("train", &train_scenes), ("val", &config.data.validation)] {
         let name = if split == "train" { TRAIN_INDEX } else { VAL_INDEX };
         splits.push(prepare_split(
             &config.data,
@@ -223,12 +227,63 @@ pub fn prepare(config: &TrainingConfig, config_path: &Path, out_dir: &Path) -> R
     progress.finish_and_clear();
     Ok(PrepSummary {
         splits,
+        synth,
         seconds: start.elapsed().as_secs_f64(),
     })
 }
 
+/// The `[data]` section as stored in the index metadata; a synth entry also records the
+/// generator config it names (seed applied), so editing that file makes the index stale.
 fn data_json(data: &DataConfig) -> Result<serde_json::Value> {
-    serde_json::to_value(data).map_err(|e| Error::config(format!("cannot serialise the [data] section: {e}")))
+    let err = |e: serde_json::Error| Error::config(format!("cannot serialise the [data] section: {e}"));
+    let mut json = serde_json::to_value(data).map_err(err)?;
+    if let Some(synth) = &data.synth {
+        json["synth"]["generator"] = serde_json::to_value(synth.generator()?).map_err(err)?;
+    }
+    Ok(json)
+}
+
+/// Whether every scan of the `[data] synth` entry (if any) is in its cache.
+fn synth_cached(data: &DataConfig) -> Result<bool> {
+    let Some(synth) = &data.synth else { return Ok(true) };
+    let generator = synth.generator()?;
+    Ok(synth
+        .scan_numbers()
+        .iter()
+        .all(|&scan| crate::synth::cache::is_cached(&synth.cache, &generator, scan)))
+}
+
+/// Renders the `[data] synth` scans missing from the cache (in parallel, with a progress bar).
+fn render_synth(data: &DataConfig) -> Result<Option<crate::synth::cache::CacheReport>> {
+    let Some(synth) = &data.synth else { return Ok(None) };
+    let generator = synth.generator()?;
+    let progress = indicatif::ProgressBar::new(0);
+    progress.set_style(
+        indicatif::ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} scans rendered ({elapsed})")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    progress.set_prefix("synth");
+    let report = crate::synth::cache::ensure_scans(&generator, &synth.cache, &synth.scan_numbers(), &progress)?;
+    progress.finish_and_clear();
+    if !report.rendered.is_empty() {
+        eprintln!(
+            "prep: synth: rendered {} scan(s) into {} in {:.1} s ({} already cached)",
+            report.rendered.len(),
+            report.cache.display(),
+            report.seconds,
+            report.reused.len()
+        );
+    }
+    Ok(Some(report))
+}
+
+/// `data` with `samples_per_reference` scaled by the entry's mixture weight.
+fn weighted(data: &DataConfig, entry: &SceneEntry) -> DataConfig {
+    DataConfig {
+        samples_per_reference: entry.pairs_per_reference(data.samples_per_reference),
+        ..data.clone()
+    }
 }
 
 fn prepare_split(
@@ -277,8 +332,10 @@ fn prepare_split(
 
     let mut summaries = Vec::new();
     let (mut positives, mut negatives) = (0u64, 0u64);
-    for (scene_index, (scene, references)) in scenes.iter().enumerate() {
+    for (scene_index, ((scene, references), entry)) in scenes.iter().zip(entries).enumerate() {
         progress.set_message(format!("{split}: {}", scene.name));
+        // The entry's mixture weight scales its pairs per reference.
+        let data = &weighted(data, entry);
         let (cloud, cloud_source) = ground_truth_cloud(scene, data.lift_stride)?;
         // References in parallel, a few per thread at a time, written in order as each chunk
         // finishes: memory stays bounded for scenes with hundreds of references (video).
@@ -470,7 +527,8 @@ fn sample_one_reference(
     let opts = SamplingOptions {
         window: data.window,
         positives: data.samples_per_reference,
-        negative_offset: data.negative_offset,
+        negative_offsets: data.negative_offsets(),
+        negative_weights: data.negative_weights.clone(),
         seed: data.seed,
     };
     let samples = sample_reference(&input, cloud, &visible, &opts).map_err(ctx)?;

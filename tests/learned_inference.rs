@@ -185,3 +185,63 @@ fn tiny_model_recovers_depth_on_held_out_dolls() {
         .unwrap();
     assert!(pair.iter().filter(|c| c.is_finite()).count() > 160 * 100);
 }
+
+/// The dense (pool = false) network scores every pixel: its tiled scores at arbitrary pixels
+/// must equal the network on the 11×11 training tuple cut at that pixel.
+#[test]
+fn dense_model_scores_every_pixel_like_its_training_patches() {
+    use mpsim::learned::model::{BranchConfig, MultiPatchNetConfig};
+    let scene = dolls();
+    let r = scene.view_index("1").unwrap();
+    let sources = [0usize, 2, 3, 4];
+    let device = Device::flex();
+    device.seed(21);
+    let cfg = MultiPatchNetConfig::new()
+        .with_branch(BranchConfig::new().with_channels1(8).with_channels2(16).with_pool(false))
+        .with_head_channels(32)
+        .with_head_kernel(3);
+    assert_eq!((cfg.patch_size(), cfg.stride()), (11, 1));
+    let model = cfg.init(&device);
+    let cost = LearnedCost::new(model.clone(), cfg.clone(), LearnedCostOptions::default(), device.clone()).unwrap();
+    let planes = DepthPlanes::new(scene.depth_range.unwrap(), 256).unwrap();
+    let views = SweepViews {
+        reference: &scene.views[r],
+        sources: sources.iter().map(|&s| &scene.views[s]).collect(),
+    };
+    let (w, h) = (scene.views[r].image.width, scene.views[r].image.height);
+    let first = 90usize;
+    let mut out = vec![0f32; w * h];
+    cost.cost_planes(&views, &planes, first..first + 1, &mut out).unwrap();
+    let source = PatchSource::new(scene.clone());
+    let mut src = [0u16; MAX_SOURCES];
+    for (k, &s) in sources.iter().enumerate() {
+        src[k] = s as u16;
+    }
+    let mut checked = 0;
+    // Odd pixels too (no anchor grid), tile seams (118 scores per 128² tile) and image borders.
+    for &(x, y) in &[(0usize, 0usize), (117, 118), (118, 117), (333, 251), (w - 1, h - 1), (601, 499)] {
+        let spec = SampleSpec {
+            scene: 0,
+            reference: r as u16,
+            source_count: 4,
+            sources: src,
+            x: x as f32,
+            y: y as f32,
+            depth: planes.depth(first) as f32,
+            label: 0,
+        };
+        let mut patches = vec![0f32; 5 * 11 * 11];
+        cut_tuple(&source, &spec, 11, &mut patches);
+        let logits = model.forward(Tensor::from_data(TensorData::new(patches, [1, 5, 11, 11]), &device));
+        let want = -to_vec(log_softmax(logits.reshape([1, 2]), 1)).unwrap()[1];
+        let got = out[y * w + x];
+        if got.is_finite() {
+            assert!(
+                (got - want).abs() < 1e-4 * want.abs().max(1.0),
+                "({x},{y}): tile {got} vs patch {want}"
+            );
+            checked += 1;
+        }
+    }
+    assert!(checked >= 4, "only {checked} comparisons had a score");
+}

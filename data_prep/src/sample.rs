@@ -1,5 +1,6 @@
 //! One training tuple, as stored in the sample index: which views, which reference pixel, which
-//! depth, and whether that depth is the ground truth (positive) or 15 planes off (negative).
+//! depth, and whether that depth is the ground truth (positive) or a few planes off (negative;
+//! the paper: 15, see `sampling`).
 //! Patches are cut from it at training time, never stored.
 
 /// Maximum number of source views one sample may name (9-view training = 8 sources).

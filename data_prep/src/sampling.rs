@@ -3,9 +3,13 @@
 //! For one reference view, a candidate is a visible GT point that lies in the depth range, in
 //! front of the reference, and projects so that the full patch window fits in the reference
 //! image. Candidates are visited in a random order; each yields a **positive** (the point's
-//! depth) and a **negative** at the plane `negative_offset` steps before or after it (random side;
-//! if that side leaves the depth range, the other side), provided the patch window warped at
-//! both depths lands inside every source image. Sampling stops after `positives` pairs.
+//! depth) and a **negative** at the plane `o` steps before or after it (random side; if that
+//! side leaves the depth range, the other side), provided the patch window warped at both depths
+//! lands inside every source image. Sampling stops after `positives` pairs. The offset `o` is
+//! the paper's 15 by default; with several `negative_offsets` each candidate draws one
+//! (uniformly, or by `negative_weights`) before its side. A candidate whose drawn offset fits
+//! neither side (only possible for offsets ≥ planes/2) or whose windows leave a source is
+//! skipped, so large offsets are slightly under-represented next to the weights.
 //!
 //! Contracts the trainer relies on:
 //! - Window: a sample at (x, y) covers the pixel centres x + i − (w−1)/2, y + j − (w−1)/2 for
@@ -15,9 +19,13 @@
 //! - Balance: the output is pairs, positive (label 1) at even positions 2k and its negative
 //!   (label 0, same reference pixel and views) at 2k+1. Any batch made of whole pairs is 50/50.
 //! - Planes: with Δ = (1/z_min − 1/z_max)/(planes−1) (mpsim's `DepthPlanes::inverse_step`), a
-//!   negative satisfies 1/z_neg = 1/z_pos ± negative_offset·Δ and lies in [z_min, z_max].
+//!   negative satisfies 1/z_neg = 1/z_pos ± o·Δ for one `o` of `negative_offsets` and lies in
+//!   [z_min, z_max]. Hard negatives (o = 1) change nothing in the pair structure: every pair is
+//!   still one positive and one negative, so any batch of whole pairs stays 50/50.
 //! - Determinism: the RNG of a reference depends only on (seed, scene, reference), so the
-//!   result is the same for any thread count and order of processing.
+//!   result is the same for any thread count and order of processing. With a single offset no
+//!   offset is drawn, so the paper's setting samples exactly the same pairs as before offsets
+//!   became a list.
 
 use crate::camera::PinholeCamera;
 use crate::error::{PrepResult, invalid};
@@ -68,8 +76,11 @@ pub struct SamplingOptions {
     pub window: usize,
     /// Positive samples per reference (each comes with one negative).
     pub positives: usize,
-    /// Planes between a positive and its negative (the paper: 15).
-    pub negative_offset: usize,
+    /// Planes between a positive and its negative; each negative draws one of these (the
+    /// paper: `[15]`).
+    pub negative_offsets: Vec<usize>,
+    /// Relative probabilities of `negative_offsets` (same length, all > 0); empty = uniform.
+    pub negative_weights: Vec<f64>,
     pub seed: u64,
 }
 
@@ -81,10 +92,54 @@ impl SamplingOptions {
         if self.positives == 0 {
             return invalid("positives per reference must be > 0");
         }
-        if self.negative_offset == 0 {
-            return invalid("negative_offset must be > 0");
+        let offsets = &self.negative_offsets;
+        if offsets.is_empty() {
+            return invalid("negative_offsets is empty (need at least one plane offset)");
+        }
+        if offsets.contains(&0) {
+            return invalid(format!("negative_offsets {offsets:?}: every offset must be > 0"));
+        }
+        if let Some(d) = offsets.iter().enumerate().find(|(i, o)| offsets[..*i].contains(o)) {
+            return invalid(format!("negative_offsets {offsets:?}: {} is listed twice", d.1));
+        }
+        let weights = &self.negative_weights;
+        if !weights.is_empty() {
+            if weights.len() != offsets.len() {
+                return invalid(format!(
+                    "negative_weights has {} entries but negative_offsets has {}",
+                    weights.len(),
+                    offsets.len()
+                ));
+            }
+            if !weights.iter().all(|w| w.is_finite() && *w > 0.0) {
+                return invalid(format!(
+                    "negative_weights {weights:?}: every weight must be finite and > 0"
+                ));
+            }
         }
         Ok(())
+    }
+
+    /// Draws the plane offset of one negative. A single offset draws nothing (the RNG stream,
+    /// and so the samples, are those of the one-offset sampler).
+    pub fn draw_offset(&self, rng: &mut impl Rng) -> usize {
+        let offsets = &self.negative_offsets;
+        if offsets.len() == 1 {
+            return offsets[0];
+        }
+        if self.negative_weights.is_empty() {
+            return offsets[rng.random_range(0..offsets.len())];
+        }
+        let total: f64 = self.negative_weights.iter().sum();
+        let mut u = rng.random::<f64>() * total;
+        for (o, w) in offsets.iter().zip(&self.negative_weights) {
+            if u < *w {
+                return *o;
+            }
+            u -= w;
+        }
+        // Rounding left u at (or a hair above) the total: the last offset.
+        offsets[offsets.len() - 1]
     }
 
     /// Distance from a sample's centre to its window's outermost pixel centres.
@@ -141,6 +196,12 @@ pub fn sample_reference(
 ) -> PrepResult<ReferenceSamples> {
     opts.validate()?;
     input.planes.validate()?;
+    if let Some(o) = opts.negative_offsets.iter().find(|&&o| o >= input.planes.planes) {
+        return invalid(format!(
+            "negative offset {o} is not below the {} depth planes",
+            input.planes.planes
+        ));
+    }
     input.camera.validate()?;
     if input.sources.is_empty() || input.sources.len() > MAX_SOURCES {
         return invalid(format!(
@@ -188,15 +249,16 @@ pub fn sample_reference(
         depth: depth as f32,
         label,
     };
-    let step = input.planes.inverse_step() * opts.negative_offset as f64;
+    let delta = input.planes.inverse_step();
     let (inv_lo, inv_hi) = (1.0 / zmax, 1.0 / zmin);
     for (x, y, z) in candidates {
         if out.pairs() == opts.positives {
             break;
         }
         // Round through f32 first: the stored depth is what the trainer sees, so the
-        // negative is exactly `negative_offset` planes from the *stored* positive.
+        // negative is exactly its offset in planes from the *stored* positive.
         let z = z as f32 as f64;
+        let step = delta * opts.draw_offset(&mut rng) as f64;
         let nearer_first: bool = rng.random();
         let inv = 1.0 / z;
         let sides = if nearer_first {
@@ -274,7 +336,8 @@ mod tests {
         SamplingOptions {
             window: 16,
             positives,
-            negative_offset: 15,
+            negative_offsets: vec![15],
+            negative_weights: vec![],
             seed: 3,
         }
     }
@@ -317,6 +380,136 @@ mod tests {
             sample_reference(&input, &cloud, &all, &opts(50)).unwrap().samples,
             out.samples[..100]
         );
+    }
+
+    /// A fronto-parallel plane `index` planes behind the nearest one, seen by `r` and `s`.
+    fn mid_plane_setup(index: f64) -> (PlaneSpacing, Vec<Point3<f64>>) {
+        let planes = PlaneSpacing {
+            min_depth: 5.0,
+            max_depth: 20.0,
+            planes: 256,
+        };
+        let z = 1.0 / (1.0 / 5.0 - index * planes.inverse_step());
+        (planes, plane_points(&camera(0.0), z))
+    }
+
+    fn offsets_opts(offsets: &[usize], weights: &[f64], seed: u64) -> SamplingOptions {
+        SamplingOptions {
+            negative_offsets: offsets.to_vec(),
+            negative_weights: weights.to_vec(),
+            seed,
+            ..opts(10_000)
+        }
+    }
+
+    /// Offset (in planes, signed: + = farther) of every pair's negative from its positive.
+    fn drawn_offsets(planes: &PlaneSpacing, samples: &[SampleSpec]) -> Vec<f64> {
+        samples
+            .chunks_exact(2)
+            .map(|p| planes.index_of(p[1].depth as f64) - planes.index_of(p[0].depth as f64))
+            .collect()
+    }
+
+    #[test]
+    fn each_negative_is_one_of_the_listed_offsets_away_and_every_offset_appears() {
+        let (r, s) = (camera(0.0), camera(0.5));
+        let (planes, cloud) = mid_plane_setup(100.0);
+        let all: Vec<usize> = (0..cloud.len()).collect();
+        let input = ReferenceInput {
+            scene: 0,
+            reference: 0,
+            camera: &r,
+            sources: vec![(1, &s)],
+            planes,
+        };
+        let list = [1, 2, 3, 5, 8, 15];
+        let out = sample_reference(&input, &cloud, &all, &offsets_opts(&list, &[], 11)).unwrap();
+        assert!(out.pairs() > 300, "{out:?}");
+        let mut counts = [0usize; 6];
+        let (mut nearer, mut farther) = (0, 0);
+        for (pair, steps) in out.samples.chunks_exact(2).zip(drawn_offsets(&planes, &out.samples)) {
+            assert_eq!(
+                (pair[0].label, pair[1].label, pair[0].x, pair[0].y),
+                (1, 0, pair[1].x, pair[1].y)
+            );
+            let k = list
+                .iter()
+                .position(|&o| (steps.abs() - o as f64).abs() < 1e-3)
+                .unwrap_or_else(|| panic!("negative {steps} planes off is none of {list:?}"));
+            counts[k] += 1;
+            if steps < 0.0 { nearer += 1 } else { farther += 1 }
+        }
+        // Uniform over 6 offsets: each near 1/6 of the pairs, both sides used.
+        let n = out.pairs() as f64;
+        for (o, c) in list.iter().zip(counts) {
+            assert!((c as f64 / n - 1.0 / 6.0).abs() < 0.06, "offset {o}: {c} of {n}");
+        }
+        assert!(
+            nearer > out.pairs() / 3 && farther > out.pairs() / 3,
+            "{nearer} / {farther}"
+        );
+        // Deterministic for a seed; another seed draws other offsets.
+        let again = sample_reference(&input, &cloud, &all, &offsets_opts(&list, &[], 11)).unwrap();
+        assert_eq!(again.samples, out.samples);
+        let other = sample_reference(&input, &cloud, &all, &offsets_opts(&list, &[], 12)).unwrap();
+        assert_ne!(
+            drawn_offsets(&planes, &other.samples),
+            drawn_offsets(&planes, &out.samples)
+        );
+    }
+
+    #[test]
+    fn weights_set_the_offset_frequencies() {
+        let (r, s) = (camera(0.0), camera(0.5));
+        let (planes, cloud) = mid_plane_setup(100.0);
+        let all: Vec<usize> = (0..cloud.len()).collect();
+        let input = ReferenceInput {
+            scene: 0,
+            reference: 0,
+            camera: &r,
+            sources: vec![(1, &s)],
+            planes,
+        };
+        let out = sample_reference(&input, &cloud, &all, &offsets_opts(&[1, 15], &[1.0, 3.0], 5)).unwrap();
+        let steps = drawn_offsets(&planes, &out.samples);
+        let hard = steps.iter().filter(|s| (s.abs() - 1.0).abs() < 1e-3).count();
+        let far = steps.iter().filter(|s| (s.abs() - 15.0).abs() < 1e-3).count();
+        assert_eq!(hard + far, steps.len());
+        let share = hard as f64 / steps.len() as f64;
+        assert!((share - 0.25).abs() < 0.06, "{hard} of {} at 1 plane", steps.len());
+    }
+
+    #[test]
+    fn one_offset_draws_nothing_so_the_paper_setting_is_unchanged() {
+        let mut a = ChaCha8Rng::seed_from_u64(9);
+        let mut b = a.clone();
+        assert_eq!(opts(1).draw_offset(&mut a), 15);
+        assert_eq!(a.random::<u64>(), b.random::<u64>());
+    }
+
+    #[test]
+    fn bad_offset_lists_are_rejected_with_the_reason() {
+        let (r, s) = (camera(0.0), camera(0.5));
+        let (planes, cloud) = mid_plane_setup(100.0);
+        let all: Vec<usize> = (0..cloud.len()).collect();
+        let input = ReferenceInput {
+            scene: 0,
+            reference: 0,
+            camera: &r,
+            sources: vec![(1, &s)],
+            planes,
+        };
+        let err = |offsets: &[usize], weights: &[f64]| {
+            sample_reference(&input, &cloud, &all, &offsets_opts(offsets, weights, 0))
+                .unwrap_err()
+                .to_string()
+        };
+        assert!(err(&[], &[]).contains("empty"));
+        assert!(err(&[0, 3], &[]).contains("> 0"));
+        assert!(err(&[3, 5, 3], &[]).contains("3 is listed twice"));
+        assert!(err(&[3, 5], &[1.0]).contains("1 entries"));
+        assert!(err(&[3, 5], &[1.0, 0.0]).contains("weight"));
+        assert!(err(&[3, 256], &[]).contains("256"));
     }
 
     #[test]

@@ -1,13 +1,14 @@
 //! `mpsim bench`: throughput tables. `classic`: the sweep (SAD, ZNCC at several windows) on a
 //! real scene, in pixel·plane·view evaluations per second. `learned`: training samples/s and
 //! learned-sweep scores/s for the paper and tiny networks, with counted GFLOP/s beside a
-//! matrix-multiply peak measured in the same run (`learned::bench`).
+//! matrix-multiply peak measured in the same run (`learned::bench`). `--json FILE` writes every
+//! measured row of both suites (and the learned rows by `torch_bench.py` key) to one file.
 
 use crate::bench::{Throughput, measure, table};
 use crate::commands::infer::{InferArgs, Similarity, build_cost, prepare, thread_pool};
 use crate::error::{Error, Result};
 use crate::learned::backend::BackendKind;
-use crate::learned::bench::{LearnedBenchOptions, run_learned_bench};
+use crate::learned::bench::{LearnedBench, LearnedBenchOptions, run_learned_bench};
 use crate::sweep::plane_sweep::SweepOptions;
 use std::path::PathBuf;
 
@@ -45,13 +46,17 @@ pub struct BenchArgs {
     /// Worker threads (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,
-    /// Runs per configuration; the fastest is reported.
-    #[arg(long, default_value_t = 1)]
-    pub repeats: usize,
+    /// Runs per configuration: classic keeps the fastest (default 1), learned the median after
+    /// a warm-up (default 3).
+    #[arg(long)]
+    pub repeats: Option<usize>,
     /// Also write the table as CSV (or JSON for a .json name); the learned table goes to
     /// NAME-learned.EXT beside it.
     #[arg(long)]
     pub output: Option<PathBuf>,
+    /// Write every measured row of the suites that ran as JSON (see [`BenchJson`]).
+    #[arg(long, value_name = "FILE")]
+    pub json: Option<PathBuf>,
     /// Which benchmarks to run.
     #[arg(long, value_enum, value_delimiter = ',', default_values_t = [Suite::Classic, Suite::Learned])]
     pub suite: Vec<Suite>,
@@ -76,18 +81,105 @@ fn default_scene() -> PathBuf {
         .join("middlebury2005/Art")
 }
 
+/// One measured row of `--json`.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct BenchRow {
+    /// "classic" or "learned".
+    pub suite: String,
+    /// The similarity (classic) or network (learned).
+    pub model: String,
+    pub measurement: String,
+    /// `torch_bench.py`'s key for this measurement, when the shapes are the peer's.
+    pub key: Option<String>,
+    pub throughput: f64,
+    pub unit: String,
+    /// Achieved GFLOP/s, matmul peak and their ratio in %: learned rows only.
+    pub gflops: Option<f64>,
+    pub percent_of_peak: Option<f64>,
+    pub peak_gflops: Option<f64>,
+    /// Seconds of one run (classic rows: one whole depth map).
+    pub seconds: Option<f64>,
+}
+
+/// The `--json` file.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct BenchJson {
+    pub threads: usize,
+    pub rows: Vec<BenchRow>,
+    /// Learned throughput by `torch_bench.py` key (paper_train_sps, …, sgemm_gflops).
+    pub keys: std::collections::BTreeMap<String, f64>,
+}
+
+fn classic_rows(rows: &[Throughput]) -> Vec<BenchRow> {
+    rows.iter()
+        .map(|r| BenchRow {
+            suite: "classic".into(),
+            model: r.cost.clone(),
+            measurement: format!(
+                "sweep, {}×{} × {} planes, {} sources",
+                r.width, r.height, r.planes, r.sources
+            ),
+            key: None,
+            throughput: r.mega_evals_per_second(),
+            unit: "M pixel·plane·view/s".into(),
+            gflops: None,
+            percent_of_peak: None,
+            peak_gflops: None,
+            seconds: Some(r.seconds),
+        })
+        .collect()
+}
+
+fn learned_rows(b: &LearnedBench) -> Vec<BenchRow> {
+    b.rows
+        .iter()
+        .map(|r| BenchRow {
+            suite: "learned".into(),
+            model: r.model.clone(),
+            measurement: r.measurement.clone(),
+            key: r.key.clone(),
+            throughput: r.throughput,
+            unit: r.unit.clone(),
+            gflops: Some(r.gflops),
+            percent_of_peak: Some(r.percent_of_peak),
+            peak_gflops: Some(r.peak_gflops),
+            seconds: None,
+        })
+        .collect()
+}
+
+/// Writes `report` to `path` atomically; JSON has no NaN or infinity, so those become null.
+pub fn write_bench_json(path: &std::path::Path, report: &BenchJson) -> Result<()> {
+    let text = serde_json::to_string_pretty(report)
+        .map_err(|e| Error::invalid(path, format!("serialising the benchmark rows: {e}")))?;
+    crate::io::atomic::write_bytes_atomic(path, format!("{text}\n").as_bytes())
+}
+
 pub fn run(args: BenchArgs) -> anyhow::Result<()> {
+    if args.repeats == Some(0) {
+        anyhow::bail!("--repeats must be ≥ 1");
+    }
     let pool = thread_pool(args.threads)?;
+    let mut json = BenchJson {
+        threads: pool.current_num_threads(),
+        rows: Vec::new(),
+        keys: Default::default(),
+    };
     if args.suite.contains(&Suite::Classic) {
-        pool.install(|| bench(&args))?;
+        let rows = pool.install(|| bench(&args))?;
+        json.rows.extend(classic_rows(&rows));
     }
     if args.suite.contains(&Suite::Learned) {
         let opts = LearnedBenchOptions {
             backend: args.backend,
             paper_model: !args.no_paper_model,
+            repetitions: args.repeats.unwrap_or(LearnedBenchOptions::default().repetitions),
             ..LearnedBenchOptions::default()
         };
-        let t = pool.install(|| run_learned_bench(&opts))?;
+        let b = pool.install(|| run_learned_bench(&opts))?;
+        json.rows.extend(learned_rows(&b));
+        json.keys = b.keyed();
+        let t = b.table();
         println!(
             "\nLearned similarity on {} ({} threads)\n",
             args.backend,
@@ -106,10 +198,15 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             t.write(&path.with_file_name(format!("{stem}-learned.{ext}")))?;
         }
     }
+    if let Some(path) = &args.json {
+        write_bench_json(path, &json)?;
+        eprintln!("wrote {}", path.display());
+    }
     Ok(())
 }
 
-fn bench(args: &BenchArgs) -> Result<()> {
+/// The classic suite: prints its table and returns the rows.
+fn bench(args: &BenchArgs) -> Result<Vec<Throughput>> {
     if args.windows.is_empty() || args.similarities.is_empty() {
         return Err(Error::config("--windows and --similarities need at least one value"));
     }
@@ -148,7 +245,7 @@ fn bench(args: &BenchArgs) -> Result<()> {
                 &prep.planes,
                 cost.as_ref(),
                 &SweepOptions::default(),
-                args.repeats,
+                args.repeats.unwrap_or(1),
             )?;
             eprintln!(
                 "{}: {:.2} s, {:.1} M pixel·plane·view/s",
@@ -171,5 +268,5 @@ fn bench(args: &BenchArgs) -> Result<()> {
     if let Some(path) = &args.output {
         t.write(path)?;
     }
-    Ok(())
+    Ok(rows)
 }

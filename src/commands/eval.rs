@@ -44,6 +44,10 @@ pub struct EvalArgs {
     /// (default: mm 1,2,5,10,20; m 0.01,0.02,0.05,0.1; arbitrary units none).
     #[arg(long, value_name = "A,B,..")]
     pub thresholds: Option<String>,
+    /// Relative thresholds in % of the GT depth (|d − d_gt| ≤ P/100 · d_gt), comma-separated,
+    /// or "none" (default 5).
+    #[arg(long, value_name = "P,..")]
+    pub relative: Option<String>,
     /// k of the "within k plane steps" shares.
     #[arg(long, value_delimiter = ',', default_value = "1,2,4", value_name = "K,..")]
     pub plane_steps: Vec<f64>,
@@ -98,7 +102,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     if args.depth.is_some() && args.cloud.is_some() && (args.csv.is_some() || args.json.is_some()) {
         bail!("--csv/--json hold one table: evaluate --depth and --cloud in separate calls to write files");
     }
-    let thresholds = parse_thresholds(args.thresholds.as_deref())?;
+    let thresholds = parse_thresholds(args.thresholds.as_deref(), "--thresholds")?;
     let scene = match &args.scene {
         Some(dir) => Some(load_scene(dir, args.format.as_deref())?),
         None => None,
@@ -130,7 +134,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn parse_thresholds(text: Option<&str>) -> anyhow::Result<Option<Vec<f64>>> {
+fn parse_thresholds(text: Option<&str>, flag: &str) -> anyhow::Result<Option<Vec<f64>>> {
     let Some(text) = text else { return Ok(None) };
     let text = text.trim();
     if text.is_empty() || text == "none" {
@@ -141,7 +145,7 @@ fn parse_thresholds(text: Option<&str>) -> anyhow::Result<Option<Vec<f64>>> {
             let t = t.trim();
             match t.parse::<f64>() {
                 Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
-                _ => bail!("--thresholds: '{t}' is not a positive number"),
+                _ => bail!("{flag}: '{t}' is not a positive number"),
             }
         })
         .collect::<anyhow::Result<Vec<f64>>>()
@@ -172,6 +176,7 @@ fn eval_depth(
         scale: args.scale,
         thresholds,
         plane_steps: args.plane_steps.clone(),
+        relative: parse_thresholds(args.relative.as_deref(), "--relative")?,
         sweep,
     };
     let e = evaluate_depth_file(scene, &req)?;

@@ -31,7 +31,7 @@ pub enum Similarity {
     Sad,
     /// 1 − zero-mean normalised cross-correlation per pair.
     Zncc,
-    /// The learned n-view similarity network (needs --model).
+    /// The learned n-view similarity network (--model, default: the shipped model).
     Learned,
     /// The learned network on (reference, source) pairs, combined by --consensus (paper Table 1).
     LearnedStereo,
@@ -89,7 +89,8 @@ pub struct InferArgs {
     /// Source views by name, overriding the automatic selection (and --views).
     #[arg(long, value_delimiter = ',')]
     pub sources: Option<Vec<String>>,
-    /// Trained model for --similarity learned / learned-stereo (model.bpk; model.json beside it).
+    /// Trained model for --similarity learned / learned-stereo (model.bpk; model.json beside it);
+    /// default: the shipped model compiled into mpsim (see the README).
     #[arg(long)]
     pub model: Option<PathBuf>,
     /// Backend that runs the learned network (wgpu needs the `wgpu` cargo feature).
@@ -130,19 +131,16 @@ pub fn build_cost(args: &InferArgs, sources: usize) -> Result<Box<dyn PlaneCost>
         Similarity::Sad => Box::new(PairwiseConsensus::new(Sad::new(args.window)?, consensus)),
         Similarity::Zncc => Box::new(PairwiseConsensus::new(Zncc::new(args.window)?, consensus)),
         Similarity::Learned | Similarity::LearnedStereo => {
-            let model = args.model.as_ref().ok_or_else(|| {
-                Error::config(format!(
-                    "--similarity {} needs the trained model: pass --model FILE (e.g. runs/tiny/model.bpk)",
-                    args.similarity.name()
-                ))
-            })?;
             let opts = LearnedCostOptions {
                 tile: args.tile,
                 planes_per_call: args.planes_per_call,
                 backend: args.backend,
                 ..LearnedCostOptions::default()
             };
-            let cost = LearnedCost::load(model, opts)?;
+            let cost = match &args.model {
+                Some(model) => LearnedCost::load(model, opts)?,
+                None => LearnedCost::load_shipped(opts)?,
+            };
             if args.similarity == Similarity::LearnedStereo {
                 Box::new(LearnedStereo::new(cost, consensus)?)
             } else {
@@ -499,12 +497,9 @@ mod tests {
     }
 
     #[test]
-    fn learned_needs_a_model_and_names_a_missing_one() {
-        let e = build_cost(&args(&["--similarity", "learned"]), 4)
-            .err()
-            .unwrap()
-            .to_string();
-        assert!(e.contains("--model FILE"), "{e}");
+    fn learned_defaults_to_the_shipped_model_and_names_a_missing_one() {
+        let cost = build_cost(&args(&["--similarity", "learned"]), 4).unwrap();
+        assert!(cost.name().starts_with("learned"), "{}", cost.name());
         let e = build_cost(
             &args(&["--similarity", "learned-stereo", "--model", "missing/m.bpk"]),
             4,

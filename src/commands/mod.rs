@@ -4,6 +4,7 @@
 pub mod bench;
 pub mod eval;
 pub mod infer;
+pub mod plot;
 pub mod prep;
 pub mod synth;
 pub mod train;
@@ -33,6 +34,8 @@ pub enum Command {
     Infer(infer::InferArgs),
     /// Sweep throughput (pixel·plane·view evaluations per second) on a real scene.
     Bench(bench::BenchArgs),
+    /// Re-render a run's curves.png (loss and accuracy) from its log.csv.
+    Plot(plot::PlotArgs),
     /// Render synthetic DTU-layout scans with exact ground-truth depth and point clouds.
     Synth(synth::SynthArgs),
 }
@@ -46,6 +49,7 @@ impl Cli {
             Command::Infer(args) => infer::run(args),
             Command::Bench(args) => bench::run(args),
             Command::Synth(args) => synth::run(args),
+            Command::Plot(args) => plot::run(args),
         }
     }
 }

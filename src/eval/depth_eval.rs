@@ -26,6 +26,8 @@ pub struct DepthEvalRequest {
     pub thresholds: Option<Vec<f64>>,
     /// k of "within k plane steps"; empty = 1, 2, 4.
     pub plane_steps: Vec<f64>,
+    /// Relative thresholds in % of the GT depth; `None` = 5 %.
+    pub relative: Option<Vec<f64>>,
     /// The record of the sweep that produced `depth` (see [`SweepRecord::beside`]).
     pub sweep: Option<SweepRecord>,
 }
@@ -111,6 +113,10 @@ pub fn evaluate_depth_file(scene: &Scene, req: &DepthEvalRequest) -> Result<Dept
             req.plane_steps.clone()
         },
         thresholds,
+        relative: req
+            .relative
+            .clone()
+            .unwrap_or_else(|| DepthEvalOptions::default().relative),
     };
     let metrics = evaluate_depth(&pred, &gt, &opts, &req.depth)?;
     Ok(DepthEvaluation {

@@ -1,6 +1,7 @@
 //! Depth-map metrics against a ground-truth depth map of the same size: MAE, RMSE, median
-//! absolute error, and the share of GT pixels within k plane steps and within absolute
-//! thresholds.
+//! absolute error, and the share of GT pixels within k plane steps, within absolute
+//! thresholds and within a percentage of the GT depth (|d − d_gt| ≤ p/100 · d_gt, the
+//! scale-free measure for video and up-to-scale scenes).
 //!
 //! Two populations, stated in every report:
 //! - error statistics (MAE, RMSE, median, mean plane error) are over pixels where both the GT
@@ -26,7 +27,12 @@ pub struct DepthEvalOptions {
     pub plane_steps: Vec<f64>,
     /// Absolute thresholds in the scene unit (|d − d_gt| ≤ t).
     pub thresholds: Vec<f64>,
+    /// Relative thresholds in % of the GT depth (|d − d_gt| ≤ p/100 · d_gt).
+    pub relative: Vec<f64>,
 }
+
+/// The relative threshold every evaluation reports unless told otherwise: 5 % of the depth.
+pub const DEFAULT_RELATIVE_PERCENT: f64 = 5.0;
 
 impl Default for DepthEvalOptions {
     fn default() -> Self {
@@ -34,13 +40,18 @@ impl Default for DepthEvalOptions {
             planes: None,
             plane_steps: vec![1.0, 2.0, 4.0],
             thresholds: Vec::new(),
+            relative: vec![DEFAULT_RELATIVE_PERCENT],
         }
     }
 }
 
 impl DepthEvalOptions {
     pub fn validate(&self) -> Result<()> {
-        for (what, list) in [("plane step", &self.plane_steps), ("threshold", &self.thresholds)] {
+        for (what, list) in [
+            ("plane step", &self.plane_steps),
+            ("threshold", &self.thresholds),
+            ("relative threshold (%)", &self.relative),
+        ] {
             if let Some(bad) = list.iter().find(|v| !(v.is_finite() && **v > 0.0)) {
                 return Err(Error::config(format!("every {what} must be finite and > 0, got {bad}")));
             }
@@ -80,6 +91,8 @@ pub struct DepthMetrics {
     pub within_planes: Vec<(f64, f64)>,
     /// (threshold, share of gt_pixels within it).
     pub within_abs: Vec<(f64, f64)>,
+    /// (percent, share of gt_pixels within that percentage of their GT depth).
+    pub within_rel: Vec<(f64, f64)>,
 }
 
 /// Compares `pred` with `gt` (same size). `pred_path` names the prediction in errors.
@@ -107,6 +120,8 @@ pub fn evaluate_depth(
     }
     let mut gt_pixels = 0usize;
     let mut abs_errors: Vec<f64> = Vec::new();
+    // |d − d_gt| / d_gt of each predicted pixel (GT depths are > 0 where valid).
+    let mut rel_errors: Vec<f64> = Vec::new();
     let mut plane_errors: Vec<f64> = Vec::new();
     for (&p, &g) in pred.data.iter().zip(&gt.data) {
         if !DepthMap::is_valid(g) {
@@ -118,6 +133,7 @@ pub fn evaluate_depth(
         }
         let (p, g) = (p as f64, g as f64);
         abs_errors.push((p - g).abs());
+        rel_errors.push((p - g).abs() / g);
         if let Some(planes) = &opts.planes {
             plane_errors.push((planes.index_of(p) - planes.index_of(g)).abs());
         }
@@ -145,6 +161,11 @@ pub fn evaluate_depth(
         .iter()
         .map(|&t| (t, share(abs_errors.iter().filter(|&&e| e <= t).count())))
         .collect();
+    let within_rel = opts
+        .relative
+        .iter()
+        .map(|&pc| (pc, share(rel_errors.iter().filter(|&&e| e <= pc / 100.0).count())))
+        .collect();
     let (mean_plane_error, within_planes) = match &opts.planes {
         Some(_) => (
             (predicted > 0).then(|| plane_errors.iter().sum::<f64>() / n),
@@ -170,6 +191,7 @@ pub fn evaluate_depth(
         mean_plane_error,
         within_planes,
         within_abs,
+        within_rel,
     })
 }
 
@@ -213,6 +235,8 @@ mod tests {
         assert_eq!(m.median_abs, 2.0);
         // The missing prediction counts as a miss: shares over 6 GT pixels.
         assert_eq!(m.within_abs, vec![(1.0, 2.0 / 6.0), (2.0, 3.0 / 6.0), (3.5, 4.0 / 6.0)]);
+        // GT 100: within 5 % are the errors 0..4 (five pixels), the default threshold.
+        assert_eq!(m.within_rel, vec![(5.0, 5.0 / 6.0)]);
         assert!(m.within_planes.is_empty() && m.mean_plane_error.is_none());
     }
 
@@ -234,6 +258,31 @@ mod tests {
             vec![(1.0, 2.0 / 6.0), (2.0, 4.0 / 6.0), (4.0, 5.0 / 6.0)]
         );
         assert!((m.mean_plane_error.unwrap() - 13.0 / 6.0).abs() < 1e-4);
+    }
+
+    #[test]
+    fn relative_thresholds_scale_with_the_gt_depth() {
+        // The same 0.3 m error is 3 % of 10 m but 30 % of 1 m; a 2 % error at 50 m.
+        let gt = DepthMap::from_vec(4, 1, vec![10.0, 1.0, 50.0, 2.0]);
+        let pred = DepthMap::from_vec(4, 1, vec![10.3, 1.3, 49.0, f32::NAN]);
+        let opts = DepthEvalOptions {
+            relative: vec![1.0, 5.0, 50.0],
+            ..Default::default()
+        };
+        let m = evaluate_depth(&pred, &gt, &opts, p()).unwrap();
+        // Over the 4 GT pixels; the missing prediction is a miss at every threshold.
+        assert_eq!(m.within_rel, vec![(1.0, 0.0), (5.0, 2.0 / 4.0), (50.0, 3.0 / 4.0)]);
+        let none = DepthEvalOptions {
+            relative: Vec::new(),
+            ..Default::default()
+        };
+        assert!(evaluate_depth(&pred, &gt, &none, p()).unwrap().within_rel.is_empty());
+        let bad = DepthEvalOptions {
+            relative: vec![0.0],
+            ..Default::default()
+        };
+        let e = evaluate_depth(&pred, &gt, &bad, p()).unwrap_err().to_string();
+        assert!(e.contains("relative threshold"), "{e}");
     }
 
     #[test]

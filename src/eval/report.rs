@@ -71,6 +71,9 @@ pub fn depth_table(rows: &[(&str, &DepthEvaluation)]) -> Table {
             }
         ));
     }
+    for (pc, _) in &first.metrics.within_rel {
+        headers.push(format!("≤{}% of depth %", short(*pc)));
+    }
     let mut table = Table::new(headers);
     for (label, e) in rows {
         let m = &e.metrics;
@@ -92,6 +95,7 @@ pub fn depth_table(rows: &[(&str, &DepthEvaluation)]) -> Table {
         ];
         row.extend(m.within_planes.iter().map(|(_, s)| pct(*s)));
         row.extend(m.within_abs.iter().map(|(_, s)| pct(*s)));
+        row.extend(m.within_rel.iter().map(|(_, s)| pct(*s)));
         table.push(row);
     }
     table

@@ -3,6 +3,11 @@
 //! the layer shapes, see [`MultiPatchNetConfig::tuple_flops`]) beside a matrix-multiply peak
 //! measured on the same device in the same run. Inputs are synthetic (the speed of the network
 //! does not depend on the pixels); `mpsim bench` wires this in.
+//!
+//! With the default options the rows are the measurements of the PyTorch peer
+//! `../shared/peers/torch_bench.py` (same networks, batch 64 / 256, SGD with momentum 0.9, one
+//! 128² tile × 4 planes × 5 views, a 1024³ sgemm), and carry its JSON keys ([`LearnedRow::key`])
+//! so that a script can divide one by the other.
 
 use crate::error::Result;
 use crate::gray_image::GrayImage;
@@ -12,6 +17,7 @@ use crate::learned::inference::{LearnedCost, LearnedCostOptions};
 use crate::learned::model::{BranchConfig, MultiPatchNetConfig};
 use crate::learned::training::loss_and_logits;
 use crate::table::Table;
+use burn::optim::momentum::MomentumConfig;
 use burn::optim::{GradientsParams, SgdConfig};
 use burn::prelude::*;
 use std::time::Instant;
@@ -71,28 +77,116 @@ pub fn matmul_gflops(device: &Device, n: usize, reps: usize) -> Result<f64> {
     Ok(2.0 * (n as f64).powi(3) / secs / 1e9)
 }
 
-/// One row per (model, measurement).
-pub fn run_learned_bench(opts: &LearnedBenchOptions) -> Result<Table> {
+/// One measurement.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct LearnedRow {
+    pub model: String,
+    pub measurement: String,
+    /// The key of the same measurement in `torch_bench.py`'s JSON, when the shapes match it.
+    pub key: Option<String>,
+    pub throughput: f64,
+    /// "samples/s", "scores/s" or "GFLOP/s".
+    pub unit: String,
+    /// Achieved GFLOP/s (counted from the layer shapes).
+    pub gflops: f64,
+    /// The matmul peak measured in the same run.
+    pub peak_gflops: f64,
+    /// 100 · gflops / peak_gflops.
+    pub percent_of_peak: f64,
+}
+
+/// Every row of one learned benchmark run.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct LearnedBench {
+    pub backend: String,
+    pub rows: Vec<LearnedRow>,
+}
+
+impl LearnedBench {
+    /// The Markdown/CSV table `mpsim bench` prints.
+    pub fn table(&self) -> Table {
+        let mut table = Table::new([
+            "model",
+            "measurement",
+            "throughput",
+            "GFLOP/s",
+            "matmul peak GFLOP/s",
+            "of peak",
+        ]);
+        for r in &self.rows {
+            table.push([
+                r.model.clone(),
+                r.measurement.clone(),
+                format!("{:.0} {}", r.throughput, r.unit),
+                format!("{:.1}", r.gflops),
+                format!("{:.1}", r.peak_gflops),
+                format!("{:.0} %", r.percent_of_peak),
+            ]);
+        }
+        table
+    }
+
+    /// Throughput by peer key (`paper_train_sps`, …, `sgemm_gflops`), for rows that have one.
+    pub fn keyed(&self) -> std::collections::BTreeMap<String, f64> {
+        self.rows
+            .iter()
+            .filter_map(|r| r.key.clone().map(|k| (k, r.throughput)))
+            .collect()
+    }
+}
+
+/// The rows: the matmul peak, then training and sweep throughput per model.
+pub fn run_learned_bench(opts: &LearnedBenchOptions) -> Result<LearnedBench> {
     let device = opts.backend.device()?;
-    let mut table = Table::new([
-        "model",
-        "measurement",
-        "throughput",
-        "GFLOP/s",
-        "matmul peak GFLOP/s",
-        "of peak",
-    ]);
+    let mut rows = Vec::new();
     let peak = matmul_gflops(&device, 1024, opts.repetitions)?;
-    let mut models = vec![("tiny (8/16/64)", tiny_model_config(), opts.train_batch * 4)];
+    let row =
+        |model: &str, measurement: String, key: Option<String>, throughput: f64, unit: &str, gflops: f64| LearnedRow {
+            model: model.to_string(),
+            measurement,
+            key,
+            throughput,
+            unit: unit.to_string(),
+            gflops,
+            peak_gflops: peak,
+            percent_of_peak: 100.0 * gflops / peak,
+        };
+    rows.push(row(
+        "matmul",
+        "1024×1024 · 1024×1024 f32".into(),
+        Some("sgemm_gflops".into()),
+        peak,
+        "GFLOP/s",
+        peak,
+    ));
+    // (label, peer key prefix, config, batch, the peer's batch).
+    let mut models = vec![("tiny (8/16/64)", "tiny", tiny_model_config(), opts.train_batch * 4, 256)];
     if opts.paper_model {
-        models.insert(0, ("paper (32/64/2048)", MultiPatchNetConfig::new(), opts.train_batch));
+        models.insert(
+            0,
+            (
+                "paper (32/64/2048)",
+                "paper",
+                MultiPatchNetConfig::new(),
+                opts.train_batch,
+                64,
+            ),
+        );
     }
     let views = 5;
-    for (name, cfg, batch) in models {
+    let tile = LearnedCostOptions::default().tile;
+    for (name, prefix, cfg, batch, peer_batch) in models {
         // Training: forward, backward and an SGD step on a [B, 5, 32, 32] batch.
         let train_device = device.clone().autodiff();
         let mut model = cfg.init(&train_device);
-        let mut optim = SgdConfig::new().init();
+        // As the peer: SGD with momentum 0.9 (the momentum update is part of the step's cost).
+        let mut optim = SgdConfig::new()
+            .with_momentum(Some(MomentumConfig {
+                momentum: 0.9,
+                dampening: 0.0,
+                nesterov: false,
+            }))
+            .init();
         let p = cfg.patch_size();
         let x = Tensor::<4>::random(
             [batch, views, p, p],
@@ -113,14 +207,14 @@ pub fn run_learned_bench(opts: &LearnedBenchOptions) -> Result<Table> {
         // Backward ≈ 2× forward (input and weight gradients).
         let flops = 3.0 * cfg.tuple_flops(views) * batch as f64;
         let g = flops / secs / 1e9;
-        table.push([
-            name.to_string(),
+        rows.push(row(
+            name,
             format!("training, batch {batch}"),
-            format!("{:.0} samples/s", batch as f64 / secs),
-            format!("{g:.1}"),
-            format!("{peak:.1}"),
-            format!("{:.0} %", 100.0 * g / peak),
-        ]);
+            (batch == peer_batch).then(|| format!("{prefix}_train_sps")),
+            batch as f64 / secs,
+            "samples/s",
+            g,
+        ));
 
         // Sweep: one 128×128 tile, 4 sources, `planes` planes, reference features shared.
         let cost = LearnedCost::new(
@@ -151,22 +245,24 @@ pub fn run_learned_bench(opts: &LearnedBenchOptions) -> Result<Table> {
         let secs = median_secs(opts.repetitions, || {
             cost.score_tile(&reference, &sources, &homs, (16.0, 16.0)).map(|_| ())
         })?;
-        let tile = LearnedCostOptions::default().tile;
         let s = cfg.output_size(tile);
         let scores = (s * s * opts.planes) as f64;
         let flops = cfg.branch_flops(tile) * (1 + opts.planes * (views - 1)) as f64
             + cfg.head_flops(s, views) * opts.planes as f64;
         let g = flops / secs / 1e9;
-        table.push([
-            name.to_string(),
+        rows.push(row(
+            name,
             format!("sweep, {tile}² tile × {} planes, {views} views", opts.planes),
-            format!("{:.0} scores/s", scores / secs),
-            format!("{g:.1}"),
-            format!("{peak:.1}"),
-            format!("{:.0} %", 100.0 * g / peak),
-        ]);
+            (opts.planes == 4 && tile == 128).then(|| format!("{prefix}_sweep_sps")),
+            scores / secs,
+            "scores/s",
+            g,
+        ));
     }
-    Ok(table)
+    Ok(LearnedBench {
+        backend: opts.backend.to_string(),
+        rows,
+    })
 }
 
 #[cfg(test)]
@@ -198,10 +294,25 @@ mod tests {
             ..Default::default()
         })
         .unwrap();
-        assert_eq!(t.rows.len(), 2);
+        assert_eq!(t.rows.len(), 3);
         for r in &t.rows {
-            let v: f64 = r[2].split(' ').next().unwrap().parse().unwrap();
-            assert!(v > 0.0, "{r:?}");
+            assert!(r.throughput > 0.0 && r.gflops > 0.0, "{r:?}");
         }
+        // Batch 16 and 1 plane are not the peer's shapes: only the sgemm row has a key.
+        assert_eq!(t.keyed().keys().collect::<Vec<_>>(), ["sgemm_gflops"]);
+        assert_eq!(t.table().rows.len(), 3);
+    }
+
+    #[test]
+    fn default_shapes_carry_the_peer_keys() {
+        // The tiny model only (the paper one is slow on CPU); one repetition.
+        let t = run_learned_bench(&LearnedBenchOptions {
+            repetitions: 1,
+            paper_model: false,
+            ..Default::default()
+        })
+        .unwrap();
+        let keys: Vec<String> = t.keyed().into_keys().collect();
+        assert_eq!(keys, ["sgemm_gflops", "tiny_sweep_sps", "tiny_train_sps"]);
     }
 }

@@ -98,9 +98,20 @@ pub fn config_path_for(model: &Path) -> PathBuf {
 pub fn load_model_config(model: &Path) -> Result<MultiPatchNetConfig> {
     let cpath = config_path_for(model);
     let text = std::fs::read_to_string(&cpath).map_err(|e| Error::io(&cpath, e))?;
+    parse_model_config(&cpath, &text)
+}
+
+/// Parses and validates a `model.json`. Files written before the branch had its `pool` switch
+/// lack that field; they are the paper's pooled branch.
+fn parse_model_config(cpath: &Path, text: &str) -> Result<MultiPatchNetConfig> {
+    let mut value: serde_json::Value =
+        serde_json::from_str(text).map_err(|e| Error::parse(cpath, e.line(), e.to_string()))?;
+    if let Some(branch) = value.get_mut("branch").and_then(|b| b.as_object_mut()) {
+        branch.entry("pool").or_insert(serde_json::Value::Bool(true));
+    }
     let cfg: MultiPatchNetConfig =
-        serde_json::from_str(&text).map_err(|e| Error::parse(&cpath, e.line(), e.to_string()))?;
-    cfg.validate().map_err(|m| Error::invalid(&cpath, m))?;
+        serde_json::from_value(value).map_err(|e| Error::invalid(cpath, format!("not a model config: {e}")))?;
+    cfg.validate().map_err(|m| Error::invalid(cpath, m))?;
     Ok(cfg)
 }
 
@@ -109,6 +120,19 @@ pub fn load_model(path: &Path, device: &Device) -> Result<(MultiPatchNet, MultiP
     let cfg = load_model_config(path)?;
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
     let model = load_weights(cfg.init(device), path, bytes)?;
+    Ok((model, cfg))
+}
+
+/// [`load_model`] from the two files' contents (the model compiled into the binary);
+/// `path` names the weights in errors.
+pub fn load_model_from_bytes(
+    path: &Path,
+    config_json: &str,
+    weights: &[u8],
+    device: &Device,
+) -> Result<(MultiPatchNet, MultiPatchNetConfig)> {
+    let cfg = parse_model_config(&config_path_for(path), config_json)?;
+    let model = load_weights(cfg.init(device), path, weights.to_vec())?;
     Ok((model, cfg))
 }
 

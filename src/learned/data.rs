@@ -7,8 +7,12 @@
 //! Pixel convention: a W×W patch "at" (x, y) covers reference pixels x − W/2 + i, y − W/2 + j
 //! (i, j = 0..W), i.e. (x, y) is the pixel right-below the patch centre. For integer (x, y) the
 //! reference patch is read at pixel centres, exactly as an image tile is at test time.
+//!
+//! Training batches ([`cut_training_batch`]) then go through [`crate::learned::augment`] (off by
+//! default); validation and inference see the patches exactly as cut.
 
 use crate::gray_image::GrayImage;
+use crate::learned::augment::{Augmenter, ViewLevels};
 use crate::scene::{Scene, View};
 use crate::sweep::homography::{PlaneHomography, apply};
 use data_prep::sample::SampleSpec;
@@ -20,6 +24,9 @@ use rayon::prelude::*;
 #[derive(Clone, Debug)]
 pub struct NormalizedImage {
     pub image: GrayImage,
+    /// The grey-level mean and divisor used: raw (0–255) = normalised · `std` + `mean`.
+    pub mean: f64,
+    pub std: f64,
 }
 
 impl NormalizedImage {
@@ -32,6 +39,8 @@ impl NormalizedImage {
         let data = gray.data.iter().map(|&v| ((v as f64 - mean) * inv) as f32).collect();
         NormalizedImage {
             image: GrayImage::from_vec(gray.width, gray.height, data),
+            mean,
+            std: 1.0 / inv,
         }
     }
 
@@ -46,12 +55,24 @@ impl NormalizedImage {
 pub struct PatchSource {
     pub scene: Scene,
     pub normalized: Vec<NormalizedImage>,
+    /// Each view's grey levels, for the training augmentation's gamma.
+    pub levels: Vec<ViewLevels>,
 }
 
 impl PatchSource {
     pub fn new(scene: Scene) -> Self {
-        let normalized = scene.views.par_iter().map(|v| NormalizedImage::new(&v.image)).collect();
-        PatchSource { scene, normalized }
+        let normalized: Vec<NormalizedImage> = scene.views.par_iter().map(|v| NormalizedImage::new(&v.image)).collect();
+        let levels = scene
+            .views
+            .par_iter()
+            .zip(&normalized)
+            .map(|(v, n)| ViewLevels::new(&v.image, n.mean, n.std))
+            .collect();
+        PatchSource {
+            scene,
+            normalized,
+            levels,
+        }
     }
 }
 
@@ -113,14 +134,45 @@ pub struct PatchBatch {
 
 /// Cuts a batch in parallel. `scenes[spec.scene]` holds the images each sample refers to.
 pub fn cut_batch(scenes: &[PatchSource], specs: &[SampleSpec], window: usize) -> PatchBatch {
+    cut(scenes, specs, window, None)
+}
+
+/// [`cut_batch`] for the training batch of iteration `step`: every tuple then goes through
+/// the `[augment]` ops, seeded by (train seed, `step`, position in the batch). With
+/// augmentation off the batch is bit-identical to [`cut_batch`]'s.
+pub fn cut_training_batch(
+    scenes: &[PatchSource],
+    specs: &[SampleSpec],
+    window: usize,
+    augmenter: &Augmenter,
+    step: u64,
+) -> PatchBatch {
+    cut(
+        scenes,
+        specs,
+        window,
+        augmenter.is_active().then_some((augmenter, step)),
+    )
+}
+
+fn cut(scenes: &[PatchSource], specs: &[SampleSpec], window: usize, augment: Option<(&Augmenter, u64)>) -> PatchBatch {
     let views = specs.first().map(|s| 1 + s.source_count as usize).unwrap_or(1);
     let per = views * window * window;
     let mut patches = vec![0f32; specs.len() * per];
     patches
         .par_chunks_mut(per)
         .zip(specs.par_iter())
-        .for_each(|(out, spec)| {
-            cut_tuple(&scenes[spec.scene as usize], spec, window, out);
+        .enumerate()
+        .for_each(|(position, (out, spec))| {
+            let source = &scenes[spec.scene as usize];
+            cut_tuple(source, spec, window, out);
+            if let Some((augmenter, step)) = augment {
+                let levels: Vec<&ViewLevels> = std::iter::once(spec.reference)
+                    .chain(spec.sources().iter().copied())
+                    .map(|v| &source.levels[v as usize])
+                    .collect();
+                augmenter.augment_tuple(step, position, out, window, &levels);
+            }
         });
     PatchBatch {
         patches,

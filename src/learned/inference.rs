@@ -59,10 +59,10 @@ impl Default for LearnedCostOptions {
 
 impl LearnedCostOptions {
     pub fn validate(&self, model: &MultiPatchNetConfig) -> Result<()> {
-        let p = model.patch_size();
-        if self.tile < p || !(self.tile - p).is_multiple_of(4) {
+        let (p, stride) = (model.patch_size(), model.stride());
+        if self.tile < p || !(self.tile - p).is_multiple_of(stride) {
             return Err(Error::config(format!(
-                "tile = {} must be ≥ the patch size {p} and differ from it by a multiple of 4",
+                "tile = {} must be ≥ the patch size {p} and differ from it by a multiple of the score stride {stride}",
                 self.tile
             )));
         }
@@ -80,9 +80,6 @@ pub struct LearnedCost {
     opts: LearnedCostOptions,
     device: Device,
 }
-
-/// The score stride of the network (two 2×2 poolings).
-pub const STRIDE: usize = 4;
 
 impl LearnedCost {
     pub fn new(
@@ -104,6 +101,13 @@ impl LearnedCost {
     pub fn load(path: &Path, opts: LearnedCostOptions) -> Result<Self> {
         let device = opts.backend.device()?;
         let (model, config) = load_model(path, &device)?;
+        Self::new(model, config, opts, device)
+    }
+
+    /// The shipped model ([`crate::learned::shipped`]) on the options' backend.
+    pub fn load_shipped(opts: LearnedCostOptions) -> Result<Self> {
+        let device = opts.backend.device()?;
+        let (model, config) = crate::learned::shipped::load_shipped(&device)?;
         Self::new(model, config, opts, device)
     }
 
@@ -218,17 +222,18 @@ impl PlaneCost for LearnedCost {
             .map(|p| base.iter().map(|b| b.at_depth(depth_planes.depth(p))).collect())
             .collect();
 
-        // Global anchor grid (stride 4 from pixel 0) and the tiles covering it.
+        // Global anchor grid (every `stride` pixels from pixel 0) and the tiles covering it.
+        let stride = self.config.stride();
         let s = self.tile_scores();
-        let gx = (w - 1).div_ceil(STRIDE) + 1;
-        let gy = (h - 1).div_ceil(STRIDE) + 1;
+        let gx = (w - 1).div_ceil(stride) + 1;
+        let gy = (h - 1).div_ceil(stride) + 1;
         let (tx, ty) = (gx.div_ceil(s), gy.div_ceil(s));
         let half = (self.config.patch_size() / 2) as f64;
         let tiles: Vec<(usize, usize)> = (0..ty).flat_map(|j| (0..tx).map(move |i| (i, j))).collect();
         let scored: Vec<Vec<f32>> = tiles
             .par_iter()
             .map(|&(i, j)| {
-                let origin = ((i * s * STRIDE) as f64 - half, (j * s * STRIDE) as f64 - half);
+                let origin = ((i * s * stride) as f64 - half, (j * s * stride) as f64 - half);
                 self.score_tile(&reference, &sources, &homs, origin)
             })
             .collect::<Result<_>>()?;
@@ -255,7 +260,7 @@ impl PlaneCost for LearnedCost {
         out.par_chunks_mut(w * h).enumerate().for_each(|(p, plane)| {
             let g = &grid[p * gx * gy..(p + 1) * gx * gy];
             for y in 0..h {
-                let fy = y as f64 / STRIDE as f64;
+                let fy = y as f64 / stride as f64;
                 let y0 = (fy.floor() as usize).min(gy - 1);
                 let y1 = (y0 + 1).min(gy - 1);
                 let wy = (fy - y0 as f64) as f32;
@@ -267,7 +272,7 @@ impl PlaneCost for LearnedCost {
                     plane[y * w + x] = if !seen {
                         f32::INFINITY
                     } else {
-                        let fx = x as f64 / STRIDE as f64;
+                        let fx = x as f64 / stride as f64;
                         let x0 = (fx.floor() as usize).min(gx - 1);
                         let x1 = (x0 + 1).min(gx - 1);
                         let wx = (fx - x0 as f64) as f32;

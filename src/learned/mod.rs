@@ -1,7 +1,8 @@
 //! The learned multi-patch similarity (Hartmann et al., ICCV 2017).
 //!
 //! - [`model`]: the network (shared tanh branch, mean/concat fusion, fully convolutional head).
-//! - [`data`]: per-view normalisation and patch cutting through the sweep's plane homography.
+//! - [`data`]: per-view normalisation and patch cutting through the sweep's plane homography;
+//!   [`augment`]: photometric augmentation of training patches (`[augment]`, off by default).
 //! - [`training`]: the training loop; [`checkpoint`]: model files and resumable checkpoints;
 //!   [`curves`]: `log.csv` and `curves.png`.
 //! - [`inference`]: [`inference::LearnedCost`], the network as a [`crate::sweep::cost::PlaneCost`]
@@ -9,12 +10,14 @@
 //!   scorer for the pairwise consensus.
 //! - [`bench`](mod@bench): training and sweep throughput against a measured matmul peak.
 //! - [`backend`]: which burn device runs it (Flex CPU by default).
+//! - [`shipped`]: the default model, compiled into the binary.
 //!
 //! ```text
 //! mpsim train configs/middlebury.toml            # → runs/middlebury/model.bpk + model.json
 //! mpsim train configs/middlebury.toml --resume   # continue a killed run exactly
 //! ```
 
+pub mod augment;
 pub mod backend;
 pub mod bench;
 pub mod checkpoint;
@@ -22,5 +25,6 @@ pub mod curves;
 pub mod data;
 pub mod inference;
 pub mod model;
+pub mod shipped;
 pub mod stereo;
 pub mod training;

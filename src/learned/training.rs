@@ -10,10 +10,11 @@
 
 use crate::config::{Optimizer, TrainingConfig};
 use crate::error::{Error, Result};
+use crate::learned::augment::Augmenter;
 use crate::learned::backend::to_vec;
 use crate::learned::checkpoint::{self, LogRow, TrainState};
 use crate::learned::curves::{write_curves, write_log_csv};
-use crate::learned::data::{PatchBatch, PatchSource, check_sample, cut_batch};
+use crate::learned::data::{PatchBatch, PatchSource, check_sample, cut_batch, cut_training_batch};
 use crate::learned::model::{MultiPatchNet, MultiPatchNetConfig};
 use crate::prep::{IndexMetadata, TRAIN_INDEX, VAL_INDEX, ensure_index};
 use burn::module::Module;
@@ -178,8 +179,7 @@ pub fn batch_tensors(batch: &PatchBatch, device: &Device) -> (Tensor<4>, Tensor<
 
 /// Mean softmax cross-entropy (shape `[1]`) and the logits (`[B, 2]`) of a batch.
 pub fn loss_and_logits(model: &MultiPatchNet, x: Tensor<4>, target: Tensor<2>) -> (Tensor<1>, Tensor<2>) {
-    let [b, ..] = x.dims();
-    let logits = model.forward(x).reshape([b, 2]); // [B, 2]
+    let logits = model.forward_train(x); // [B, 2]
     let loss = (log_softmax(logits.clone(), 1) * target).sum_dim(1).mean().neg(); // [1]
     (loss, logits)
 }
@@ -289,7 +289,7 @@ pub fn train(cfg: &TrainingConfig, opts: &TrainOptions) -> Result<TrainReport> {
     }
     let train_idx = index_dir.join(TRAIN_INDEX);
     let val_idx = (!cfg.data.validation.is_empty()).then(|| index_dir.join(VAL_INDEX));
-    let train_set = SampleSet::open(&train_idx, &cfg.data.scenes)?;
+    let train_set = SampleSet::open(&train_idx, &cfg.data.expanded_scenes()?)?;
     let val_set = match &val_idx {
         Some(p) => Some(SampleSet::open(p, &cfg.data.validation)?),
         None => None,
@@ -367,12 +367,14 @@ pub fn train(cfg: &TrainingConfig, opts: &TrainOptions) -> Result<TrainReport> {
     let (mut win_loss, mut win_acc, mut win_n) = (0.0f64, 0.0f64, 0u64);
     let mut win_start = Instant::now();
     let mut last_val = (f64::NAN, f64::NAN);
-    // The next batch is cut on the rayon pool while the network trains on the current one.
+    // The next batch is cut on the rayon pool while the network trains on the current one,
+    // augmented (when [augment] is on) as a function of (run seed, step, position) only.
+    let augmenter = Augmenter::new(&cfg.augment, state.order_seed).map_err(Error::config)?;
     let mut next = (state.step < end)
         .then(|| {
             train_set
                 .specs(&order.batch(state.step, t.batch_size))
-                .map(|s| cut_batch(&train_set.scenes, &s, window))
+                .map(|s| cut_training_batch(&train_set.scenes, &s, window, &augmenter, state.step))
         })
         .transpose()?;
     while state.step < end {
@@ -394,7 +396,16 @@ pub fn train(cfg: &TrainingConfig, opts: &TrainOptions) -> Result<TrainReport> {
             },
             || {
                 next_ids
-                    .map(|ids| train_set.specs(&ids).map(|s| cut_batch(&train_set.scenes, &s, window)))
+                    .map(|ids| {
+                        let specs = train_set.specs(&ids)?;
+                        Ok(cut_training_batch(
+                            &train_set.scenes,
+                            &specs,
+                            window,
+                            &augmenter,
+                            step + 1,
+                        ))
+                    })
                     .transpose()
             },
         );
@@ -453,7 +464,7 @@ pub fn train(cfg: &TrainingConfig, opts: &TrainOptions) -> Result<TrainReport> {
             ));
             state.log.push(row);
             write_log_csv(&run_dir.join("log.csv"), &state.log)?;
-            write_curves(&run_dir.join("curves.png"), &state.log)?;
+            write_curves(&run_dir.join("curves.png"), &state.log, t.batch_size, &cfg.name)?;
             (win_loss, win_acc, win_n) = (0.0, 0.0, 0);
             win_start = Instant::now();
         }
@@ -465,7 +476,7 @@ pub fn train(cfg: &TrainingConfig, opts: &TrainOptions) -> Result<TrainReport> {
     let model_path = run_dir.join("model.bpk");
     checkpoint::save_model(&model_path, &model.valid(), &net_cfg)?;
     write_log_csv(&run_dir.join("log.csv"), &state.log)?;
-    write_curves(&run_dir.join("curves.png"), &state.log)?;
+    write_curves(&run_dir.join("curves.png"), &state.log, t.batch_size, &cfg.name)?;
     Ok(TrainReport {
         steps: state.step,
         model_path,

@@ -8,9 +8,12 @@
 //! View names are "0".."6" (K of viewK.png); views 1 and 5 carry ground truth.
 //! The depth range is the full-resolution disparity range 0–255.
 //!
-//! Middlebury also ships HalfSize and ThirdSize versions whose disparities and `dmin` are in
-//! that resolution; the size class is recognised from the image width (> 1100 px full, > 600 px
-//! half, else third) and the focal length scaled with it, so Z = f·B/(d + dmin) holds for all.
+//! Middlebury also ships HalfSize and ThirdSize versions. The size class is recognised from the
+//! image width (> 1100 px full, > 600 px half, else third) and the focal length scaled with it.
+//! Releases differ in the unit of the stored disparities and `dmin` ([`DisparityUnits`]): the
+//! official 2005 reduced-size releases store them in the images' pixels, the 2006 ThirdSize
+//! copies ([`super::middlebury2006`]) in full-size pixels. Either way every quantity is converted
+//! to the images' pixels first, so Z = f·B/(d + dmin) holds with f, d and dmin all at image size.
 
 use crate::camera::Camera;
 use crate::depth_map::DepthMap;
@@ -25,19 +28,53 @@ pub const FOCAL_PX: f64 = 3740.0;
 pub const VIEW_SPACING_MM: f64 = 40.0;
 /// View 1 ↔ view 5 baseline, the pair the stored disparities refer to.
 pub const GT_BASELINE_MM: f64 = 160.0;
+/// Largest storable (uint8) disparity, in full-size pixels: the depth range's near end.
+pub const MAX_FULL_SIZE_DISPARITY: f64 = 255.0;
 
-pub fn load(dir: &Path) -> Result<Scene> {
-    let dmin_path = dir.join("dmin.txt");
-    let dmin = match parse_numbers(&dmin_path, &read_text(&dmin_path)?)?.as_slice() {
-        [d] if *d >= 0.0 => *d,
-        other => {
-            return Err(Error::parse(
-                &dmin_path,
-                1,
-                format!("expected one non-negative number, found {other:?}"),
-            ));
+/// The pixel unit of a release's `disp*.png` and `dmin.txt`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum DisparityUnits {
+    /// Pixels of the images as shipped (official 2005 releases at every size, e.g. the bundled
+    /// `data/sample/Art-third` with dmin 67; any full-size set).
+    ImagePixels,
+    /// Full-size pixels whatever the image size (the shared Middlebury 2006 ThirdSize copies:
+    /// image disparity = stored / 3, dmin likewise).
+    FullSizePixels,
+}
+
+impl DisparityUnits {
+    /// Factor from a stored value to pixels of images of size class `s` (1, 1/2, 1/3).
+    pub fn to_image_pixels(self, s: f64) -> f64 {
+        match self {
+            DisparityUnits::ImagePixels => 1.0,
+            DisparityUnits::FullSizePixels => s,
         }
-    };
+    }
+}
+
+/// Loads a 2005-style set whose disparities are in the images' pixels (`--format middlebury2005`).
+pub fn load(dir: &Path) -> Result<Scene> {
+    load_with(dir, DisparityUnits::ImagePixels, "middlebury2005")
+}
+
+/// `dmin.txt`: one non-negative number, in the release's [`DisparityUnits`].
+pub fn read_dmin(dir: &Path) -> Result<f64> {
+    let dmin_path = dir.join("dmin.txt");
+    match parse_numbers(&dmin_path, &read_text(&dmin_path)?)?.as_slice() {
+        [d] if *d >= 0.0 => Ok(*d),
+        other => Err(Error::parse(
+            &dmin_path,
+            1,
+            format!("expected one non-negative number, found {other:?}"),
+        )),
+    }
+}
+
+/// Loads a 7-view set whose stored disparities and `dmin` are in `units`; `format` is recorded
+/// as the scene's format (the name that reloads it).
+pub fn load_with(dir: &Path, units: DisparityUnits, format: &str) -> Result<Scene> {
+    let dmin_path = dir.join("dmin.txt");
+    let dmin_stored = read_dmin(dir)?;
     let mut views = Vec::new();
     for k in 0..7 {
         let path = dir.join(format!("view{k}.png"));
@@ -57,8 +94,10 @@ pub fn load(dir: &Path) -> Result<Scene> {
                 format!("image is {w}×{h}, other views are {}×{}", first.0, first.1),
             ));
         }
-        let size_class = size_class(w);
-        let focal = FOCAL_PX * size_class;
+        let s = size_class(w);
+        let c = units.to_image_pixels(s);
+        let dmin = dmin_stored * c;
+        let focal = FOCAL_PX * s;
         let shift = dmin * (k as f64 - 1.0) / 4.0;
         let cx = (w as f64 - 1.0) / 2.0 + shift;
         let cy = (h as f64 - 1.0) / 2.0;
@@ -69,7 +108,8 @@ pub fn load(dir: &Path) -> Result<Scene> {
             1 | 5 => {
                 let disp_path = dir.join(format!("disp{k}.png"));
                 if disp_path.is_file() {
-                    Some(load_disparity_as_depth(&disp_path, dmin, size_class, w, h)?)
+                    let stored = read_disparity(&disp_path, w, h)?;
+                    Some(disparity_to_depth(&stored, w, h, c, dmin, s))
                 } else {
                     None
                 }
@@ -87,8 +127,9 @@ pub fn load(dir: &Path) -> Result<Scene> {
         });
     }
     let s = views.first().map(|v| size_class(v.image.width)).unwrap_or(1.0);
+    let dmin = dmin_stored * units.to_image_pixels(s);
     let depth_range = DepthRange::new(
-        depth_from_disparity(255.0 * s, dmin, s),
+        depth_from_disparity(MAX_FULL_SIZE_DISPARITY * s, dmin, s),
         depth_from_disparity(0.0, dmin, s),
     )
     .map_err(|m| Error::invalid(&dmin_path, m))?;
@@ -98,7 +139,7 @@ pub fn load(dir: &Path) -> Result<Scene> {
             .map(|n| n.to_string_lossy().into_owned())
             .unwrap_or_default(),
         root: dir.to_path_buf(),
-        format: "middlebury2005".into(),
+        format: format.into(),
         unit: "mm".into(),
         views,
         depth_range: Some(depth_range),
@@ -107,13 +148,13 @@ pub fn load(dir: &Path) -> Result<Scene> {
     })
 }
 
-/// Metric depth of a stored view1↔view5 disparity `d` (with `dmin`, both in the resolution of
+/// Metric depth of a view1↔view5 disparity `d` (with `dmin`, both in the pixels of images of
 /// size class `s`: 1, 1/2 or 1/3).
 pub fn depth_from_disparity(d: f64, dmin: f64, s: f64) -> f64 {
     FOCAL_PX * s * GT_BASELINE_MM / (d + dmin)
 }
 
-/// Resolution factor of a Middlebury 2005 release relative to full size, from the image width.
+/// Resolution factor of a Middlebury release relative to full size, from the image width.
 pub fn size_class(width: usize) -> f64 {
     if width > 1100 {
         1.0
@@ -124,7 +165,8 @@ pub fn size_class(width: usize) -> f64 {
     }
 }
 
-fn load_disparity_as_depth(path: &Path, dmin: f64, s: f64, w: usize, h: usize) -> Result<DepthMap> {
+/// The stored uint8 values of a `disp*.png` (0 = unknown), checked to be `w`×`h`.
+pub fn read_disparity(path: &Path, w: usize, h: usize) -> Result<Vec<u8>> {
     let img = image::ImageReader::open(path)
         .map_err(|e| Error::io(path, e))?
         .decode()
@@ -136,15 +178,20 @@ fn load_disparity_as_depth(path: &Path, dmin: f64, s: f64, w: usize, h: usize) -
             format!("disparity map is {}×{}, views are {w}×{h}", img.width(), img.height()),
         ));
     }
-    let data = img
-        .pixels()
-        .map(|p| {
-            if p[0] == 0 {
+    Ok(img.into_raw())
+}
+
+/// Depth map of stored disparities: image disparity = stored · `c`, `dmin` in image pixels.
+fn disparity_to_depth(stored: &[u8], w: usize, h: usize, c: f64, dmin: f64, s: f64) -> DepthMap {
+    let data = stored
+        .iter()
+        .map(|&v| {
+            if v == 0 {
                 0.0
             } else {
-                depth_from_disparity(p[0] as f64, dmin, s) as f32
+                depth_from_disparity(v as f64 * c, dmin, s) as f32
             }
         })
         .collect();
-    Ok(DepthMap::from_vec(w, h, data))
+    DepthMap::from_vec(w, h, data)
 }

@@ -1,15 +1,18 @@
 //! Scene readers, one file per on-disk layout. [`load_scene`] detects the layout from the folder
 //! (or takes `--format`), and every reader validates what it reads and names the file at fault.
 //!
-//! Detection looks at file and folder names only, and every layout has a signature the others
-//! lack; should a folder still match two layouts, [`detect`] refuses to guess and asks for
-//! `--format`.
+//! Detection looks at file and folder names, and every layout has a signature the others
+//! lack, except the Middlebury 2005 and 2006 releases: their files are the same, but the 2006
+//! copies store disparities in full-size pixels. For those [`detect`] looks at the data
+//! ([`middlebury2006::detect_units`]: a GT warp under both readings). Should a folder still match
+//! two layouts, or the data not settle it, [`detect`] refuses to guess and asks for `--format`.
 
 pub mod colmap;
 pub mod depth_stats;
 pub mod dtu;
 pub mod middlebury2003;
 pub mod middlebury2005;
+pub mod middlebury2006;
 pub mod mview;
 pub mod mvsnet;
 pub mod strecha;
@@ -27,6 +30,9 @@ use std::path::{Path, PathBuf};
 pub enum Format {
     /// Middlebury 2005 7-view (`view0..6.png`, `disp1.png`, `disp5.png`, `dmin.txt`); metric (mm).
     Middlebury2005,
+    /// Middlebury 2006 copies: the 2005 layout with reduced-size images but `disp*.png` and
+    /// `dmin.txt` in full-size pixels; metric (mm).
+    Middlebury2006,
     /// Middlebury 2003 9-view (`im0..8.ppm`, `disp2.pgm`, `disp6.pgm`); depth up to scale.
     Middlebury2003,
     /// Posed video (`images/*.png`, `K.txt`, `poses.txt`, optional `depth/*.png` in mm); metres.
@@ -46,6 +52,7 @@ pub enum Format {
 impl Format {
     pub const ALL: &'static [Format] = &[
         Format::Middlebury2005,
+        Format::Middlebury2006,
         Format::Middlebury2003,
         Format::Video,
         Format::Dtu,
@@ -58,6 +65,7 @@ impl Format {
     pub fn name(self) -> &'static str {
         match self {
             Format::Middlebury2005 => "middlebury2005",
+            Format::Middlebury2006 => "middlebury2006",
             Format::Middlebury2003 => "middlebury2003",
             Format::Video => "video",
             Format::Dtu => "dtu",
@@ -76,10 +84,13 @@ impl Format {
             .ok_or_else(|| Error::config(format!("unknown scene format '{s}'; known formats: {}", format_names())))
     }
 
-    /// Whether `dir` looks like this layout (cheap: file names only).
+    /// Whether `dir` looks like this layout (cheap: file names only). The two Middlebury
+    /// 7-view releases share their file names; [`detect`] separates them by content.
     pub fn matches(self, dir: &Path) -> bool {
         match self {
-            Format::Middlebury2005 => dir.join("view1.png").is_file() && dir.join("dmin.txt").is_file(),
+            Format::Middlebury2005 | Format::Middlebury2006 => {
+                dir.join("view1.png").is_file() && dir.join("dmin.txt").is_file()
+            }
             Format::Middlebury2003 => dir.join("im0.ppm").is_file() && dir.join("im2.ppm").is_file(),
             Format::Video => {
                 dir.join("K.txt").is_file() && dir.join("poses.txt").is_file() && dir.join("images").is_dir()
@@ -95,6 +106,7 @@ impl Format {
     pub fn load(self, dir: &Path) -> Result<Scene> {
         match self {
             Format::Middlebury2005 => middlebury2005::load(dir),
+            Format::Middlebury2006 => middlebury2006::load(dir),
             Format::Middlebury2003 => middlebury2003::load(dir),
             Format::Video => video::load(dir),
             Format::Dtu => dtu::load(dir),
@@ -115,7 +127,14 @@ pub fn detect(dir: &Path) -> Result<Format> {
     if !dir.is_dir() {
         return Err(Error::invalid(dir, "scene folder does not exist or is not a folder"));
     }
-    let found: Vec<Format> = Format::ALL.iter().copied().filter(|f| f.matches(dir)).collect();
+    let mut found: Vec<Format> = Format::ALL.iter().copied().filter(|f| f.matches(dir)).collect();
+    if found.contains(&Format::Middlebury2005) && found.contains(&Format::Middlebury2006) {
+        let keep = match middlebury2006::detect_units(dir)? {
+            middlebury2005::DisparityUnits::ImagePixels => Format::Middlebury2005,
+            middlebury2005::DisparityUnits::FullSizePixels => Format::Middlebury2006,
+        };
+        found.retain(|f| !matches!(f, Format::Middlebury2005 | Format::Middlebury2006) || *f == keep);
+    }
     match found.as_slice() {
         [f] => Ok(*f),
         [] => Err(Error::invalid(

@@ -9,6 +9,7 @@
 //!
 //! Radiance is linear (no gamma), so a gain change is exactly a scale of the grey values.
 
+pub mod cache;
 pub mod cloud;
 pub mod config;
 pub mod cuboid;
