@@ -1,30 +1,75 @@
-//! Profiling target: N training steps of one network (env NET = paper | tiny | dense).
-use burn::optim::{GradientsParams, Optimizer, SgdConfig};
+//! Profiling and timing target: training steps of one network (env NET = paper | tiny | dense,
+//! STEPS = timed steps after one warm-up step). A step is what the trainer does per batch:
+//! forward, softmax loss, backward, SGD with momentum 0.9 (as the PyTorch peers count it).
+//! The step runs inside `rayon::join` like the trainer's. Prints the median and the best step as samples/s; on a shared machine the best step is the
+//! least disturbed one.
+use burn::optim::momentum::MomentumConfig;
+use burn::optim::{GradientsParams, SgdConfig};
 use burn::prelude::*;
 use mpsim::learned::model::{BranchConfig, MultiPatchNetConfig};
 use mpsim::learned::training::loss_and_logits;
+use std::time::Instant;
 
 fn main() {
     let net = std::env::var("NET").unwrap_or_else(|_| "paper".into());
     let (cfg, batch) = match net.as_str() {
-        "tiny" => (MultiPatchNetConfig::new().with_branch(BranchConfig::new().with_channels1(8).with_channels2(16)).with_head_channels(64), 256),
-        "dense" => (MultiPatchNetConfig::new().with_branch(BranchConfig::new().with_channels1(16).with_channels2(32).with_pool(false)).with_head_channels(128).with_head_kernel(3), 256),
+        "tiny" => (
+            MultiPatchNetConfig::new()
+                .with_branch(BranchConfig::new().with_channels1(8).with_channels2(16))
+                .with_head_channels(64),
+            256,
+        ),
+        "dense" => (
+            MultiPatchNetConfig::new()
+                .with_branch(BranchConfig::new().with_channels1(16).with_channels2(32).with_pool(false))
+                .with_head_channels(128)
+                .with_head_kernel(3),
+            256,
+        ),
         _ => (MultiPatchNetConfig::new(), 64usize),
     };
+    let steps: usize = std::env::var("STEPS").ok().and_then(|s| s.parse().ok()).unwrap_or(10);
     let device = Device::flex().autodiff();
     let mut model = cfg.init(&device);
-    let mut optim = SgdConfig::new().init();
+    let mut optim = SgdConfig::new()
+        .with_momentum(Some(MomentumConfig {
+            momentum: 0.9,
+            dampening: 0.0,
+            nesterov: false,
+        }))
+        .init();
     let p = cfg.patch_size();
     let x = Tensor::<4>::random([batch, 5, p, p], burn::tensor::Distribution::Normal(0.0, 1.0), &device);
     let onehot: Vec<f32> = (0..batch).flat_map(|i| if i % 2 == 0 { [0.0, 1.0] } else { [1.0, 0.0] }).collect();
     let target = Tensor::<2>::from_data(TensorData::new(onehot, [batch, 2]), &device);
-    let steps: usize = std::env::var("STEPS").ok().and_then(|s| s.parse().ok()).unwrap_or(10);
-    let t = std::time::Instant::now();
-    for _ in 0..steps {
-        let (loss, _) = loss_and_logits(&model, x.clone(), target.clone());
-        let grads = GradientsParams::from_grads(loss.backward(), &model);
+    let mut times = Vec::with_capacity(steps);
+    for i in 0..=steps {
+        let t = Instant::now();
+        // On the rayon pool, as the trainer runs it (beside the next batch's cutting).
+        let step = || {
+            let (loss, _) = loss_and_logits(&model, x.clone(), target.clone());
+            let _ = loss.clone().into_data(); // the trainer reads the loss every step
+            GradientsParams::from_grads(loss.backward(), &model)
+        };
+        let grads = if std::env::var("INPLACE").is_ok() {
+            rayon::in_place_scope(|s| {
+                s.spawn(|_| ());
+                step()
+            })
+        } else {
+            rayon::join(step, || ()).0
+        };
         model = optim.step(1e-4, model.clone(), grads);
+        if i > 0 {
+            times.push(t.elapsed().as_secs_f64());
+        }
     }
-    let _ = model.forward(x.narrow(0, 0, 1)).into_data();
-    println!("{net}: {:.0} samples/s", (steps * batch) as f64 / t.elapsed().as_secs_f64());
+    times.sort_by(f64::total_cmp);
+    let sps = |t: f64| batch as f64 / t;
+    println!(
+        "{net}: {:.0} samples/s median, {:.0} best ({} steps of {batch})",
+        sps(times[times.len() / 2]),
+        sps(times[0]),
+        times.len()
+    );
 }

@@ -9,9 +9,39 @@ fn main() {
     let device = Device::flex().autodiff();
     let cfgs = vec![
         ("paper", MultiPatchNetConfig::new(), 64usize),
-        ("tiny", MultiPatchNetConfig::new().with_branch(BranchConfig::new().with_channels1(8).with_channels2(16)).with_head_channels(64), 256),
-        ("dense16/32/128", MultiPatchNetConfig::new().with_branch(BranchConfig::new().with_channels1(16).with_channels2(32).with_pool(false)).with_head_channels(128).with_head_kernel(3), 256),
-        ("dense32/64/256", MultiPatchNetConfig::new().with_branch(BranchConfig::new().with_channels1(32).with_channels2(64).with_pool(false)).with_head_channels(256).with_head_kernel(3), 256),
+        (
+            "tiny",
+            MultiPatchNetConfig::new()
+                .with_branch(BranchConfig::new().with_channels1(8).with_channels2(16))
+                .with_head_channels(64),
+            256,
+        ),
+        (
+            "dense16/32/128",
+            MultiPatchNetConfig::new()
+                .with_branch(
+                    BranchConfig::new()
+                        .with_channels1(16)
+                        .with_channels2(32)
+                        .with_pool(false),
+                )
+                .with_head_channels(128)
+                .with_head_kernel(3),
+            256,
+        ),
+        (
+            "dense32/64/256",
+            MultiPatchNetConfig::new()
+                .with_branch(
+                    BranchConfig::new()
+                        .with_channels1(32)
+                        .with_channels2(64)
+                        .with_pool(false),
+                )
+                .with_head_channels(256)
+                .with_head_kernel(3),
+            256,
+        ),
     ];
     for (name, cfg, batch) in cfgs {
         for variant in ["conv", "matmul"] {
@@ -19,12 +49,18 @@ fn main() {
             let mut optim = SgdConfig::new().init();
             let p = cfg.patch_size();
             let x = Tensor::<4>::random([batch, 5, p, p], burn::tensor::Distribution::Normal(0.0, 1.0), &device);
-            let onehot: Vec<f32> = (0..batch).flat_map(|i| if i % 2 == 0 { [0.0, 1.0] } else { [1.0, 0.0] }).collect();
+            let onehot: Vec<f32> = (0..batch)
+                .flat_map(|i| if i % 2 == 0 { [0.0, 1.0] } else { [1.0, 0.0] })
+                .collect();
             let target = Tensor::<2>::from_data(TensorData::new(onehot, [batch, 2]), &device);
             let mut times = vec![];
             for _ in 0..4 {
                 let t = Instant::now();
-                let logits = if variant == "conv" { model.forward(x.clone()).reshape([batch, 2]) } else { model.forward_train(x.clone()) };
+                let logits = if variant == "conv" {
+                    model.forward(x.clone()).reshape([batch, 2])
+                } else {
+                    model.forward_train(x.clone())
+                };
                 let loss = (log_softmax(logits, 1) * target.clone()).sum_dim(1).mean().neg();
                 let grads = GradientsParams::from_grads(loss.backward(), &model);
                 model = optim.step(1e-4, model.clone(), grads);

@@ -31,7 +31,7 @@
 #   SCALE_MB2005 (default 0.5), SCALE_MB2006 (default 1: the folders are ThirdSize already),
 #   SCALE_VIDEO (default 0.5)
 #   MB2005_SCENES "Art", MB2006_SCENES "Midd2 Rocks1 Wood2" (reference view 1 in both)
-#   HOLOLENS_FRAMES "00110 00120 00130 00140 00150", SUN3D_FRAMES "000945 000960 000975"
+#   HOLOLENS_FRAMES "00110 00120 00130 00140 00150", SUN3D_FRAMES "000965 000970 000975 000980"
 #   VIEWS "3 5 9"; SIMS "sad zncc"; WINDOWS "5 9 15 32"; CONSENSUS "mean bestk:2"; BOXES "0 5"
 #   LEARNED    1 (default) runs the learned similarity, 0 the classic grid only
 #   REUSE=1    keep a run whose folder already holds depth.pfm + sweep.json (resume a long run)
@@ -49,7 +49,7 @@ SCALE_VIDEO=${SCALE:-${SCALE_VIDEO:-0.5}}
 MB2005_SCENES=${MB2005_SCENES:-Art}
 MB2006_SCENES=${MB2006_SCENES:-Midd2 Rocks1 Wood2}
 HOLOLENS_FRAMES=${HOLOLENS_FRAMES:-00110 00120 00130 00140 00150}
-SUN3D_FRAMES=${SUN3D_FRAMES:-000945 000960 000975}
+SUN3D_FRAMES=${SUN3D_FRAMES:-000965 000970 000975 000980}
 VIEWS=${VIEWS:-3 5 9}
 SIMS=${SIMS:-sad zncc}
 WINDOWS=${WINDOWS:-5 9 15 32}

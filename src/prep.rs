@@ -31,7 +31,9 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 /// Version of the metadata layout below; bump when its meaning changes.
-pub const METADATA_VERSION: u32 = 1;
+/// 2: video sources are chosen by parallax (`view_selection`), so version-1 indices of video
+/// scenes hold other sources than the sweep uses.
+pub const METADATA_VERSION: u32 = 2;
 pub const TRAIN_INDEX: &str = "train.idx";
 pub const VAL_INDEX: &str = "val.idx";
 
@@ -190,12 +192,26 @@ pub fn ensure_index(config: &TrainingConfig, config_path: &Path, out_dir: &Path)
         IndexReader::open(&path)
             .ok()
             .and_then(|r| IndexMetadata::from_index(&path, &r).ok())
-            .is_some_and(|m| m.data == data)
+            .is_some_and(|m| same_samples(&m.data, &data))
     }) && synth_cached(&config.data)?;
     if fresh {
         return Ok(IndexStatus::UpToDate);
     }
     prepare(config, config_path, out_dir).map(IndexStatus::Prepared)
+}
+
+/// Whether two stored `[data]` sections sample the same tuples: equal up to `index_dir`, which
+/// says where an index lives, not what it holds (an index made with `--out` elsewhere serves a
+/// config that points `index_dir` at it).
+fn same_samples(a: &serde_json::Value, b: &serde_json::Value) -> bool {
+    let strip = |v: &serde_json::Value| {
+        let mut v = v.clone();
+        if let Some(o) = v.as_object_mut() {
+            o.remove("index_dir");
+        }
+        v
+    };
+    strip(a) == strip(b)
 }
 
 /// Samples every scene of `config.data` and writes `train.idx` and `val.idx` into `out_dir`.

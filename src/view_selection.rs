@@ -1,31 +1,35 @@
 //! Source-view selection, shared by `mpsim prep` and `mpsim infer`.
 //!
-//! View pairs shipped with the data (MVSNet `pair.txt`) take precedence. Otherwise every other
-//! view is a candidate unless it is a near-duplicate of the reference (camera centres closer than
-//! `min_baseline_ratio` × the median distance) or looks away from it (optical axes more than
-//! `max_axis_angle_deg` apart). The candidates are then ranked by **parallax**: how far, as a
-//! fraction of the image width, a point at the reference's typical depth Z moves in the source
-//! between depth Z and infinity, i.e. the disparity span the sweep measures depth by. For a
-//! sideways baseline B this is f·B / (Z·W) (focal length f and width W in pixels), the
-//! baseline-to-depth ratio B/Z scaled by the field of view; it is independent of the image
-//! resolution, and it is computed by projecting a grid of reference pixels, so forward motion
-//! and rotation are handled too.
+//! View pairs shipped with the data (MVSNet `pair.txt`) take precedence. Otherwise the other
+//! views are ranked by **parallax**: how far, as a fraction of the image width, a point at the
+//! reference's typical depth Z moves in the source between depth Z and infinity, i.e. the
+//! disparity span the sweep measures depth by. For a sideways baseline B it is f·B / (Z·W)
+//! (focal length f and width W in pixels): the baseline-to-depth ratio B/Z scaled by the field of
+//! view. It does not depend on the image resolution, and it is computed by projecting a 12×12
+//! grid of reference pixels ([`source_geometry`]), so forward motion and rotation count right.
 //!
-//! Candidates with parallax inside `[min_parallax, max_parallax]` come first, nearest first; then
-//! the others, by how far (log ratio) their parallax lies outside the band. A candidate that
-//! duplicates an already chosen source (centres closer than `min_source_separation` in the same
-//! parallax units) is deferred behind all the others, and candidates that see less than
-//! `min_overlap` of the reference image at its typical depth are dropped.
+//! Filters: a view looking away from the reference (optical axes more than `max_axis_angle_deg`
+//! apart), seeing less than `min_overlap` of the reference grid, or with a parallax below
+//! `min_useful_parallax` (a near-duplicate) is no candidate. Ranking: parallax inside
+//! `[min_parallax, max_parallax]` first, nearest camera centre first; then the others by how far
+//! (log ratio) their baseline-equivalent parallax f·B/(Z·W) lies outside the band, on either
+//! side (monotone in B, so sets where every view is above the band, like DTU or the temple
+//! ring, stay nearest-first). An in-band candidate whose centre is closer to an already chosen
+//! source than `min_source_separation` (in the same parallax units) is deferred behind all
+//! others, so the sources spread out (on both sides of the reference where the trajectory allows).
 //!
-//! Typical depth: the median of the reference's valid GT depth when it has GT, else the middle
-//! (in inverse depth) of the view's or the scene's depth range. GT thus only enters as one scalar
-//! per reference, the same data the video readers build the sweep's depth range from. Without
-//! either the ranking is by camera-centre distance alone.
+//! Typical depth ([`reference_depth`]): the median of the reference's valid GT depth when it has
+//! GT, else the middle (in inverse depth) of the view's or the scene's depth range. GT enters
+//! only as this one scalar per reference; the video readers build the sweep's depth range from
+//! the same GT. Without either, the ranking is by camera-centre distance alone, skipping views
+//! closer than `min_baseline_ratio` × the median distance, as before the band existed.
 //!
-//! Rectified 7-view Middlebury sets keep their nearest-neighbour order: their neighbours are
-//! 40 mm apart at 1–2.5 m with a narrow field of view, a parallax of 5–13 % of the width, inside
-//! the band. Posed videos (SUN3D frames 1–2 cm apart, ≈ 0.6 % per frame) skip the adjacent frames.
-//! See [`ViewSelectionOptions::default`] for the measurements behind the defaults.
+//! Rectified linear rigs ([`is_rectified_rig`]: the Middlebury 2003/2005/2006 sets) keep that
+//! nearest-first ranking (`nearest_first_for_rigs`). For the 7-view sets it makes no difference
+//! (their neighbours, 40 mm apart at 1.4–1.8 m with a narrow field of view, have 6–8 % parallax,
+//! inside the band); it keeps Cones' neighbours (1.8 % parallax per step), which the band would
+//! replace by views 3–5 steps away (a ZNCC sweep measured better with those, ≤ 1 plane: 24 → 41 %,
+//! but the rig order is kept so the Middlebury training data stay as they were).
 
 use crate::camera::Camera;
 use crate::depth_map::DepthMap;
@@ -35,7 +39,8 @@ use nalgebra::{Point3, Vector3};
 
 #[derive(Clone, Debug)]
 pub struct ViewSelectionOptions {
-    /// Minimum camera-centre distance, as a fraction of the median distance to the other views.
+    /// Without a typical depth for the reference: minimum camera-centre distance, as a fraction
+    /// of the median distance to the other views (with a depth, `min_useful_parallax` applies).
     pub min_baseline_ratio: f64,
     /// Maximum angle (degrees) between the optical axes of reference and source.
     pub max_axis_angle_deg: f64,
@@ -44,6 +49,9 @@ pub struct ViewSelectionOptions {
     pub min_parallax: f64,
     /// Upper end of the preferred parallax band.
     pub max_parallax: f64,
+    /// With a typical depth: candidates with less parallax than this are near-duplicates of the
+    /// reference and never become sources (below the band they only fill up otherwise).
+    pub min_useful_parallax: f64,
     /// Fewest of the reference's pixels (a grid, at its typical depth) a source must see.
     pub min_overlap: f64,
     /// Sources whose centres are closer to each other than this (converted to parallax with
@@ -56,18 +64,31 @@ pub struct ViewSelectionOptions {
 }
 
 impl Default for ViewSelectionOptions {
-    /// Measured with ZNCC sweeps on SUN3D fragment-1 (`mpsim infer` + `mpsim eval`, see the
-    /// project notes): with the ±1…±3 neighbour frames (parallax 0.5–2 %) the depth error was
-    /// metres; sources at 4–12 % gave the lowest error; beyond ≈ 20 % occlusion and appearance
-    /// change grow while overlap shrinks. Middlebury's nearest views (5–13 %) sit inside the band,
-    /// so their order is unchanged.
+    /// Measured with ZNCC sweeps (`mpsim infer --similarity zncc`: 256 planes, 32×32 window,
+    /// 4 sources, full resolution; then `mpsim eval`) on SUN3D fragment-1 (000945, 000960,
+    /// 000975) and HoloLens 000 (00050, 00123, 00180), with sources picked near target
+    /// parallaxes of 0.3–13 %:
+    /// - SUN3D (frames 1–2 cm apart, 0.2–0.6 % parallax each, little rotation) improves with
+    ///   parallax up to the 6–7 % its 50 frames offer: MAE 0.8–1.1 m at 0.3 %, 0.47–0.62 m at
+    ///   4.5–6.5 %.
+    /// - HoloLens (hand-held, 1–8 % between neighbours, strong rotation) is best at 2–4 %
+    ///   (MAE 0.20–0.28 m) and degrades beyond 6 % as overlap falls to ~50 % (0.31–0.83 m at
+    ///   9–13 %).
+    ///
+    /// [3 %, 10 %] serves both; chosen sources then have B/Z ≈ 4–13 % of the median depth.
+    /// `min_overlap` 0.4 drops views that see little of the reference (HoloLens 00123: the old
+    /// picks 00114/00115 saw ~10 % and the depth map covered 65 % of the GT; at 0.3 the 31 %
+    /// view 00117 got in, MAE 0.45 against 0.40 m). `min_useful_parallax` 0.5 % (~3 px at
+    /// 640 px) only removes true near-duplicates; `min_source_separation` 1.5 % (5 cm on SUN3D
+    /// at 3.3 m) keeps consecutive frames from being chosen together.
     fn default() -> Self {
         ViewSelectionOptions {
             min_baseline_ratio: 0.05,
             max_axis_angle_deg: 80.0,
             min_parallax: 0.03,
-            max_parallax: 0.15,
-            min_overlap: 0.3,
+            max_parallax: 0.10,
+            min_useful_parallax: 0.005,
+            min_overlap: 0.4,
             min_source_separation: 0.015,
             nearest_first_for_rigs: true,
         }
@@ -98,6 +119,12 @@ impl ViewSelectionOptions {
                 "view selection: the parallax band must satisfy 0 ≤ min_parallax ≤ max_parallax, max_parallax > 0, \
                  got {} .. {}",
                 self.min_parallax, self.max_parallax
+            )));
+        }
+        if !(self.min_useful_parallax.is_finite() && self.min_useful_parallax >= 0.0) {
+            return Err(Error::config(format!(
+                "view selection: min_useful_parallax must be finite and ≥ 0, got {}",
+                self.min_useful_parallax
             )));
         }
         if !(0.0..=1.0).contains(&self.min_overlap) {
@@ -175,10 +202,7 @@ fn parallax_and_overlap(r: &Camera, src: &Camera, z: f64) -> (Option<f64>, f64) 
                 continue;
             }
             shifts.push(((at_z.x - h.x / h.z).powi(2) + (at_z.y - h.y / h.z).powi(2)).sqrt());
-            if at_z.x >= -0.5
-                && at_z.y >= -0.5
-                && at_z.x <= src.width as f64 - 0.5
-                && at_z.y <= src.height as f64 - 0.5
+            if at_z.x >= -0.5 && at_z.y >= -0.5 && at_z.x <= src.width as f64 - 0.5 && at_z.y <= src.height as f64 - 0.5
             {
                 inside += 1;
             }
@@ -281,10 +305,11 @@ pub fn select_sources(
             &scene.root,
             format!(
                 "reference '{}' has only {} usable source views{from_pairs}, {count} requested \
-                 ({usable} pass the geometric filters: baseline > {} × median, axis angle ≤ {}°, \
-                 overlap ≥ {})",
+                 ({usable} pass the geometric filters: parallax ≥ {} of the width, or without a depth \
+                 baseline > {} × median; axis angle ≤ {}°; overlap ≥ {})",
                 scene.views[reference].name,
                 out.len(),
+                opts.min_useful_parallax,
                 opts.min_baseline_ratio,
                 opts.max_axis_angle_deg,
                 opts.min_overlap
@@ -302,7 +327,11 @@ fn ranked(scene: &Scene, reference: usize, opts: &ViewSelectionOptions) -> Vec<u
     let min_dist = opts.min_baseline_ratio * sorted[sorted.len() / 2];
     let rig = opts.nearest_first_for_rigs && is_rectified_rig(scene);
     geo.retain(|g| {
-        g.baseline > min_dist
+        let far_enough = match g.parallax {
+            Some(p) if !rig => p >= opts.min_useful_parallax && p > 0.0,
+            _ => g.baseline > min_dist,
+        };
+        far_enough
             && g.axis_angle_deg <= opts.max_axis_angle_deg
             && (rig || g.overlap.is_none_or(|o| o >= opts.min_overlap))
     });
@@ -310,25 +339,46 @@ fn ranked(scene: &Scene, reference: usize, opts: &ViewSelectionOptions) -> Vec<u
         geo.sort_by(|a, b| a.baseline.total_cmp(&b.baseline));
         return geo.into_iter().map(|g| g.index).collect();
     }
-    // Outside-band distance in log units (0 inside the band; no parallax known: 0 for all).
-    let off_band = |g: &SourceGeometry| match g.parallax {
-        None => 0.0,
-        Some(p) if p < opts.min_parallax => (opts.min_parallax / p.max(1e-12)).ln(),
-        Some(p) if p > opts.max_parallax => (p / opts.max_parallax).ln(),
-        Some(_) => 0.0,
-    };
-    geo.sort_by(|a, b| off_band(a).total_cmp(&off_band(b)).then(a.baseline.total_cmp(&b.baseline)));
-    // f / (Z·W) of the reference: converts centre distances between sources to parallax.
+    // In the band first, nearest first; then the others by how far (log ratio) their
+    // baseline-equivalent parallax B·f/(Z·W) lies outside the band, either side (monotone in the
+    // baseline, so wide-baseline sets where every view is above the band stay nearest-first).
     let r = &scene.views[reference].camera;
     let to_parallax = reference_depth(scene, reference).map(|z| r.k[(0, 0)] / (z * r.width as f64));
+    let off_band = |g: &SourceGeometry| {
+        let (Some(p), Some(k)) = (g.parallax, to_parallax) else {
+            return 0.0;
+        };
+        let equivalent = (g.baseline * k).max(1e-12);
+        if p < opts.min_parallax {
+            (opts.min_parallax / equivalent).ln().max(0.0)
+        } else if p > opts.max_parallax {
+            (equivalent / opts.max_parallax).ln().max(0.0)
+        } else {
+            0.0
+        }
+    };
+    let in_band = |g: &SourceGeometry| {
+        g.parallax
+            .is_none_or(|p| (opts.min_parallax..=opts.max_parallax).contains(&p))
+    };
+    geo.sort_by(|a, b| {
+        (!in_band(a))
+            .cmp(&!in_band(b))
+            .then(off_band(a).total_cmp(&off_band(b)))
+            .then(a.baseline.total_cmp(&b.baseline))
+    });
+    // Spread the in-band sources: one too close to an earlier one is deferred. `to_parallax`
+    // (f / (Z·W)) converts centre distances between sources to parallax. Off the band the
+    // order stays as ranked (wide-baseline sets keep their nearest-first order).
     let (mut chosen, mut deferred): (Vec<usize>, Vec<usize>) = (Vec::new(), Vec::new());
     for g in &geo {
         let c = scene.views[g.index].camera.center();
-        let duplicate = to_parallax.is_some_and(|k| {
-            chosen
-                .iter()
-                .any(|&j| (scene.views[j].camera.center() - c).norm() * k < opts.min_source_separation)
-        });
+        let duplicate = in_band(g)
+            && to_parallax.is_some_and(|k| {
+                chosen
+                    .iter()
+                    .any(|&j| (scene.views[j].camera.center() - c).norm() * k < opts.min_source_separation)
+            });
         if duplicate {
             deferred.push(g.index);
         } else {
@@ -345,7 +395,12 @@ pub fn is_rectified_rig(scene: &Scene) -> bool {
     let Some(first) = scene.views.first() else {
         return false;
     };
-    if scene.views.len() < 3 || scene.views.iter().any(|v| (v.camera.r - first.camera.r).abs().max() > 1e-9) {
+    if scene.views.len() < 3
+        || scene
+            .views
+            .iter()
+            .any(|v| (v.camera.r - first.camera.r).abs().max() > 1e-9)
+    {
         return false;
     }
     let c0 = first.camera.center();

@@ -197,12 +197,23 @@ fn dense_model_scores_every_pixel_like_its_training_patches() {
     let device = Device::flex();
     device.seed(21);
     let cfg = MultiPatchNetConfig::new()
-        .with_branch(BranchConfig::new().with_channels1(8).with_channels2(16).with_pool(false))
+        .with_branch(
+            BranchConfig::new()
+                .with_channels1(8)
+                .with_channels2(16)
+                .with_pool(false),
+        )
         .with_head_channels(32)
         .with_head_kernel(3);
     assert_eq!((cfg.patch_size(), cfg.stride()), (11, 1));
     let model = cfg.init(&device);
-    let cost = LearnedCost::new(model.clone(), cfg.clone(), LearnedCostOptions::default(), device.clone()).unwrap();
+    let cost = LearnedCost::new(
+        model.clone(),
+        cfg.clone(),
+        LearnedCostOptions::default(),
+        device.clone(),
+    )
+    .unwrap();
     let planes = DepthPlanes::new(scene.depth_range.unwrap(), 256).unwrap();
     let views = SweepViews {
         reference: &scene.views[r],
@@ -219,7 +230,14 @@ fn dense_model_scores_every_pixel_like_its_training_patches() {
     }
     let mut checked = 0;
     // Odd pixels too (no anchor grid), tile seams (118 scores per 128² tile) and image borders.
-    for &(x, y) in &[(0usize, 0usize), (117, 118), (118, 117), (333, 251), (w - 1, h - 1), (601, 499)] {
+    for &(x, y) in &[
+        (0usize, 0usize),
+        (117, 118),
+        (118, 117),
+        (333, 251),
+        (w - 1, h - 1),
+        (601, 499),
+    ] {
         let spec = SampleSpec {
             scene: 0,
             reference: r as u16,

@@ -69,7 +69,7 @@ fn tiny_config_learns_on_real_data() {
     let csv = std::fs::read_to_string(dir.path().join("log.csv")).unwrap();
     assert_eq!(csv.lines().count(), 1 + report.log.len());
     let png = image::open(dir.path().join("curves.png")).unwrap();
-    assert_eq!((png.width(), png.height()), (800, 600));
+    assert_eq!((png.width(), png.height()), (1000, 800));
     assert!(list_checkpoints(dir.path()).unwrap().len() <= cfg.train.keep_checkpoints);
 
     // The saved model (rebuilt from model.json) reproduces the final validation numbers.

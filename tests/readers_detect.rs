@@ -18,10 +18,12 @@ fn every_shared_layout_is_detected_as_exactly_its_format() {
     for (dir, want) in cases {
         // `detect` refuses folders that match several layouts, so Ok means unique.
         assert_eq!(detect(&d.join(dir)).unwrap(), want, "{dir}");
+        // The Middlebury 2005/2006 releases share file names; `detect` tells them apart by content.
+        let sibling = |f: Format| matches!(f, Format::Middlebury2005 | Format::Middlebury2006);
         let others: Vec<Format> = Format::ALL
             .iter()
             .copied()
-            .filter(|f| *f != want && f.matches(&d.join(dir)))
+            .filter(|f| *f != want && !(sibling(*f) && sibling(want)) && f.matches(&d.join(dir)))
             .collect();
         assert!(others.is_empty(), "{dir} also matches {others:?}");
     }
@@ -42,6 +44,7 @@ fn format_names_parse_and_ambiguity_is_refused() {
         names,
         [
             "middlebury2005",
+            "middlebury2006",
             "middlebury2003",
             "video",
             "dtu",

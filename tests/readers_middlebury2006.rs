@@ -36,7 +36,11 @@ fn art_third() -> PathBuf {
 }
 
 fn dmin(dir: &Path) -> f64 {
-    std::fs::read_to_string(dir.join("dmin.txt")).unwrap().trim().parse().unwrap()
+    std::fs::read_to_string(dir.join("dmin.txt"))
+        .unwrap()
+        .trim()
+        .parse()
+        .unwrap()
 }
 
 /// Warp errors of `src` → `reference` through the reference's GT depth.
@@ -82,7 +86,16 @@ fn every_shared_middlebury_folder_is_detected_with_its_convention() {
 
 #[test]
 fn gt_warp_agrees_for_2006_scenes_and_the_2005_reading_does_not() {
-    for name in ["Baby1", "Cloth1", "Lampshade2", "Midd1", "Monopoly", "Plastic", "Rocks1", "Wood2"] {
+    for name in [
+        "Baby1",
+        "Cloth1",
+        "Lampshade2",
+        "Midd1",
+        "Monopoly",
+        "Plastic",
+        "Rocks1",
+        "Wood2",
+    ] {
         let dir = dir_2006(name);
         let scene = load_scene(&dir, None).unwrap();
         assert_eq!((scene.format.as_str(), scene.unit.as_str()), ("middlebury2006", "mm"));
@@ -133,7 +146,10 @@ fn depth_of_2006_scenes_is_metric_in_full_size_units() {
         let r = scene.depth_range.unwrap();
         assert!((r.min - 3740.0 * 160.0 / (255.0 + dmin)).abs() < 1e-6, "{name}: {r:?}");
         assert!((r.max - 3740.0 * 160.0 / dmin).abs() < 1e-6, "{name}: {r:?}");
-        assert!(r.min < z[0] as f64 && r.max > *z.last().unwrap() as f64, "{name}: {r:?}");
+        assert!(
+            r.min < z[0] as f64 && r.max > *z.last().unwrap() as f64,
+            "{name}: {r:?}"
+        );
         // ThirdSize cameras: focal 3740/3, principal point shifted by (dmin/3)·(k−1)/4.
         let cam = |k: &str| &scene.views[scene.view_index(k).unwrap()].camera;
         assert!((cam("1").k[(0, 0)] - 3740.0 / 3.0).abs() < 1e-9);
@@ -155,7 +171,8 @@ fn art_third_and_full_size_2005_scenes_load_as_before() {
     let a = warp(&small, "1", "5");
     assert!(a.mae_warped < 0.5 * a.mae_identity, "{a:?}");
     let v1 = &small.views[1];
-    let stored = middlebury2005::read_disparity(&art_third().join("disp1.png"), v1.image.width, v1.image.height).unwrap();
+    let stored =
+        middlebury2005::read_disparity(&art_third().join("disp1.png"), v1.image.width, v1.image.height).unwrap();
     let i = stored.iter().position(|&d| d > 0).unwrap();
     let want = 3740.0 * s * 160.0 / (stored[i] as f64 + 67.0);
     assert!((v1.gt_depth.as_ref().unwrap().data[i] as f64 / want - 1.0).abs() < 1e-5);
@@ -173,11 +190,17 @@ fn art_third_and_full_size_2005_scenes_load_as_before() {
         assert!((r.min - 3740.0 * 160.0 / (255.0 + d)).abs() < 1e-6 && (r.max - 3740.0 * 160.0 / d).abs() < 1e-6);
         let as_2006 = load_scene(&dir, Some("middlebury2006")).unwrap();
         assert_eq!(as_2006.depth_range, full.depth_range);
-        assert_eq!(as_2006.views[1].gt_depth.as_ref().unwrap(), full.views[1].gt_depth.as_ref().unwrap());
+        assert_eq!(
+            as_2006.views[1].gt_depth.as_ref().unwrap(),
+            full.views[1].gt_depth.as_ref().unwrap()
+        );
         assert_eq!(as_2006.views[5].camera, full.views[5].camera);
     }
     // Same metric range for the ThirdSize and full-size Art (within dmin's rounding).
-    let rf = load_scene(&common::shared_data().join("middlebury2005/Art"), None).unwrap().depth_range.unwrap();
+    let rf = load_scene(&common::shared_data().join("middlebury2005/Art"), None)
+        .unwrap()
+        .depth_range
+        .unwrap();
     assert!((r.min / rf.min - 1.0).abs() < 0.01 && (r.max / rf.max - 1.0).abs() < 0.01);
 }
 
@@ -212,16 +235,28 @@ fn an_undecidable_folder_is_an_error_naming_it_and_format_resolves_it() {
     // Naming the convention loads it, each with its own depth scale.
     let a = load_scene(t.path(), Some("middlebury2005")).unwrap();
     let b = load_scene(t.path(), Some("middlebury2006")).unwrap();
-    assert_eq!((a.format.as_str(), b.format.as_str()), ("middlebury2005", "middlebury2006"));
-    let (za, zb) = (a.views[1].gt_depth.as_ref().unwrap().get(5, 5), b.views[1].gt_depth.as_ref().unwrap().get(5, 5));
+    assert_eq!(
+        (a.format.as_str(), b.format.as_str()),
+        ("middlebury2005", "middlebury2006")
+    );
+    let (za, zb) = (
+        a.views[1].gt_depth.as_ref().unwrap().get(5, 5),
+        b.views[1].gt_depth.as_ref().unwrap().get(5, 5),
+    );
     assert!((za as f64 - 3740.0 / 3.0 * 160.0 / 230.0).abs() < 1e-2, "{za}");
     assert!((zb as f64 - 3740.0 * 160.0 / 230.0).abs() < 1e-2, "{zb}");
     // Without any GT disparity the convention cannot be told either.
     std::fs::remove_file(t.path().join("disp1.png")).unwrap();
     std::fs::remove_file(t.path().join("disp5.png")).unwrap();
     let e = detect(t.path()).unwrap_err().to_string();
-    assert!(e.contains("without disp1.png or disp5.png") && e.contains("--format"), "{e}");
-    assert_eq!(middlebury2006::detect_units(&art_third()).unwrap(), DisparityUnits::ImagePixels);
+    assert!(
+        e.contains("without disp1.png or disp5.png") && e.contains("--format"),
+        "{e}"
+    );
+    assert_eq!(
+        middlebury2006::detect_units(&art_third()).unwrap(),
+        DisparityUnits::ImagePixels
+    );
 }
 
 #[test]

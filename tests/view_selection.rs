@@ -1,7 +1,7 @@
 mod common;
 
 use mpsim::readers::load_scene;
-use mpsim::view_selection::{ViewSelectionOptions, select_sources, sources_by_name};
+use mpsim::view_selection::{ViewSelectionOptions, select_sources, source_geometry, sources_by_name};
 
 #[test]
 fn middlebury_view_1_selects_its_nearest_neighbours() {
@@ -22,19 +22,24 @@ fn near_duplicate_hololens_frames_are_skipped() {
     let opts = ViewSelectionOptions::default();
     for name in ["00050", "00123"] {
         let r = scene.view_index(name).unwrap();
+        let geo = source_geometry(&scene, r);
+        let parallax = |i: usize| geo.iter().find(|g| g.index == i).unwrap().parallax.unwrap();
         let c = scene.views[r].camera.center();
         let dist = |i: usize| (scene.views[i].camera.center() - c).norm();
-        let mut all: Vec<f64> = (0..scene.views.len()).filter(|&i| i != r).map(dist).collect();
-        all.sort_by(f64::total_cmp);
-        let min = opts.min_baseline_ratio * all[all.len() / 2];
         let sel = select_sources(&scene, r, 4, &opts).unwrap();
-        assert!(sel.iter().all(|&i| dist(i) > min), "{name}: {sel:?}");
-        // The immediate neighbours (a few cm away) are closer than that and were skipped...
-        let skipped = (0..scene.views.len()).filter(|&i| i != r && dist(i) <= min).count();
-        assert!(skipped >= 2, "{name}: only {skipped} frames within {min} m");
-        assert!(!sel.contains(&(r + 1)) || dist(r + 1) > min);
-        // ...and the selection is otherwise nearest-first.
-        let d: Vec<f64> = sel.iter().map(|&i| dist(i)).collect();
+        let in_band = |i: usize| (opts.min_parallax..=opts.max_parallax).contains(&parallax(i));
+        // The immediate neighbours (a few cm away) move a point at the reference's depth by
+        // less than 3 % of the width...
+        for n in [r - 1, r + 1] {
+            assert!(parallax(n) < opts.min_parallax, "{name}: {n}");
+        }
+        // ...so the sources in the band come first (at least three here; a fill-up is the
+        // candidate nearest the band)...
+        let k = sel.iter().take_while(|&&i| in_band(i)).count();
+        assert!(k >= 3 && sel[k..].iter().all(|&i| !in_band(i)), "{name}: {sel:?}");
+        assert!(sel[..k].iter().all(|&i| i.abs_diff(r) >= 2), "{name}: {sel:?}");
+        // ...nearest-first among themselves.
+        let d: Vec<f64> = sel[..k].iter().map(|&i| dist(i)).collect();
         assert!(d.windows(2).all(|w| w[0] <= w[1]), "{d:?}");
     }
 }

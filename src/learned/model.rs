@@ -14,11 +14,13 @@
 //! output gradient (a skinny GEMM), while im2col + one matmul has a backward of two large GEMMs,
 //! and the head's convolutions act on 1×1 maps in training, i.e. are plain matmuls.
 
-use burn::module::Module;
+use burn::module::{Module, Param};
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::pool::{MaxPool2d, MaxPool2dConfig};
 use burn::prelude::*;
+use burn::tensor::DType;
 use burn::tensor::activation::{relu, tanh};
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// How the per-view branch outputs are combined.
@@ -187,12 +189,6 @@ impl MultiPatchNet {
         self.pooled_tanh(self.conv2.forward(x)) // [N, c2, ((S−4)/2−4)/2, ·]
     }
 
-    /// The branch with its convolutions as im2col matmuls (training; same values).
-    fn branch_matmul(&self, patches: Tensor<4>) -> Tensor<4> {
-        let x = self.pooled_tanh(conv_as_matmul(&self.conv1, patches)); // [N, c1, (S−4)/2, ·]
-        self.pooled_tanh(conv_as_matmul(&self.conv2, x)) // [N, c2, ((S−4)/2−4)/2, ·]
-    }
-
     /// tanh after the optional 2×2 max-pool. tanh is increasing, so max-pool(tanh(x)) =
     /// tanh(max-pool(x)) exactly (values and gradients); pooling first evaluates the costly
     /// scalar tanh on 4× fewer elements.
@@ -238,18 +234,67 @@ impl MultiPatchNet {
     }
 
     /// Training-shaped forward: tuples of exactly one window each, [B, n, S, S] → logits
-    /// [B, 2], with every convolution as a matmul on the same parameters (see the module
-    /// docs); equal to `forward(..).reshape([B, 2])` up to float rounding.
+    /// [B, 2], on the same parameters as [`forward`](Self::forward) and equal to
+    /// `forward(..).reshape([B, 2])` up to float rounding (see the module docs for why it is a
+    /// separate path). The patches are data: no gradient flows back to them (a tracked input
+    /// takes the convolutional path instead).
     pub fn forward_train(&self, patches: Tensor<4>) -> Tensor<2> {
         let [b, n, s, _] = patches.dims();
-        let f = if std::env::var("MPSIM_BRANCH_MATMUL").is_ok() { self.branch_matmul(patches.reshape([b * n, 1, s, s])) } else { self.branch(patches.reshape([b * n, 1, s, s])) }; // [B·n, c2, k, k]
-        let [_, c, h, w] = f.dims();
-        let fused = self.fuse(f.reshape([b, n, c, h, w])); // [B, C_f, k, k]
-        let [_, cf, fh, fw] = fused.dims();
-        let x = fused.reshape([b, cf * fh * fw]); // [B, C_f·k·k] in (c, y, x) order
+        if patches.is_tracked() {
+            return self.forward(patches).reshape([b, 2]); // [B, 2]
+        }
+        if self.conv1.weight.val().is_tracked() {
+            retain_freed_memory();
+        }
+        let f = self.branch_train(patches.reshape([b * n, 1, s, s])); // [B·n, c2·k·k] in (c, y, x) order
+        let [_, d] = f.dims();
+        let x = match self.fusion {
+            Fusion::Mean => f.reshape([b, n, d]).mean_dim(1).reshape([b, d]), // [B, c2·k·k]
+            Fusion::Concat => f.reshape([b, n * d]),                          // [B, n·c2·k·k]
+        };
         let x = relu(dense(&self.head1, x)); // [B, H]
         let x = relu(dense(&self.head2, x)); // [B, H]
         dense(&self.head3, x) // [B, 2]
+    }
+
+    /// The branch for training on untracked patches [N, 1, S, S] → [N, c2·s'·s'] in (c, y, x)
+    /// order. The convolutions are matmuls on im2col rows of channels-last maps `[N·h·w, C]`
+    /// (so im2col gathers whole rows of C values and no layout copies sit between the layers);
+    /// max-pool and tanh run on the host in one pass and enter the graph through their exact
+    /// local derivatives ([`pool_tanh_train`]).
+    fn branch_train(&self, patches: Tensor<4>) -> Tensor<2> {
+        let [count, _, s, _] = patches.dims();
+        let device = patches.device();
+        let [c1, _, k, _] = self.conv1.weight.dims();
+        let [c2, ..] = self.conv2.weight.dims();
+        let pool = self.pool.is_some();
+        let data = patches.into_data();
+        let x: &[f32] = data.as_slice().expect("patches are f32");
+
+        // Conv 1: the im2col rows of the (untracked) data are built on the host, so the matmul's
+        // backward is only the weight gradient, one GEMM over all output pixels.
+        let o1 = s + 1 - k;
+        let cols1 = Tensor::<2>::from_data(
+            TensorData::new(im2col_single_channel(x, count, s, k), [count * o1 * o1, k * k]),
+            &device,
+        ); // [N·o1·o1, k·k] in (n, y, x) × (ky, kx) order
+        let w1 = self.conv1.weight.val().reshape([c1, k * k]).transpose(); // [k·k, c1]
+        let y1 = cols1.matmul(w1); // [N·o1·o1, c1]
+        let (h1, p1) = pool_tanh_train(y1, self.conv1.bias.as_ref(), [count, o1, c1], pool, false); // [N·p1·p1, c1]
+
+        // Conv 2: im2col as one row gather of the tracked map (its backward is a row
+        // scatter-add), against the kernel in (ky, kx, c) order.
+        let o2 = p1 + 1 - k;
+        let idx = Tensor::<1, Int>::from_data(
+            TensorData::new(im2col_rows(count, p1, k), [count * o2 * o2 * k * k]),
+            (&device, DType::I64),
+        ); // [N·o2·o2·k·k]
+        let cols2 = h1.select(0, idx).reshape([count * o2 * o2, k * k * c1]); // [N·o2·o2, k·k·c1]
+        let w2 = self.conv2.weight.val().permute([0, 2, 3, 1]).reshape([c2, k * k * c1]).transpose(); // [k·k·c1, c2]
+        let y2 = cols2.matmul(w2); // [N·o2·o2, c2]
+        let (f, p2) = pool_tanh_train(y2, self.conv2.bias.as_ref(), [count, o2, c2], pool, true); // [N, c2·p2·p2]
+        debug_assert_eq!(f.dims(), [count, c2 * p2 * p2]);
+        f
     }
 
     /// Patches [B, n, S, S] → logits [B, 2, S_out, S_out].
@@ -287,27 +332,216 @@ fn dense(conv: &Conv2d, x: Tensor<2>) -> Tensor<2> {
     }
 }
 
-/// A valid, stride-1 convolution as im2col + one matmul on the same parameters:
-/// [N, C, H, W] → [N, O, H−k+1, W−k+1]. The columns are gathered channels-last so each kernel
-/// offset is one strided slice.
-fn conv_as_matmul(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
-    let [n, c, h, w] = x.dims();
-    let [o, _, k, _] = conv.weight.dims();
-    let (ho, wo) = (h + 1 - k, w + 1 - k);
-    let x = x.permute([0, 2, 3, 1]); // [N, H, W, C]
-    let mut cols = Vec::with_capacity(k * k);
-    for dy in 0..k {
-        for dx in 0..k {
-            cols.push(x.clone().slice([0..n, dy..dy + ho, dx..dx + wo, 0..c])); // [N, ho, wo, C]
+/// Makes glibc keep freed memory for reuse instead of returning it to the system (once per
+/// process, on the first training forward). A training step allocates and frees the same
+/// large buffers (im2col columns of ~100 MB for the paper's batch, their gradients, activation
+/// copies) every step; by default each of them is a fresh `mmap` whose first touch costs one
+/// page fault per 4 KiB, which measured as a third of the step on the 2-core VM. With mmap off
+/// and trimming off, allocations stay in the heap (the trainer runs the step on its own thread,
+/// which uses the main arena; one arena for all threads keeps workers started later there too).
+fn retain_freed_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    {
+        static ONCE: std::sync::Once = std::sync::Once::new();
+        ONCE.call_once(|| {
+            unsafe extern "C" {
+                fn mallopt(param: i32, value: i32) -> i32;
+            }
+            const M_TRIM_THRESHOLD: i32 = -1;
+            const M_MMAP_MAX: i32 = -4;
+            const M_ARENA_MAX: i32 = -8;
+            // SAFETY: mallopt only changes allocator parameters (glibc serialises it with the
+            // allocator's own lock); it has no memory-safety preconditions.
+            unsafe {
+                mallopt(M_MMAP_MAX, 0);
+                mallopt(M_TRIM_THRESHOLD, i32::MAX);
+                mallopt(M_ARENA_MAX, 1);
+            }
+        });
+    }
+}
+
+/// Host im2col of untracked single-channel patches [N, S, S] (flat) for a valid k×k
+/// convolution: `[N·o·o, k·k]`, one row per output pixel in (n, y, x) order with the window in
+/// (ky, kx) order, o = S − k + 1.
+fn im2col_single_channel(x: &[f32], count: usize, s: usize, k: usize) -> Vec<f32> {
+    let o = s + 1 - k;
+    let mut cols = vec![0f32; count * o * o * k * k];
+    cols.par_chunks_mut(o * o * k * k).enumerate().for_each(|(n, rows)| {
+        let patch = &x[n * s * s..(n + 1) * s * s];
+        for (j, row) in rows.chunks_exact_mut(k * k).enumerate() {
+            let (y, x0) = (j / o, j % o);
+            for (ky, r) in row.chunks_exact_mut(k).enumerate() {
+                let src = (y + ky) * s + x0;
+                r.copy_from_slice(&patch[src..src + k]);
+            }
         }
+    });
+    cols
+}
+
+/// Row indices of im2col for a valid k×k convolution of N channels-last maps p×p stored as
+/// `[N·p·p, C]`: `[N·o·o · k·k]` in (n, y, x) × (ky, kx) order, o = p − k + 1.
+fn im2col_rows(count: usize, p: usize, k: usize) -> Vec<i64> {
+    let o = p + 1 - k;
+    let mut idx = vec![0i64; count * o * o * k * k];
+    idx.par_chunks_mut(o * o * k * k).enumerate().for_each(|(n, rows)| {
+        for (j, row) in rows.chunks_exact_mut(k * k).enumerate() {
+            let (y, x) = (j / o, j % o);
+            for (kk, v) in row.iter_mut().enumerate() {
+                *v = ((n * p + y + kk / k) * p + x + kk % k) as i64;
+            }
+        }
+    });
+    idx
+}
+
+/// `tanh(max-pool(y) + bias)` of a convolution output y `[N·h·h, C]` (channels-last, bias not
+/// yet added), for training: → `[N·p·p, C]` (channels-last), or `[N, C·p·p]` in (c, y, x)
+/// order when `chw`, with p = h/2 when `pool`, else h.
+///
+/// burn 0.22's tanh is scalar libm and its backward evaluates tanh again, and its max-pool
+/// backward is a slow generic path, so both run here in one vectorised host pass that also
+/// yields their local derivatives. They enter the graph exactly linearised:
+/// `out = z·s + c` with z = gather(y, argmax) + bias (tracked), s = 1 − tanh²(z) and
+/// c = tanh(z) − z·s (constants), so `out` = tanh(z) (to one rounding) and ∂out/∂z = s;
+/// gather's backward routes the gradient to the argmax like max-pool's.
+fn pool_tanh_train(
+    y: Tensor<2>,
+    bias: Option<&Param<Tensor<1>>>,
+    [count, h, c]: [usize; 3],
+    pool: bool,
+    chw: bool,
+) -> (Tensor<2>, usize) {
+    let p = if pool { h / 2 } else { h };
+    let per = c * p * p; // outputs per sample
+    let total = count * per;
+    let device = y.device();
+    let bias_host: Vec<f32> = match bias {
+        Some(b) => b.val().into_data().try_into_vec().expect("bias is f32"),
+        None => vec![0.0; c],
+    };
+    let data = y.clone().into_data();
+    let yv: &[f32] = data.as_slice().expect("activations are f32");
+    let gather = pool || chw;
+    let mut idx = vec![0i64; if gather { total } else { 0 }];
+    let mut z = vec![0f32; total];
+    if gather {
+        idx.par_chunks_mut(per).zip(z.par_chunks_mut(per)).enumerate().for_each(|(n, (ib, zb))| {
+            for py in 0..p {
+                for px in 0..p {
+                    for ch in 0..c {
+                        let mut best = if pool {
+                            ((n * h + 2 * py) * h + 2 * px) * c + ch
+                        } else {
+                            ((n * h + py) * h + px) * c + ch
+                        };
+                        if pool {
+                            // The first maximum of the 2×2 window, as max-pool takes it.
+                            for cand in [best + c, best + h * c, best + h * c + c] {
+                                if yv[cand] > yv[best] {
+                                    best = cand;
+                                }
+                            }
+                        }
+                        let o = if chw { (ch * p + py) * p + px } else { (py * p + px) * c + ch };
+                        ib[o] = best as i64;
+                        zb[o] = yv[best] + bias_host[ch];
+                    }
+                }
+            }
+        });
+    } else {
+        z.par_chunks_mut(c).zip(yv.par_chunks(c)).with_min_len(256).for_each(|(zb, yb)| {
+            for ((v, &w), &b) in zb.iter_mut().zip(yb).zip(&bias_host) {
+                *v = w + b;
+            }
+        });
     }
-    let cols = Tensor::cat(cols, 3).reshape([n * ho * wo, k * k * c]); // [N·ho·wo, k·k·C] in (y, x, c) order
-    let wm = conv.weight.val().permute([2, 3, 1, 0]).reshape([k * k * c, o]); // [k·k·C, O]
-    let mut y = cols.matmul(wm); // [N·ho·wo, O]
-    if let Some(bias) = &conv.bias {
-        y = y + bias.val().reshape([1, o]); // [N·ho·wo, O]
+    drop(data);
+    let (mut t, mut s, mut cst) = (vec![0f32; total], vec![0f32; total], vec![0f32; total]);
+    tanh_parts(&z, &mut t, &mut s, &mut cst);
+    let shape = if chw { [count, per] } else { [count * p * p, c] };
+    if !y.is_tracked() {
+        return (Tensor::from_data(TensorData::new(t, shape), &device), p); // inference: values only
     }
-    y.reshape([n, ho, wo, o]).permute([0, 3, 1, 2]) // [N, O, ho, wo]
+    let g = if gather {
+        let idx = Tensor::<1, Int>::from_data(TensorData::new(idx, [total]), (&device, DType::I64)); // [total]
+        y.reshape([count * h * h * c]).select(0, idx).reshape(shape) // argmax values in output order
+    } else {
+        y // [N·p·p, C]
+    };
+    let z = match (bias, chw) {
+        (Some(b), false) => g + b.val().reshape([1, c]), // [N·p·p, C]
+        (Some(b), true) => (g.reshape([count, c, p * p]) + b.val().reshape([1, c, 1])).reshape(shape), // [N, C·p·p]
+        (None, _) => g,
+    };
+    let s = Tensor::<2>::from_data(TensorData::new(s, shape), &device);
+    let cst = Tensor::<2>::from_data(TensorData::new(cst, shape), &device);
+    (z * s + cst, p) // tanh(z), ∂/∂z = 1 − tanh²(z)
+}
+
+/// t = tanh(z), s = 1 − t², c = t − z·s elementwise, on the rayon pool.
+fn tanh_parts(z: &[f32], t: &mut [f32], s: &mut [f32], c: &mut [f32]) {
+    const CHUNK: usize = 1 << 14;
+    z.par_chunks(CHUNK)
+        .zip(t.par_chunks_mut(CHUNK))
+        .zip(s.par_chunks_mut(CHUNK))
+        .zip(c.par_chunks_mut(CHUNK))
+        .for_each(|(((z, t), s), c)| {
+            #[cfg(target_arch = "x86_64")]
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU has AVX2 (checked just above).
+                return unsafe { tanh_parts_avx2(z, t, s, c) };
+            }
+            tanh_parts_block(z, t, s, c)
+        });
+}
+
+/// [`tanh_parts_block`] compiled for AVX2 (8 lanes instead of SSE2's 4).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn tanh_parts_avx2(z: &[f32], t: &mut [f32], s: &mut [f32], c: &mut [f32]) {
+    tanh_parts_block(z, t, s, c)
+}
+
+#[inline(always)]
+fn tanh_parts_block(z: &[f32], t: &mut [f32], s: &mut [f32], c: &mut [f32]) {
+    for (((&z, t), s), c) in z.iter().zip(t).zip(s).zip(c) {
+        let v = fast_tanh(z);
+        let d = 1.0 - v * v;
+        *t = v;
+        *s = d;
+        *c = v - z * d;
+    }
+}
+
+/// tanh as a branch-free [13/6] rational function on [−7.905, 7.905] (Eigen's float
+/// coefficients), saturating outside: absolute error < 4e-7 everywhere; NaN stays NaN.
+#[inline(always)]
+fn fast_tanh(x: f32) -> f32 {
+    const CLAMP: f32 = 7.905_311;
+    const A: [f32; 7] = [
+        4.893_524_6e-3,
+        6.372_619_3e-4,
+        1.485_722_4e-5,
+        5.122_297e-8,
+        -8.604_672e-11,
+        2.000_188e-13,
+        -2.760_768_5e-16,
+    ];
+    const B: [f32; 4] = [4.893_525e-3, 2.268_434_6e-3, 1.185_347_1e-4, 1.198_258_4e-6];
+    let x = x.clamp(-CLAMP, CLAMP);
+    let x2 = x * x;
+    let mut p = A[6];
+    for &a in A[..6].iter().rev() {
+        p = p * x2 + a;
+    }
+    let mut q = B[3];
+    for &b in B[..3].iter().rev() {
+        q = q * x2 + b;
+    }
+    x * p / q
 }
 
 #[cfg(test)]
@@ -376,7 +610,10 @@ mod tests {
                 let x = Tensor::<4>::random([3, 5, s, s], burn::tensor::Distribution::Normal(0.0, 1.0), &device);
                 let a = crate::learned::backend::to_vec(net.forward(x.clone()).reshape([3, 2])).unwrap();
                 let b = crate::learned::backend::to_vec(net.forward_train(x)).unwrap();
-                assert!(a.iter().zip(&b).all(|(p, q)| (p - q).abs() < 1e-4), "{fusion}: {a:?} vs {b:?}");
+                assert!(
+                    a.iter().zip(&b).all(|(p, q)| (p - q).abs() < 1e-4),
+                    "{fusion}: {a:?} vs {b:?}"
+                );
             }
         }
     }

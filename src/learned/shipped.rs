@@ -29,7 +29,9 @@ mod tests {
     fn the_compiled_in_model_equals_the_file_in_the_repository() {
         let device = Device::flex();
         let (shipped, cfg) = load_shipped(&device).unwrap();
-        let file = Path::new(env!("CARGO_MANIFEST_DIR")).join(SHIPPED_RUN).join("model.bpk");
+        let file = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join(SHIPPED_RUN)
+            .join("model.bpk");
         let (from_file, cfg2) = crate::learned::checkpoint::load_model(&file, &device).unwrap();
         assert_eq!(format!("{cfg:?}"), format!("{cfg2:?}"));
         let p = cfg.patch_size();

@@ -470,6 +470,9 @@ pub fn train(cfg: &TrainingConfig, opts: &TrainOptions) -> Result<TrainReport> {
         }
         if state.step.is_multiple_of(t.checkpoint_every) || done {
             checkpoint::save_checkpoint(run_dir, &model, &optim, &state, t.keep_checkpoints)?;
+            // The run folder always holds the newest weights as a usable model, so a long run
+            // can be evaluated (`--model DIR/model.bpk`) while it trains.
+            checkpoint::save_model(&run_dir.join("model.bpk"), &model.valid(), &net_cfg)?;
         }
     }
     bar.finish();
