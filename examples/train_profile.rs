@@ -1,7 +1,7 @@
 //! Profiling and timing target: training steps of one network (env NET = paper | tiny | dense,
 //! STEPS = timed steps after one warm-up step). A step is what the trainer does per batch:
 //! forward, softmax loss, backward, SGD with momentum 0.9 (as the PyTorch peers count it).
-//! The step runs inside `rayon::join` like the trainer's. Prints the median and the best step as samples/s; on a shared machine the best step is the
+//! The step runs on the calling thread inside `rayon::in_place_scope`, as the trainer runs it. Prints the median and the best step as samples/s; on a shared machine the best step is the
 //! least disturbed one.
 use burn::optim::momentum::MomentumConfig;
 use burn::optim::{GradientsParams, SgdConfig};
@@ -21,7 +21,12 @@ fn main() {
         ),
         "dense" => (
             MultiPatchNetConfig::new()
-                .with_branch(BranchConfig::new().with_channels1(16).with_channels2(32).with_pool(false))
+                .with_branch(
+                    BranchConfig::new()
+                        .with_channels1(16)
+                        .with_channels2(32)
+                        .with_pool(false),
+                )
                 .with_head_channels(128)
                 .with_head_kernel(3),
             256,
@@ -40,25 +45,22 @@ fn main() {
         .init();
     let p = cfg.patch_size();
     let x = Tensor::<4>::random([batch, 5, p, p], burn::tensor::Distribution::Normal(0.0, 1.0), &device);
-    let onehot: Vec<f32> = (0..batch).flat_map(|i| if i % 2 == 0 { [0.0, 1.0] } else { [1.0, 0.0] }).collect();
+    let onehot: Vec<f32> = (0..batch)
+        .flat_map(|i| if i % 2 == 0 { [0.0, 1.0] } else { [1.0, 0.0] })
+        .collect();
     let target = Tensor::<2>::from_data(TensorData::new(onehot, [batch, 2]), &device);
     let mut times = Vec::with_capacity(steps);
     for i in 0..=steps {
         let t = Instant::now();
-        // On the rayon pool, as the trainer runs it (beside the next batch's cutting).
         let step = || {
             let (loss, _) = loss_and_logits(&model, x.clone(), target.clone());
             let _ = loss.clone().into_data(); // the trainer reads the loss every step
             GradientsParams::from_grads(loss.backward(), &model)
         };
-        let grads = if std::env::var("INPLACE").is_ok() {
-            rayon::in_place_scope(|s| {
-                s.spawn(|_| ());
-                step()
-            })
-        } else {
-            rayon::join(step, || ()).0
-        };
+        let grads = rayon::in_place_scope(|s| {
+            s.spawn(|_| ()); // the trainer cuts the next batch here
+            step()
+        });
         model = optim.step(1e-4, model.clone(), grads);
         if i > 0 {
             times.push(t.elapsed().as_secs_f64());

@@ -75,8 +75,15 @@ impl ModelSection {
             .with_channels2(self.channels2)
             .with_kernel(self.kernel)
             .with_pool(self.pool);
+        if self.kernel == 0 || self.kernel.is_multiple_of(2) || self.kernel > crate::limits::MAX_KERNEL {
+            return Err(format!(
+                "[model] kernel = {} must be odd and in 1..={}",
+                self.kernel,
+                crate::limits::MAX_KERNEL
+            ));
+        }
         // The head's first kernel covers whatever the branch leaves of one window.
-        let k = self.kernel.saturating_sub(1);
+        let k = self.kernel - 1;
         let pool = if self.pool { 2 } else { 1 };
         let left = (window.saturating_sub(k) / pool).saturating_sub(k) / pool;
         let cfg = MultiPatchNetConfig::new()
@@ -85,8 +92,16 @@ impl ModelSection {
             .with_head_kernel(left)
             .with_fusion(self.fusion)
             .with_views(views);
-        cfg.validate().map_err(|m| format!("[model] {m}"))?;
-        if left == 0 || cfg.patch_size() != window {
+        // The window is checked first: with a kernel too large for it nothing is left for the
+        // head (head_kernel 0), and that is what the user has to change.
+        if left == 0 {
+            return Err(format!(
+                "[model] kernel = {} does not fit the window = {window}: two {0}×{0} convolutions{} leave nothing for the head (use a smaller kernel or a larger window)",
+                self.kernel,
+                if self.pool { " and two 2×2 poolings" } else { "" }
+            ));
+        }
+        if cfg.patch_size() != window {
             return Err(format!(
                 "[model] window = {window} does not reduce to an integer score grid with kernel {} and pool = {} (try {})",
                 self.kernel,
@@ -94,6 +109,7 @@ impl ModelSection {
                 if self.pool { "32" } else { "11" }
             ));
         }
+        cfg.validate().map_err(|m| format!("[model] {m}"))?;
         Ok(cfg)
     }
 }
@@ -256,6 +272,18 @@ impl TrainSection {
     pub fn validate(&self) -> std::result::Result<(), String> {
         if self.batch_size == 0 || self.iterations == 0 {
             return Err("[train] batch_size and iterations must be > 0".into());
+        }
+        if self.batch_size > crate::limits::MAX_BATCH {
+            return Err(format!(
+                "[train] batch_size = {} exceeds the limit of {} tuples per batch",
+                self.batch_size,
+                crate::limits::MAX_BATCH
+            ));
+        }
+        if self.validation_samples == 0 {
+            return Err(
+                "[train] validation_samples must be ≥ 1 (with 0 the validation accuracy would be meaningless)".into(),
+            );
         }
         if !(self.learning_rate.is_finite() && self.learning_rate > 0.0) {
             return Err(format!("[train] learning_rate = {} must be > 0", self.learning_rate));
@@ -467,6 +495,11 @@ pub struct DataConfig {
     /// Relative probabilities of `negative_offsets` (same length, all > 0); empty = uniform.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub negative_weights: Vec<f64>,
+    /// What `negative_offset(s)` count: `"planes"` (the default, the paper) or `"pixels"` of
+    /// parallax in the source that moves most, which makes a negative equally hard on every
+    /// data set (a plane is 0.1–0.4 px on the posed videos but 0.7 px on ThirdSize Middlebury).
+    #[serde(default, skip_serializing_if = "is_planes")]
+    pub negative_unit: data_prep::sampling::OffsetUnit,
     /// Positive samples per reference view (each gets one negative).
     #[serde(default = "default_samples_per_reference")]
     pub samples_per_reference: usize,
@@ -539,8 +572,11 @@ impl TrainingConfig {
         cfg.data.validate().map_err(|m| Error::invalid(path, m))?;
         cfg.train.validate().map_err(|m| Error::invalid(path, m))?;
         cfg.augment.validate().map_err(|m| Error::invalid(path, m))?;
-        cfg.model
+        let net = cfg
+            .model
             .net_config(cfg.data.views, cfg.data.window)
+            .map_err(|m| Error::invalid(path, m))?;
+        check_step_memory(&net, cfg.train.batch_size, crate::limits::total_memory_bytes())
             .map_err(|m| Error::invalid(path, m))?;
         if cfg.name.is_empty() || cfg.name.contains(['/', '\\']) {
             return Err(Error::invalid(
@@ -555,6 +591,53 @@ impl TrainingConfig {
     pub fn default_run_dir(&self) -> PathBuf {
         PathBuf::from("runs").join(&self.name)
     }
+}
+
+/// A rough estimate of the memory one training step of `batch` tuples takes (bytes): the
+/// patches, the im2col columns and activations of both branch layers (with their gradients and
+/// the pool/tanh by-products the trainer keeps), and the head's activations. It undercounts
+/// allocator overhead and the optimiser state; it is meant to catch sizes that cannot fit.
+pub fn training_step_bytes(net: &crate::learned::model::MultiPatchNetConfig, batch: usize) -> f64 {
+    let (s, k) = (net.patch_size() as f64, net.branch.kernel as f64);
+    let (c1, c2) = (net.branch.channels1 as f64, net.branch.channels2 as f64);
+    let pool = if net.branch.pool { 2.0 } else { 1.0 };
+    let o1 = s - k + 1.0;
+    let p1 = (o1 / pool).floor();
+    let o2 = p1 - k + 1.0;
+    let p2 = (o2 / pool).floor();
+    let per_view = s * s // patch
+        + o1 * o1 * k * k // conv1 im2col
+        + 2.0 * o1 * o1 * c1 // conv1 output and its gradient
+        + 6.0 * p1 * p1 * c1 // pool/tanh: argmax, value, slope, offset
+        + 2.0 * o2 * o2 * k * k * c1 // conv2 im2col and its gradient
+        + 2.0 * o2 * o2 * c2
+        + 6.0 * p2 * p2 * c2;
+    let views = net.views as f64;
+    let per_tuple = views * per_view + net.fused_channels(net.views) as f64 * 2.0 + 6.0 * net.head_channels as f64;
+    4.0 * batch as f64 * per_tuple
+}
+
+/// Refuses a `[train] batch_size` whose step cannot fit in `memory` bytes (when known).
+fn check_step_memory(
+    net: &crate::learned::model::MultiPatchNetConfig,
+    batch: usize,
+    memory: Option<u64>,
+) -> std::result::Result<(), String> {
+    let need = training_step_bytes(net, batch);
+    if let Some(have) = memory
+        && need > have as f64
+    {
+        return Err(format!(
+            "[train] batch_size = {batch}: one training step needs about {} (estimate for this [model] and window), more than the {} of memory here; lower batch_size",
+            crate::limits::format_bytes(need),
+            crate::limits::format_bytes(have as f64)
+        ));
+    }
+    Ok(())
+}
+
+fn is_planes(unit: &data_prep::sampling::OffsetUnit) -> bool {
+    *unit == data_prep::sampling::OffsetUnit::Planes
 }
 
 impl DataConfig {
@@ -581,10 +664,14 @@ impl DataConfig {
                 self.negative_offset
             ));
         }
-        if let Some(o) = list.iter().find(|&&o| o == 0 || o >= self.planes) {
+        let bound = match self.negative_unit {
+            data_prep::sampling::OffsetUnit::Planes => self.planes,
+            data_prep::sampling::OffsetUnit::Pixels => 257,
+        };
+        if let Some(o) = list.iter().find(|&&o| o == 0 || o >= bound) {
             return Err(format!(
-                "negative_offsets {list:?}: {o} is not in 1..{} (0 < offset < planes)",
-                self.planes
+                "negative_offsets {list:?}: {o} is not in 1..{bound} (0 < offset < {})",
+                if bound == self.planes { "planes" } else { "256 pixels" }
             ));
         }
         if let Some((_, o)) = list.iter().enumerate().find(|(i, o)| list[..*i].contains(o)) {
@@ -639,6 +726,13 @@ impl DataConfig {
         // Whether the window suits the network ([model] kernel, pool) is checked with the model.
         if !(5..=256).contains(&self.window) {
             return Err(format!("window = {} must be in 5..=256 pixels", self.window));
+        }
+        if self.planes > crate::limits::MAX_PLANES {
+            return Err(format!(
+                "planes = {} exceeds the limit of {} (negatives a few planes from the GT plane would sit at the positive's depth)",
+                self.planes,
+                crate::limits::MAX_PLANES
+            ));
         }
         if self.planes < 2 || self.negative_offset == 0 || self.negative_offset >= self.planes {
             return Err(format!(

@@ -91,15 +91,48 @@ impl GrayImage {
 
     /// Loads any image file `image` can decode and converts it to grey.
     pub fn load(path: &Path) -> Result<(GrayImage, image::RgbImage)> {
-        let img = image::ImageReader::open(path)
-            .map_err(|e| Error::io(path, e))?
-            .with_guessed_format()
-            .map_err(|e| Error::io(path, e))?
-            .decode()
-            .map_err(|e| Error::image(path, e))?;
+        let img = open_image(path)?;
         let rgb = img.to_rgb8();
         Ok((GrayImage::from_rgb(&rgb), rgb))
     }
+}
+
+/// Decodes an image file (format from its content, else its extension), refusing incomplete
+/// data: `image` decodes a truncated JPEG "successfully" with the missing rows grey (its
+/// decoder runs in lenient mode), so a JPEG must be complete ([`check_jpeg_complete`]).
+pub fn open_image(path: &Path) -> Result<image::DynamicImage> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let format = image::guess_format(&bytes)
+        .ok()
+        .or_else(|| image::ImageFormat::from_path(path).ok())
+        .ok_or_else(|| Error::invalid(path, "not an image file this build can read (PNG, JPEG, PNM)"))?;
+    if format == image::ImageFormat::Jpeg {
+        check_jpeg_complete(path, &bytes)?;
+    }
+    let mut reader = image::ImageReader::new(std::io::Cursor::new(&bytes));
+    reader.set_format(format);
+    reader.decode().map_err(|e| Error::image(path, e))
+}
+
+/// A JPEG is complete when its last scan is followed by the end-of-image marker: inside
+/// entropy-coded data a 0xFF byte is always followed by 0x00 or a restart marker, so FF D9
+/// after the last start-of-scan (FF DA) means the scan data ended; a cut file has none there.
+/// (Bytes after the EOI marker — padding, a camera's trailer, an appended image — are fine.)
+fn check_jpeg_complete(path: &Path, bytes: &[u8]) -> Result<()> {
+    let marker = |m: u8| move |w: &[u8]| w[0] == 0xFF && w[1] == m;
+    let last_scan = bytes.windows(2).rposition(marker(0xDA));
+    let complete = last_scan.is_some_and(|sos| bytes[sos..].windows(2).any(marker(0xD9)));
+    if !complete {
+        return Err(Error::invalid(
+            path,
+            format!(
+                "truncated JPEG: no end-of-image marker after the {} ({} bytes)",
+                if last_scan.is_some() { "last scan's data" } else { "headers (no scan at all)" },
+                bytes.len()
+            ),
+        ));
+    }
+    Ok(())
 }
 
 fn area_mean(img: &GrayImage, x0: f64, x1: f64, y0: f64, y1: f64) -> f32 {

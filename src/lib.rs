@@ -14,6 +14,7 @@ pub mod eval;
 pub mod gray_image;
 pub mod io;
 pub mod learned;
+pub mod limits;
 pub mod output;
 pub mod prep;
 pub mod readers;

@@ -229,23 +229,65 @@ pub fn prepare(config: &TrainingConfig, config_path: &Path, out_dir: &Path) -> R
             .progress_chars("=> "),
     );
     progress.set_prefix("prep");
+    // Both indices are written under staging names and renamed into place only when both are
+    // complete, so a failing validation scene never leaves a new train.idx beside an old val.idx.
     let mut splits = Vec::new();
+    let mut staged = StagedIndices::default();
     for (split, entries) in [("train", &train_scenes), ("val", &config.data.validation)] {
         let name = if split == "train" { TRAIN_INDEX } else { VAL_INDEX };
-        splits.push(prepare_split(
-            &config.data,
-            split,
-            entries,
-            &out_dir.join(name),
-            &progress,
-        )?);
+        let path = out_dir.join(name);
+        let staging = staged.add(&path);
+        let mut summary = prepare_split(&config.data, split, entries, &staging, &progress)?;
+        summary.index = path;
+        splits.push(summary);
     }
+    staged.commit()?;
     progress.finish_and_clear();
     Ok(PrepSummary {
         splits,
         synth,
         seconds: start.elapsed().as_secs_f64(),
     })
+}
+
+/// Index files written under a staging name (`.NAME.staging-PID`) and renamed into place
+/// together by [`commit`](Self::commit); dropped uncommitted, the staging files are removed and
+/// the indices already in place are untouched.
+#[derive(Default)]
+struct StagedIndices {
+    /// (staging, final) paths.
+    files: Vec<(PathBuf, PathBuf)>,
+    committed: bool,
+}
+
+impl StagedIndices {
+    /// The staging path for the index `path`.
+    fn add(&mut self, path: &Path) -> PathBuf {
+        let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        let staging = path.with_file_name(format!(".{name}.staging-{}", std::process::id()));
+        self.files.push((staging.clone(), path.to_path_buf()));
+        staging
+    }
+
+    /// Renames every staging file into place. Renames cannot all happen at once; they run last,
+    /// after every index is complete, and a stale pair is caught by the metadata check.
+    fn commit(mut self) -> Result<()> {
+        for (staging, path) in &self.files {
+            std::fs::rename(staging, path).map_err(|e| Error::io(path, e))?;
+        }
+        self.committed = true;
+        Ok(())
+    }
+}
+
+impl Drop for StagedIndices {
+    fn drop(&mut self) {
+        if !self.committed {
+            for (staging, _) in &self.files {
+                let _ = std::fs::remove_file(staging);
+            }
+        }
+    }
 }
 
 /// The `[data]` section as stored in the index metadata; a synth entry also records the
@@ -545,6 +587,7 @@ fn sample_one_reference(
         positives: data.samples_per_reference,
         negative_offsets: data.negative_offsets(),
         negative_weights: data.negative_weights.clone(),
+        negative_unit: data.negative_unit,
         seed: data.seed,
     };
     let samples = sample_reference(&input, cloud, &visible, &opts).map_err(ctx)?;

@@ -34,7 +34,11 @@ pub struct DepthRange {
 impl DepthRange {
     pub fn new(min: f64, max: f64) -> Result<Self, String> {
         if !(min.is_finite() && max.is_finite() && min > 0.0 && max > min) {
-            return Err(format!("depth range must satisfy 0 < min < max, got {min} .. {max}"));
+            return Err(format!(
+                "depth range must satisfy 0 < min < max, got {} .. {}",
+                crate::limits::format_number(min),
+                crate::limits::format_number(max)
+            ));
         }
         Ok(DepthRange { min, max })
     }

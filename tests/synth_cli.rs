@@ -144,7 +144,13 @@ fn bad_configs_are_rejected_naming_the_file_and_the_problem() {
         (
             "zero_views.toml",
             "[cameras]\nviews = 0\n",
-            "cameras.views must be at least 1",
+            "cameras.views must be in 1..=1000, got 0",
+        ),
+        // Once an allocation abort (exit 134) before any check ran.
+        (
+            "huge_views.toml",
+            "[cameras]\nviews = 1000000000\n",
+            "cameras.views must be in 1..=1000, got 1000000000",
         ),
         ("cone.toml", "[[object]]\nkind = \"cone\"\n", "unknown variant `cone`"),
         (

@@ -81,7 +81,23 @@ pub struct SamplingOptions {
     pub negative_offsets: Vec<usize>,
     /// Relative probabilities of `negative_offsets` (same length, all > 0); empty = uniform.
     pub negative_weights: Vec<f64>,
+    /// What `negative_offsets` count: depth planes (the paper) or pixels of parallax.
+    pub negative_unit: OffsetUnit,
     pub seed: u64,
+}
+
+/// The unit of a negative's offset from its positive.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum OffsetUnit {
+    /// Depth planes of the sweep (the paper: 15). How far that moves a patch depends on the
+    /// resolution, the baseline and the depth range: 2 planes are 0.7 px on a ThirdSize
+    /// Middlebury scene but 0.1–0.4 px on a posed video, below its sensor GT's noise.
+    #[default]
+    Planes,
+    /// Pixels by which the negative's depth moves the reference pixel in the source it moves
+    /// most (the widest baseline at that pixel): the same difficulty on every data set.
+    Pixels,
 }
 
 impl SamplingOptions {
@@ -196,7 +212,9 @@ pub fn sample_reference(
 ) -> PrepResult<ReferenceSamples> {
     opts.validate()?;
     input.planes.validate()?;
-    if let Some(o) = opts.negative_offsets.iter().find(|&&o| o >= input.planes.planes) {
+    if opts.negative_unit == OffsetUnit::Planes
+        && let Some(o) = opts.negative_offsets.iter().find(|&&o| o >= input.planes.planes)
+    {
         return invalid(format!(
             "negative offset {o} is not below the {} depth planes",
             input.planes.planes
@@ -258,7 +276,18 @@ pub fn sample_reference(
         // Round through f32 first: the stored depth is what the trainer sees, so the
         // negative is exactly its offset in planes from the *stored* positive.
         let z = z as f32 as f64;
-        let step = delta * opts.draw_offset(&mut rng) as f64;
+        let offset = opts.draw_offset(&mut rng) as f64;
+        let step = match opts.negative_unit {
+            OffsetUnit::Planes => delta * offset,
+            OffsetUnit::Pixels => {
+                let moved = parallax_per_plane(cam, &input.sources, x, y, z, delta);
+                if !(moved > 1e-9) {
+                    out.rejected_by_range += 1;
+                    continue;
+                }
+                delta * offset / moved
+            }
+        };
         let nearer_first: bool = rng.random();
         let inv = 1.0 / z;
         let sides = if nearer_first {
@@ -283,6 +312,24 @@ pub fn sample_reference(
         out.samples.push(spec(x, y, z_neg, 0));
     }
     Ok(out)
+}
+
+/// How far (pixels) one plane step `delta` of inverse depth at `depth` moves reference pixel
+/// (x, y) in the source it moves most.
+fn parallax_per_plane(
+    reference: &PinholeCamera,
+    sources: &[(u16, &PinholeCamera)],
+    x: f64,
+    y: f64,
+    depth: f64,
+    delta: f64,
+) -> f64 {
+    let near = reference.unproject(x, y, depth);
+    let far = reference.unproject(x, y, 1.0 / (1.0 / depth - delta));
+    sources
+        .iter()
+        .map(|(_, s)| (s.project(&near).0 - s.project(&far).0).norm())
+        .fold(0.0, f64::max)
 }
 
 /// Whether the window around reference pixel (x, y), on the fronto-parallel reference plane at
@@ -338,6 +385,7 @@ mod tests {
             positives,
             negative_offsets: vec![15],
             negative_weights: vec![],
+            negative_unit: OffsetUnit::Planes,
             seed: 3,
         }
     }
@@ -546,5 +594,43 @@ mod tests {
             ..input
         };
         assert!(sample_reference(&none, &far, &all, &opts(10)).is_err());
+    }
+
+    #[test]
+    fn pixel_offsets_move_the_widest_source_by_that_many_pixels() {
+        let (r, near, far) = (camera(0.0), camera(0.2), camera(0.5));
+        let planes = PlaneSpacing {
+            min_depth: 5.0,
+            max_depth: 20.0,
+            planes: 256,
+        };
+        let input = ReferenceInput {
+            scene: 0,
+            reference: 0,
+            camera: &r,
+            sources: vec![(1, &near), (2, &far)],
+            planes,
+        };
+        let cloud = plane_points(&r, 9.0);
+        let all: Vec<usize> = (0..cloud.len()).collect();
+        let opts = SamplingOptions {
+            negative_offsets: vec![1, 3],
+            negative_unit: OffsetUnit::Pixels,
+            ..opts(500)
+        };
+        let out = sample_reference(&input, &cloud, &all, &opts).unwrap();
+        assert!(out.pairs() > 50, "{out:?}");
+        let mut seen = [false; 2];
+        for pair in out.samples.chunks_exact(2) {
+            let (p, n) = (pair[0], pair[1]);
+            let a = r.unproject(p.x as f64, p.y as f64, p.depth as f64);
+            let b = r.unproject(n.x as f64, n.y as f64, n.depth as f64);
+            // The far source (baseline 0.5) moves most; its shift is the drawn pixel offset.
+            let moved = (far.project(&a).0 - far.project(&b).0).norm();
+            let k = [1.0, 3.0].iter().position(|o| (moved - o).abs() < 0.02).expect("an offset");
+            seen[k] = true;
+            assert!((near.project(&a).0 - near.project(&b).0).norm() < moved);
+        }
+        assert_eq!(seen, [true, true]);
     }
 }

@@ -228,6 +228,8 @@ fn bench(args: &BenchArgs) -> Result<Vec<Throughput>> {
         backend: Default::default(),
         tile: 128,
         planes_per_call: 8,
+        prune: None,
+        engine: Default::default(),
         no_subpixel: false,
         threads: args.threads,
         error_threshold: None,
@@ -238,7 +240,10 @@ fn bench(args: &BenchArgs) -> Result<Vec<Throughput>> {
     let views = prep.views();
     let mut rows: Vec<Throughput> = Vec::new();
     for &similarity in &args.similarities {
-        for &window in &args.windows {
+        // The learned costs have no window (the network fixes its own): time them once.
+        let learned = matches!(similarity, Similarity::Learned | Similarity::LearnedStereo);
+        let windows = if learned { &args.windows[..1] } else { &args.windows[..] };
+        for &window in windows {
             let cost = build_cost(&infer(similarity, window), views.sources.len())?;
             let row = measure(
                 &views,

@@ -6,7 +6,7 @@ use crate::error::{Error, Result};
 use crate::io::atomic::write_bytes_atomic;
 use crate::io::pfm::write_pfm;
 use crate::learned::backend::BackendKind;
-use crate::learned::inference::{LearnedCost, LearnedCostOptions};
+use crate::learned::inference::{Cascade, Engine, LearnedCost, LearnedCostOptions};
 use crate::learned::stereo::LearnedStereo;
 use crate::output::depth_png::{colorize_depth, encode_png};
 use crate::output::error_png::error_image;
@@ -99,9 +99,16 @@ pub struct InferArgs {
     /// Input tile side of the fully convolutional learned sweep (paper: 128 → 25×25 scores).
     #[arg(long, default_value_t = 128)]
     pub tile: usize,
-    /// Planes the learned cost scores per network call (the reference features are shared).
+    /// Planes the learned cost scores per call (the reference features are shared by all).
     #[arg(long, default_value_t = 8)]
     pub planes_per_call: usize,
+    /// Learned cascade: a ZNCC 9×9 sweep nominates each pixel's K best planes and the network
+    /// scores, per tile, only the planes its pixels nominated (±1); the others cost +∞.
+    #[arg(long, value_name = "K")]
+    pub prune: Option<usize>,
+    /// What computes the learned scores: host GEMMs (auto on CPU) or burn's own forward.
+    #[arg(long, value_enum, default_value_t = Engine::Auto)]
+    pub engine: Engine,
     /// Keep the integer winning plane (no parabola refinement).
     #[arg(long)]
     pub no_subpixel: bool,
@@ -127,6 +134,12 @@ pub fn build_cost(args: &InferArgs, sources: usize) -> Result<Box<dyn PlaneCost>
             "consensus bestk:{k} needs at least {k} source views, the sweep has {sources}"
         )));
     }
+    if args.prune.is_some() && matches!(args.similarity, Similarity::Sad | Similarity::Zncc) {
+        return Err(Error::config(format!(
+            "--prune is a cascade for the learned similarities; --similarity {} scores every plane anyway",
+            args.similarity.name()
+        )));
+    }
     Ok(match args.similarity {
         Similarity::Sad => Box::new(PairwiseConsensus::new(Sad::new(args.window)?, consensus)),
         Similarity::Zncc => Box::new(PairwiseConsensus::new(Zncc::new(args.window)?, consensus)),
@@ -135,6 +148,8 @@ pub fn build_cost(args: &InferArgs, sources: usize) -> Result<Box<dyn PlaneCost>
                 tile: args.tile,
                 planes_per_call: args.planes_per_call,
                 backend: args.backend,
+                engine: args.engine,
+                cascade: args.prune.map(Cascade::new),
                 ..LearnedCostOptions::default()
             };
             let cost = match &args.model {
@@ -158,6 +173,15 @@ pub fn run(args: InferArgs) -> anyhow::Result<()> {
 
 /// A rayon pool with `threads` workers (all cores when None or 0).
 pub fn thread_pool(threads: Option<usize>) -> Result<rayon::ThreadPool> {
+    if let Some(n) = threads
+        && n > crate::limits::MAX_THREADS
+    {
+        return Err(Error::config(format!(
+            "--threads {n} exceeds the limit of {} (this machine has {} cores; leave --threads out to use them all)",
+            crate::limits::MAX_THREADS,
+            std::thread::available_parallelism().map_or(1, |n| n.get())
+        )));
+    }
     rayon::ThreadPoolBuilder::new()
         .num_threads(threads.unwrap_or(0))
         .build()
@@ -190,6 +214,24 @@ fn check_args(args: &InferArgs) -> Result<()> {
             "--planes must be at least 2, got {}",
             args.planes
         )));
+    }
+    if args.planes > crate::limits::MAX_PLANES {
+        return Err(Error::config(format!(
+            "--planes {} exceeds the limit of {} planes",
+            args.planes,
+            crate::limits::MAX_PLANES
+        )));
+    }
+    if !(args.min_confidence.is_finite() && (0.0..=1.0).contains(&args.min_confidence)) {
+        return Err(Error::config(format!(
+            "--min-confidence must be in [0, 1] (the confidence's range), got {}",
+            args.min_confidence
+        )));
+    }
+    // The outputs replace --out as a whole at the end; refuse a target that cannot be replaced
+    // now, not after the sweep.
+    if !args.out.as_os_str().is_empty() {
+        crate::io::output_dir::check_replaceable(&args.out, OUTPUT_FILES, "--out")?;
     }
     check_window(args.window)?;
     if !(args.scale.is_finite() && args.scale > 0.0 && args.scale <= 4.0) {
@@ -376,8 +418,19 @@ pub fn default_error_threshold(unit: &str, range: DepthRange) -> f64 {
     }
 }
 
-/// Writes every output; if one fails, the ones already written are removed again so OUT never
-/// holds a partial result.
+/// Every file `mpsim infer` writes into `--out` (error.png only with GT).
+pub const OUTPUT_FILES: &[&str] = &[
+    "depth.pfm",
+    "confidence.pfm",
+    "depth.png",
+    "error.png",
+    "points.ply",
+    "sweep.json",
+];
+
+/// Writes every output as one transaction ([`crate::io::output_dir`]): into a staging folder
+/// beside OUT, then swapped in, so OUT holds either the previous complete result or the new one,
+/// never a mix, and never loses the previous one on failure.
 fn write_outputs(
     out: &Path,
     prep: &PreparedSweep,
@@ -404,7 +457,6 @@ fn write_outputs(
         min_confidence,
     );
     let json = serde_json::to_string_pretty(meta).map_err(|e| Error::config(format!("sweep.json: {e}")))?;
-    std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
     let mut files: Vec<(&str, Writer)> = vec![
         ("depth.pfm", Box::new(|p| write_pfm(p, &result.depth))),
         ("confidence.pfm", Box::new(|p| write_pfm(p, &result.confidence))),
@@ -422,17 +474,14 @@ fn write_outputs(
 /// Writes one output file at the path it is given.
 type Writer<'a> = Box<dyn Fn(&Path) -> Result<()> + 'a>;
 
-/// Writes each (name, writer) into `dir`; on the first failure removes what was written.
-fn write_all_or_nothing(dir: &Path, files: &[(&str, Writer)]) -> Result<()> {
-    for (i, (name, write)) in files.iter().enumerate() {
-        if let Err(e) = write(&dir.join(name)) {
-            for (done, _) in &files[..i] {
-                let _ = std::fs::remove_file(dir.join(done));
-            }
-            return Err(e);
-        }
+/// Writes each (name, writer) into a staging folder and swaps it in as `out`; on the first
+/// failure the staging folder is dropped and `out` keeps what it held.
+fn write_all_or_nothing(out: &Path, files: &[(&str, Writer)]) -> Result<()> {
+    let staged = crate::io::output_dir::StagedDir::begin(out, OUTPUT_FILES, "--out")?;
+    for (name, write) in files {
+        write(&staged.path().join(name))?;
     }
-    Ok(())
+    staged.commit()
 }
 
 #[cfg(test)]
@@ -478,6 +527,22 @@ mod tests {
             gt_files: GroundTruthFiles::default(),
             pairs: Vec::new(),
         }
+    }
+
+    #[test]
+    fn a_failing_write_keeps_the_previous_result_whole() {
+        let tmp = tempfile::tempdir().unwrap();
+        let out = tmp.path().join("o");
+        let ok: Writer = Box::new(|p: &Path| write_bytes_atomic(p, b"old"));
+        write_all_or_nothing(&out, &[("depth.pfm", ok), ("sweep.json", Box::new(|p: &Path| write_bytes_atomic(p, b"{}")))])
+            .unwrap();
+        let new: Writer = Box::new(|p: &Path| write_bytes_atomic(p, b"new"));
+        let fail: Writer = Box::new(|p: &Path| Err(Error::io(p, std::io::Error::other("no space left on device"))));
+        let e = write_all_or_nothing(&out, &[("depth.pfm", new), ("points.ply", fail)]).unwrap_err();
+        assert!(e.to_string().contains("no space left"), "{e}");
+        assert_eq!(std::fs::read(out.join("depth.pfm")).unwrap(), b"old");
+        assert!(out.join("sweep.json").is_file() && !out.join("points.ply").exists());
+        assert_eq!(std::fs::read_dir(tmp.path()).unwrap().count(), 1, "staging folder left behind");
     }
 
     #[test]

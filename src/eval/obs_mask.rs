@@ -34,7 +34,7 @@ impl ObsMask {
                 ));
             }
         };
-        let voxels = mask.to_bool(path)?;
+        let voxels = mask.to_bool();
         let (bb_dims, bb) = mat.numeric("BB")?;
         if bb_dims != [2, 3] {
             return Err(Error::invalid(

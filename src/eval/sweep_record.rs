@@ -41,7 +41,39 @@ impl SweepRecord {
         let mut rec: SweepRecord = serde_json::from_str(&text)
             .map_err(|e| Error::parse(path, e.line(), format!("not a sweep record: {e}")))?;
         rec.path = path.to_path_buf();
+        rec.validate()?;
         Ok(rec)
+    }
+
+    /// Checks the numeric fields, so a bad record is named here and not blamed on the depth map
+    /// it describes.
+    fn validate(&self) -> Result<()> {
+        let bad = |key: &str, v: String, want: &str| {
+            Err(Error::invalid(&self.path, format!("\"{key}\": {v} must be {want}")))
+        };
+        if let Some(s) = self.scale
+            && !(s.is_finite() && s > 0.0)
+        {
+            return bad("scale", crate::limits::format_number(s), "finite and > 0");
+        }
+        if let Some(n) = self.planes
+            && n < 2
+        {
+            return bad("planes", n.to_string(), "at least 2");
+        }
+        for (key, v) in [("depth_min", self.depth_min), ("depth_max", self.depth_max)] {
+            if let Some(d) = v
+                && !(d.is_finite() && d > 0.0)
+            {
+                return bad(key, crate::limits::format_number(d), "finite and > 0");
+            }
+        }
+        for (key, v) in [("width", self.width), ("height", self.height)] {
+            if v == Some(0) {
+                return bad(key, "0".into(), "at least 1");
+            }
+        }
+        Ok(())
     }
 
     /// The reference view's name.

@@ -2,4 +2,5 @@
 
 pub mod atomic;
 pub mod mat;
+pub mod output_dir;
 pub mod pfm;

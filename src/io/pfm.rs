@@ -58,9 +58,27 @@ pub fn read_pfm(path: &Path) -> Result<DepthMap> {
     let scale: f64 = tokens[3]
         .parse()
         .map_err(|_| Error::parse(path, 3, format!("bad scale '{}'", tokens[3])))?;
+    // The scale's sign is the byte order and its magnitude a unit factor (1 in every file we
+    // know of): 0, NaN or infinity leaves the byte order undefined.
+    if !(scale.is_finite() && scale != 0.0) {
+        return Err(Error::parse(
+            path,
+            3,
+            format!(
+                "PFM scale must be a non-zero finite number (its sign gives the byte order), got '{}'",
+                tokens[3]
+            ),
+        ));
+    }
+    if w == 0 || h == 0 {
+        return Err(Error::parse(path, 2, format!("PFM size {w}×{h} is empty")));
+    }
     let data_start = pos + 1;
-    let need = w * h * 4;
-    if bytes.len() < data_start + need {
+    let need = w
+        .checked_mul(h)
+        .and_then(|n| n.checked_mul(4))
+        .ok_or_else(|| Error::parse(path, 2, format!("PFM size {w}×{h} is too large")))?;
+    if bytes.len() < data_start.saturating_add(need) {
         return Err(Error::invalid(
             path,
             format!(
@@ -96,6 +114,22 @@ mod tests {
         write_pfm(&p, &d).unwrap();
         assert_eq!(read_pfm(&p).unwrap(), d);
         assert!(!dir.path().join("d.pfm.tmp").exists());
+    }
+
+    #[test]
+    fn zero_nan_or_infinite_scale_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("s.pfm");
+        for scale in ["0", "nan", "-0.0", "inf"] {
+            let mut bytes = format!("Pf\n1 1\n{scale}\n").into_bytes();
+            bytes.extend_from_slice(&1.5f32.to_le_bytes());
+            std::fs::write(&p, &bytes).unwrap();
+            let e = read_pfm(&p).unwrap_err().to_string();
+            assert!(e.contains("s.pfm:3") && e.contains("scale"), "{scale}: {e}");
+        }
+        std::fs::write(&p, b"Pf\n4294967296 4294967296\n-1\n").unwrap();
+        let e = read_pfm(&p).unwrap_err().to_string();
+        assert!(e.contains("too large"), "{e}");
     }
 
     #[test]

@@ -2,12 +2,23 @@
 //! (Sec. 4): a T×T input tile (T = 128 for the 32×32 model) gives an S×S score grid (S = 25) at
 //! stride 4. Scores live on the global anchor grid x = 4·m, y = 4·n (a score's 32×32 window is
 //! x − 16 .. x + 15, the same convention as the training patches in [`crate::learned::data`]),
-//! tiles are laid edge to edge on that grid (tile origin = 4·S·t − 16), so every pixel lies
-//! between four scores and is bilinearly interpolated. Windows reaching beyond the image read 0
-//! (the normalised mean) exactly as training patches do.
+//! tiles are laid edge to edge on that grid, so every pixel lies between four scores and is
+//! bilinearly interpolated. Windows reaching beyond the image read 0 (the normalised mean)
+//! exactly as training patches do, so a score does not depend on the tile it was computed in.
+//! The dense (`pool = false`) net scores every pixel (stride 1, no interpolation).
 //!
-//! Per tile the reference branch runs once and is reused for all planes of the call; the
-//! sources are warped through [`PlaneHomography`] (the training warp) for every plane.
+//! Per depth map ([`PlaneCost::prepare`]) the views are normalised, the plane homographies built
+//! and the reference branch run once per tile for all planes. Each call then runs one
+//! (tile, plane) per rayon task: warp the sources through [`PlaneHomography`] (the training
+//! warp), their branch, fusion with the stored reference features, the head — on the host
+//! engine ([`crate::learned::host_net`]), in per-thread buffers. The tiles are balanced over the
+//! grid (no mostly empty border tiles). [`Engine::Burn`] keeps burn's own forward per call and
+//! tile (the implementation before the host engine; the GPU path).
+//!
+//! The cascade ([`Cascade`], `--prune K`): a ZNCC sweep nominates each pixel's K best planes;
+//! a tile scores the union of its pixels' nominations (±1 plane for the sub-plane parabola) and
+//! every other plane costs `INFINITY` there, so winner-take-all never picks it.
+//!
 //! Cost = −log p(similar) (or 1 − p), lower is better; `INFINITY` where the pixel's ray at
 //! that depth falls outside every source image.
 
@@ -15,16 +26,24 @@ use crate::error::{Error, Result};
 use crate::learned::backend::{BackendKind, to_vec};
 use crate::learned::checkpoint::load_model;
 use crate::learned::data::{NormalizedImage, warp_window};
-use crate::learned::model::{MultiPatchNet, MultiPatchNetConfig};
+use crate::learned::host_net::{HostNet, HostScratch};
+use crate::learned::model::{Fusion, MultiPatchNet, MultiPatchNetConfig};
 use crate::scene::View;
-use crate::sweep::cost::{PlaneCost, SweepViews};
+use crate::sweep::consensus::{Accumulator, Consensus, PairwiseConsensus};
+use crate::sweep::cost::{PlaneCost, PreparedCost, SweepViews};
 use crate::sweep::depth_planes::DepthPlanes;
 use crate::sweep::homography::{PlaneHomography, apply};
+use crate::sweep::pairwise::check_window_fits;
+use crate::sweep::prune::PlaneCandidates;
+use crate::sweep::zncc::Zncc;
 use burn::prelude::*;
 use burn::tensor::activation::log_softmax;
+use nalgebra::Matrix3;
 use rayon::prelude::*;
+use std::cell::RefCell;
 use std::ops::Range;
 use std::path::Path;
+use std::sync::Mutex;
 
 /// How a probability of "similar" becomes a cost.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
@@ -36,14 +55,52 @@ pub enum ScoreCost {
     OneMinus,
 }
 
+/// Which forward computes the scores (both give the same scores to ~1e-6).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum Engine {
+    /// The host engine on CPU backends, burn's forward on a GPU backend.
+    #[default]
+    Auto,
+    /// Host GEMMs ([`crate::learned::host_net`]), one (tile, plane) per thread.
+    Host,
+    /// burn's own forward (`branch`, `fuse_with_reference`, `head`) per call and tile on the
+    /// options' backend.
+    Burn,
+}
+
+/// The cascade: a ZNCC sweep picks, per tile, the planes the network scores.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Cascade {
+    /// K: planes each pixel nominates (its K lowest ZNCC costs).
+    pub keep: usize,
+    /// Side of the ZNCC window (mean consensus over the sources).
+    pub window: usize,
+}
+
+impl Cascade {
+    /// A small window: cheap, and sharp enough that the true plane is usually among the K best.
+    pub const DEFAULT_WINDOW: usize = 9;
+
+    pub fn new(keep: usize) -> Self {
+        Cascade {
+            keep,
+            window: Self::DEFAULT_WINDOW,
+        }
+    }
+}
+
 #[derive(Clone, Debug)]
 pub struct LearnedCostOptions {
-    /// Input tile side (≥ the model's patch size; the paper uses 128).
+    /// Largest input tile side (≥ the model's patch size; the paper uses 128). The host engine
+    /// balances the tiles over the image, so most are a little smaller.
     pub tile: usize,
-    /// Planes scored per call (the reference features are shared across them).
+    /// Planes scored per call (the sweep folds each call's planes into its winner).
     pub planes_per_call: usize,
     pub cost: ScoreCost,
     pub backend: BackendKind,
+    pub engine: Engine,
+    /// Score only the planes a ZNCC pass nominates (None: every plane).
+    pub cascade: Option<Cascade>,
 }
 
 impl Default for LearnedCostOptions {
@@ -53,6 +110,8 @@ impl Default for LearnedCostOptions {
             planes_per_call: 8,
             cost: ScoreCost::NegLog,
             backend: BackendKind::Flex,
+            engine: Engine::Auto,
+            cascade: None,
         }
     }
 }
@@ -69,7 +128,25 @@ impl LearnedCostOptions {
         if self.planes_per_call == 0 {
             return Err(Error::config("planes_per_call must be > 0"));
         }
+        if let Some(c) = self.cascade {
+            if c.keep == 0 {
+                return Err(Error::config("--prune K: K must be ≥ 1 plane per pixel"));
+            }
+            Zncc::new(c.window)?;
+            if self.engine == Engine::Burn {
+                return Err(Error::config("the cascade (--prune) runs on the host engine only"));
+            }
+        }
         Ok(())
+    }
+
+    /// The engine `Auto` stands for on this backend.
+    fn resolved_engine(&self) -> Engine {
+        match (self.engine, self.backend) {
+            (Engine::Auto, BackendKind::Wgpu) => Engine::Burn,
+            (Engine::Auto, _) => Engine::Host,
+            (e, _) => e,
+        }
     }
 }
 
@@ -79,6 +156,8 @@ pub struct LearnedCost {
     config: MultiPatchNetConfig,
     opts: LearnedCostOptions,
     device: Device,
+    /// The parameters laid out for the host engine (None on the burn engine).
+    host: Option<HostNet>,
 }
 
 impl LearnedCost {
@@ -89,11 +168,16 @@ impl LearnedCost {
         device: Device,
     ) -> Result<Self> {
         opts.validate(&config)?;
+        let host = match opts.resolved_engine() {
+            Engine::Host => Some(HostNet::new(&model, &config)?),
+            _ => None,
+        };
         Ok(LearnedCost {
             model,
             config,
             opts,
             device,
+            host,
         })
     }
 
@@ -115,13 +199,32 @@ impl LearnedCost {
         &self.config
     }
 
+    pub fn options(&self) -> &LearnedCostOptions {
+        &self.opts
+    }
+
+    /// Whether the host engine computes the scores (else burn's forward).
+    pub fn host_engine(&self) -> bool {
+        self.host.is_some()
+    }
+
     /// Scores per tile side.
     fn tile_scores(&self) -> usize {
         self.config.output_size(self.opts.tile)
     }
 
+    fn check_views(&self, n: usize) -> Result<()> {
+        if !self.model.accepts_views(n) {
+            return Err(Error::config(format!(
+                "the {} model was trained for {} views and cannot score {n}",
+                self.config.fusion, self.config.views
+            )));
+        }
+        Ok(())
+    }
+
     /// The 2-view ("stereo") cost of one (reference, source) pair, for the pairwise consensus
-    /// of Table 1: the mean-fusion network on n = 2. Same layout as [`PlaneCost::cost_planes`].
+    /// of Table 1: the mean-fusion network on n = 2. Same layout as [`PreparedCost::cost_planes`].
     pub fn pair_cost_planes(
         &self,
         reference: &View,
@@ -137,12 +240,101 @@ impl LearnedCost {
         self.cost_planes(&views, depth_planes, planes, out)
     }
 
-    /// Scores of one tile for the planes' homographies: [P, S, S] costs.
+    /// The host engine's per-depth-map state; `pairs`: score each (reference, source) pair on
+    /// its own and combine the pairs per pixel (the 2-view mode) instead of fusing all views.
+    pub(crate) fn prepare_host<'a>(
+        &'a self,
+        views: &'a SweepViews<'a>,
+        depth_planes: &'a DepthPlanes,
+        pairs: Option<Consensus>,
+    ) -> Result<PreparedLearned<'a>> {
+        let net = self
+            .host
+            .as_ref()
+            .ok_or_else(|| Error::config("the learned cost was built for the burn engine, not the host one"))?;
+        let m = views.sources.len();
+        if m == 0 {
+            return Err(Error::config("the sweep needs at least one source view"));
+        }
+        self.check_views(if pairs.is_some() { 2 } else { 1 + m })?;
+        let r = views.reference;
+        let (w, h) = (r.image.width, r.image.height);
+        let (reference, sources) = rayon::join(
+            || NormalizedImage::new(&r.image),
+            || views.sources.par_iter().map(|v| NormalizedImage::new(&v.image)).collect::<Vec<_>>(),
+        );
+        let base: Vec<PlaneHomography> = views
+            .sources
+            .iter()
+            .map(|v| PlaneHomography::new(&r.camera, &v.camera))
+            .collect();
+        let homs: Vec<Matrix3<f64>> = (0..depth_planes.len())
+            .flat_map(|p| base.iter().map(move |b| b.at_depth(depth_planes.depth(p))))
+            .collect(); // [planes · m]
+        let layout = TileLayout::new(&self.config, w, h, self.opts.tile);
+        // The reference branch once per tile, for every plane of the depth map.
+        let ref_features: Vec<Vec<f32>> = layout
+            .tiles
+            .par_iter()
+            .map(|tile| TILE_SCRATCH.with_borrow_mut(|s| reference_features(net, &reference, tile, s)))
+            .collect(); // per tile [fh·fw, c2]
+        let scored = match self.opts.cascade {
+            None => None,
+            Some(c) => Some(cascade_planes(c, views, depth_planes, &layout)?),
+        };
+        Ok(PreparedLearned {
+            net,
+            cost: self.opts.cost,
+            views,
+            sources,
+            homs,
+            layout,
+            ref_features,
+            scored,
+            pairs,
+            blocks: Mutex::new(Vec::new()),
+        })
+    }
+
+    /// Scores of one tile for the planes' homographies: [P, S, S] costs (the benchmark's unit;
+    /// the host engine runs the planes in parallel, the burn engine as one batch).
     pub(crate) fn score_tile(
         &self,
         reference: &NormalizedImage,
         sources: &[NormalizedImage],
-        homs: &[Vec<nalgebra::Matrix3<f64>>],
+        homs: &[Vec<Matrix3<f64>>],
+        origin: (f64, f64),
+    ) -> Result<Vec<f32>> {
+        let Some(net) = &self.host else {
+            return self.burn_score_tile(reference, sources, homs, origin);
+        };
+        let (t, s, stride) = (self.opts.tile, self.tile_scores(), self.config.stride());
+        let tile = Tile {
+            gx0: 0,
+            gy0: 0,
+            sw: s,
+            sh: s,
+            ox: origin.0,
+            oy: origin.1,
+            tw: t,
+            th: t,
+        };
+        debug_assert_eq!(self.config.patch_size() + (s - 1) * stride, t);
+        let rf = TILE_SCRATCH.with_borrow_mut(|sc| reference_features(net, reference, &tile, sc));
+        let mut out = vec![0f32; homs.len() * s * s];
+        out.par_chunks_mut(s * s).zip(homs.par_iter()).for_each(|(o, hp)| {
+            TILE_SCRATCH.with_borrow_mut(|sc| host_tile_plane(net, self.opts.cost, &tile, &rf, sources, hp, false, o, sc))
+        });
+        Ok(out)
+    }
+
+    /// [`Self::score_tile`] through burn's forward: the reference branch, the sources' branch on
+    /// [P·m, 1, T, T], fusion and head.
+    fn burn_score_tile(
+        &self,
+        reference: &NormalizedImage,
+        sources: &[NormalizedImage],
+        homs: &[Vec<Matrix3<f64>>],
         origin: (f64, f64),
     ) -> Result<Vec<f32>> {
         let t = self.opts.tile;
@@ -176,31 +368,17 @@ impl LearnedCost {
         }
         Ok(v)
     }
-}
 
-impl PlaneCost for LearnedCost {
-    fn name(&self) -> String {
-        format!("learned-{}", self.config.fusion)
-    }
-
-    fn planes_per_call(&self) -> usize {
-        self.opts.planes_per_call
-    }
-
-    fn cost_planes(
+    /// One call of the burn engine: normalise, tile uniformly, [`Self::burn_score_tile`] per tile,
+    /// interpolate. Everything is redone per call, as before the host engine existed.
+    pub(crate) fn burn_cost_planes(
         &self,
         views: &SweepViews,
         depth_planes: &DepthPlanes,
         planes: Range<usize>,
         out: &mut [f32],
     ) -> Result<()> {
-        let n = 1 + views.sources.len();
-        if !self.model.accepts_views(n) {
-            return Err(Error::config(format!(
-                "the {} model was trained for {} views and cannot score {n}",
-                self.config.fusion, self.config.views
-            )));
-        }
+        self.check_views(1 + views.sources.len())?;
         let r = views.reference;
         let (w, h) = (r.image.width, r.image.height);
         let np = planes.len();
@@ -217,7 +395,7 @@ impl PlaneCost for LearnedCost {
             .iter()
             .map(|v| PlaneHomography::new(&r.camera, &v.camera))
             .collect();
-        let homs: Vec<Vec<nalgebra::Matrix3<f64>>> = planes
+        let homs: Vec<Vec<Matrix3<f64>>> = planes
             .clone()
             .map(|p| base.iter().map(|b| b.at_depth(depth_planes.depth(p))).collect())
             .collect();
@@ -234,24 +412,16 @@ impl PlaneCost for LearnedCost {
             .par_iter()
             .map(|&(i, j)| {
                 let origin = ((i * s * stride) as f64 - half, (j * s * stride) as f64 - half);
-                self.score_tile(&reference, &sources, &homs, origin)
+                self.burn_score_tile(&reference, &sources, &homs, origin)
             })
             .collect::<Result<_>>()?;
         // Scatter tiles into the grid: grid[p][gy][gx].
         let mut grid = vec![0f32; np * gx * gy];
         for (&(i, j), v) in tiles.iter().zip(&scored) {
             for p in 0..np {
-                for b in 0..s {
-                    let y = j * s + b;
-                    if y >= gy {
-                        break;
-                    }
-                    for a in 0..s {
-                        let x = i * s + a;
-                        if x >= gx {
-                            break;
-                        }
-                        grid[(p * gy + y) * gx + x] = v[(p * s + b) * s + a];
+                for b in 0..s.min(gy - j * s) {
+                    for a in 0..s.min(gx - i * s) {
+                        grid[(p * gy + j * s + b) * gx + i * s + a] = v[(p * s + b) * s + a];
                     }
                 }
             }
@@ -260,29 +430,438 @@ impl PlaneCost for LearnedCost {
         out.par_chunks_mut(w * h).enumerate().for_each(|(p, plane)| {
             let g = &grid[p * gx * gy..(p + 1) * gx * gy];
             for y in 0..h {
-                let fy = y as f64 / stride as f64;
-                let y0 = (fy.floor() as usize).min(gy - 1);
-                let y1 = (y0 + 1).min(gy - 1);
-                let wy = (fy - y0 as f64) as f32;
+                let (y0, y1, wy) = anchors(y, stride, gy);
                 for x in 0..w {
-                    let seen = homs[p].iter().zip(&views.sources).any(|(hm, v)| {
-                        let (u, vv) = apply(hm, x as f64, y as f64);
-                        u >= 0.0 && vv >= 0.0 && u <= (v.image.width - 1) as f64 && vv <= (v.image.height - 1) as f64
-                    });
-                    plane[y * w + x] = if !seen {
+                    plane[y * w + x] = if !seen(&homs[p], &views.sources, x, y) {
                         f32::INFINITY
                     } else {
-                        let fx = x as f64 / stride as f64;
-                        let x0 = (fx.floor() as usize).min(gx - 1);
-                        let x1 = (x0 + 1).min(gx - 1);
-                        let wx = (fx - x0 as f64) as f32;
-                        let top = g[y0 * gx + x0] * (1.0 - wx) + g[y0 * gx + x1] * wx;
-                        let bot = g[y1 * gx + x0] * (1.0 - wx) + g[y1 * gx + x1] * wx;
-                        top * (1.0 - wy) + bot * wy
+                        let (x0, x1, wx) = anchors(x, stride, gx);
+                        let top = lerp(g[y0 * gx + x0], g[y0 * gx + x1], wx);
+                        let bot = lerp(g[y1 * gx + x0], g[y1 * gx + x1], wx);
+                        lerp(top, bot, wy)
                     };
                 }
             }
         });
         Ok(())
     }
+}
+
+impl PlaneCost for LearnedCost {
+    fn name(&self) -> String {
+        match self.opts.cascade {
+            Some(c) => format!("learned-{}-prune{}", self.config.fusion, c.keep),
+            None => format!("learned-{}", self.config.fusion),
+        }
+    }
+
+    fn planes_per_call(&self) -> usize {
+        self.opts.planes_per_call
+    }
+
+    fn prepare<'a>(&'a self, views: &'a SweepViews<'a>, planes: &'a DepthPlanes) -> Result<Box<dyn PreparedCost + 'a>> {
+        if self.host.is_some() {
+            return Ok(Box::new(self.prepare_host(views, planes, None)?));
+        }
+        self.check_views(1 + views.sources.len())?;
+        Ok(Box::new(PreparedBurn {
+            cost: self,
+            views,
+            depth_planes: planes,
+        }))
+    }
+}
+
+/// The burn engine's "preparation": nothing is kept, every call redoes its setup.
+struct PreparedBurn<'a> {
+    cost: &'a LearnedCost,
+    views: &'a SweepViews<'a>,
+    depth_planes: &'a DepthPlanes,
+}
+
+impl PreparedCost for PreparedBurn<'_> {
+    fn cost_planes(&self, planes: Range<usize>, out: &mut [f32]) -> Result<()> {
+        self.cost.burn_cost_planes(self.views, self.depth_planes, planes, out)
+    }
+}
+
+/// One tile of the anchor grid: scores `gx0 .. gx0 + sw` × `gy0 .. gy0 + sh`, computed from the
+/// `tw`×`th` input whose top-left pixel is (ox, oy).
+#[derive(Clone, Debug)]
+struct Tile {
+    gx0: usize,
+    gy0: usize,
+    sw: usize,
+    sh: usize,
+    ox: f64,
+    oy: f64,
+    tw: usize,
+    th: usize,
+}
+
+/// The anchor grid and its balanced tiles (row-major, `tx` per row).
+#[derive(Clone, Debug)]
+struct TileLayout {
+    stride: usize,
+    gx: usize,
+    gy: usize,
+    tx: usize,
+    tiles: Vec<Tile>,
+    /// Grid column → (tile column, column inside the tile); rows likewise.
+    col: Vec<(usize, usize)>,
+    row: Vec<(usize, usize)>,
+    /// First score of each tile in a plane's tile-major block list.
+    offset: Vec<usize>,
+}
+
+impl TileLayout {
+    /// Tiles of at most `max_tile` input pixels a side, as few as that allows, of (nearly) equal
+    /// size: cutting 370 rows into 4 × 93 instead of 3 × 118 + 16 computes the same scores with
+    /// no border tile that is mostly outside the image.
+    fn new(config: &MultiPatchNetConfig, width: usize, height: usize, max_tile: usize) -> Self {
+        let stride = config.stride();
+        let s_max = config.output_size(max_tile).max(1);
+        let gx = (width - 1).div_ceil(stride) + 1;
+        let gy = (height - 1).div_ceil(stride) + 1;
+        let split = |g: usize| -> Vec<(usize, usize)> {
+            let n = g.div_ceil(s_max);
+            let (base, extra) = (g / n, g % n);
+            let mut start = 0;
+            (0..n)
+                .map(|i| {
+                    let len = base + usize::from(i < extra);
+                    start += len;
+                    (start - len, len)
+                })
+                .collect()
+        };
+        let (xs, ys) = (split(gx), split(gy));
+        let patch = config.patch_size();
+        let half = (patch / 2) as f64;
+        let mut tiles = Vec::new();
+        for &(gy0, sh) in &ys {
+            for &(gx0, sw) in &xs {
+                tiles.push(Tile {
+                    gx0,
+                    gy0,
+                    sw,
+                    sh,
+                    ox: (gx0 * stride) as f64 - half,
+                    oy: (gy0 * stride) as f64 - half,
+                    tw: patch + (sw - 1) * stride,
+                    th: patch + (sh - 1) * stride,
+                });
+            }
+        }
+        let map = |parts: &[(usize, usize)]| -> Vec<(usize, usize)> {
+            parts
+                .iter()
+                .enumerate()
+                .flat_map(|(i, &(_, len))| (0..len).map(move |a| (i, a)))
+                .collect()
+        };
+        let mut offset = Vec::with_capacity(tiles.len());
+        let mut acc = 0;
+        for t in &tiles {
+            offset.push(acc);
+            acc += t.sw * t.sh;
+        }
+        TileLayout {
+            stride,
+            gx,
+            gy,
+            tx: xs.len(),
+            col: map(&xs),
+            row: map(&ys),
+            tiles,
+            offset,
+        }
+    }
+
+    /// Reference pixels whose interpolated cost reads an anchor of `tile` (x range, y range):
+    /// pixel x reads anchor ⌊x/s⌋ and, unless x is on it, ⌊x/s⌋ + 1.
+    fn influence(&self, tile: &Tile, width: usize, height: usize) -> (Range<usize>, Range<usize>) {
+        let s = self.stride;
+        let span = |g0: usize, len: usize, size: usize| {
+            let lo = if g0 == 0 { 0 } else { (g0 - 1) * s + 1 };
+            lo..((g0 + len) * s).min(size)
+        };
+        (span(tile.gx0, tile.sw, width), span(tile.gy0, tile.sh, height))
+    }
+}
+
+/// Per tile, per plane: whether the cascade scores it (see the module docs).
+fn cascade_planes(c: Cascade, views: &SweepViews, depth_planes: &DepthPlanes, layout: &TileLayout) -> Result<Vec<Vec<bool>>> {
+    let t0 = std::time::Instant::now();
+    let (w, h) = (views.reference.image.width, views.reference.image.height);
+    check_window_fits(c.window, w, h)?;
+    let zncc = PairwiseConsensus::new(Zncc::new(c.window)?, Consensus::Mean);
+    let candidates = PlaneCandidates::from_cost(&zncc, views, depth_planes, c.keep)?;
+    let n = depth_planes.len();
+    let scored: Vec<Vec<bool>> = layout
+        .tiles
+        .par_iter()
+        .map(|tile| {
+            let (xs, ys) = layout.influence(tile, w, h);
+            candidates.planes_in(xs, ys, n, 1)
+        })
+        .collect();
+    let kept = scored.iter().flatten().filter(|&&s| s).count();
+    eprintln!(
+        "cascade: ZNCC {0}×{0} top-{1} (±1 plane) in {2:.2} s → the network scores {3:.1} % of {4} tile·planes",
+        c.window,
+        c.keep,
+        t0.elapsed().as_secs_f64(),
+        100.0 * kept as f64 / (layout.tiles.len() * n).max(1) as f64,
+        layout.tiles.len() * n
+    );
+    Ok(scored)
+}
+
+/// Per-thread buffers of the host engine (grown on first use, reused for every tile).
+#[derive(Default)]
+struct TileScratch {
+    net: HostScratch,
+    input: Vec<f32>, // one warped tile   [th·tw]
+    feat: Vec<f32>,  // one view's branch [fh·fw, c2]
+    fused: Vec<f32>, // fused features    [fh·fw, C_f]
+}
+
+thread_local! {
+    static TILE_SCRATCH: RefCell<TileScratch> = RefCell::new(TileScratch::default());
+}
+
+/// The reference branch of one tile: channels-last `[fh·fw, c2]`.
+fn reference_features(net: &HostNet, reference: &NormalizedImage, tile: &Tile, s: &mut TileScratch) -> Vec<f32> {
+    s.input.resize(tile.tw * tile.th, 0.0);
+    warp_window(reference, None, tile.ox, tile.oy, tile.tw, tile.th, &mut s.input);
+    let mut out = Vec::new();
+    net.branch(&s.input, tile.tw, tile.th, &mut out, &mut s.net);
+    out
+}
+
+/// Costs of one tile and plane on the host engine: `out` `[groups, sh, sw]` with one group
+/// (all views fused) or, with `pairs`, one per source (the pair reference + that source).
+#[allow(clippy::too_many_arguments)]
+fn host_tile_plane(
+    net: &HostNet,
+    cost: ScoreCost,
+    tile: &Tile,
+    ref_feat: &[f32],
+    sources: &[NormalizedImage],
+    homs: &[Matrix3<f64>],
+    pairs: bool,
+    out: &mut [f32],
+    s: &mut TileScratch,
+) {
+    let TileScratch { net: ns, input, feat, fused } = s;
+    let (tw, th) = (tile.tw, tile.th);
+    let (fw, fh) = (net.branch_output(tw), net.branch_output(th));
+    let c = net.feature_channels();
+    let per = fw * fh * c;
+    debug_assert_eq!(ref_feat.len(), per);
+    let scores = tile.sw * tile.sh;
+    let m = sources.len();
+    input.resize(tw * th, 0.0);
+    let mut branch = |k: usize, feat: &mut Vec<f32>, ns: &mut HostScratch| {
+        warp_window(&sources[k], Some(&homs[k]), tile.ox, tile.oy, tw, th, input); // [th·tw]
+        net.branch(input, tw, th, feat, ns); // [fh·fw, c2]
+    };
+    if pairs {
+        fused.resize(per, 0.0);
+        for k in 0..m {
+            branch(k, feat, ns);
+            // Mean fusion of n = 2, in burn's order: (Σ sources + reference) / n.
+            for ((f, &a), &r) in fused.iter_mut().zip(feat.iter()).zip(ref_feat) {
+                *f = (a + r) / 2.0;
+            }
+            net.head(fused, fw, fh, cost, &mut out[k * scores..(k + 1) * scores], ns);
+        }
+        return;
+    }
+    match net.fusion() {
+        Fusion::Mean => {
+            fused.resize(per, 0.0);
+            for k in 0..m {
+                branch(k, feat, ns);
+                if k == 0 {
+                    fused.copy_from_slice(feat);
+                } else {
+                    fused.iter_mut().zip(feat.iter()).for_each(|(f, &a)| *f += a); // Σ sources
+                }
+            }
+            let n = (m + 1) as f32;
+            fused.iter_mut().zip(ref_feat).for_each(|(f, &r)| *f = (*f + r) / n); // [fh·fw, c2]
+        }
+        Fusion::Concat => {
+            // Channels in view order, reference first: [fh·fw, (1 + m)·c2].
+            let cf = (m + 1) * c;
+            fused.resize(fw * fh * cf, 0.0);
+            for (dst, src) in fused.chunks_exact_mut(cf).zip(ref_feat.chunks_exact(c)) {
+                dst[..c].copy_from_slice(src);
+            }
+            for k in 0..m {
+                branch(k, feat, ns);
+                for (dst, src) in fused.chunks_exact_mut(cf).zip(feat.chunks_exact(c)) {
+                    dst[(k + 1) * c..(k + 2) * c].copy_from_slice(src);
+                }
+            }
+        }
+    }
+    net.head(fused, fw, fh, cost, &mut out[..scores], ns);
+}
+
+/// The host engine prepared for one depth map (see the module docs).
+pub(crate) struct PreparedLearned<'a> {
+    net: &'a HostNet,
+    cost: ScoreCost,
+    views: &'a SweepViews<'a>,
+    sources: Vec<NormalizedImage>,
+    /// Plane homographies, `m` per plane.  // [planes · m]
+    homs: Vec<Matrix3<f64>>,
+    layout: TileLayout,
+    /// The reference branch per tile.  // per tile [fh·fw, c2]
+    ref_features: Vec<Vec<f32>>,
+    /// The cascade's choice: per tile, per plane (None: all planes).
+    scored: Option<Vec<Vec<bool>>>,
+    /// 2-view mode: each pair scored alone, combined per pixel by this consensus.
+    pairs: Option<Consensus>,
+    /// One call's tile scores, kept between calls.  // [P, groups · gx·gy] tile-major
+    blocks: Mutex<Vec<f32>>,
+}
+
+impl PreparedCost for PreparedLearned<'_> {
+    fn cost_planes(&self, planes: Range<usize>, out: &mut [f32]) -> Result<()> {
+        let r = self.views.reference;
+        let (w, h) = (r.image.width, r.image.height);
+        let np = planes.len();
+        if out.len() != np * w * h {
+            return Err(Error::config(format!(
+                "cost buffer has {} values, expected {np}·{w}·{h}",
+                out.len()
+            )));
+        }
+        let m = self.sources.len();
+        let groups = if self.pairs.is_some() { m } else { 1 };
+        let layout = &self.layout;
+        let per_plane = groups * layout.gx * layout.gy;
+        let mut blocks = self.blocks.lock().unwrap_or_else(|p| p.into_inner());
+        blocks.resize(np * per_plane, 0.0);
+        // One task per (plane, tile), each writing its own [groups, sh, sw] block.
+        let mut tasks: Vec<(usize, usize, &mut [f32])> = Vec::with_capacity(np * layout.tiles.len());
+        for (i, mut rest) in blocks.chunks_mut(per_plane).enumerate() {
+            for (t, tile) in layout.tiles.iter().enumerate() {
+                let (block, tail) = rest.split_at_mut(groups * tile.sw * tile.sh);
+                tasks.push((planes.start + i, t, block));
+                rest = tail;
+            }
+        }
+        tasks.into_par_iter().for_each(|(p, t, block)| {
+            if self.scored.as_ref().is_some_and(|s| !s[t][p]) {
+                block.fill(f32::INFINITY); // the cascade skipped this plane here
+                return;
+            }
+            let homs = &self.homs[p * m..(p + 1) * m];
+            TILE_SCRATCH.with_borrow_mut(|s| {
+                host_tile_plane(
+                    self.net,
+                    self.cost,
+                    &layout.tiles[t],
+                    &self.ref_features[t],
+                    &self.sources,
+                    homs,
+                    self.pairs.is_some(),
+                    block,
+                    s,
+                )
+            });
+        });
+        // Interpolate to pixels, one row per task.
+        let blocks: &[f32] = &blocks;
+        out.par_chunks_mut(w).enumerate().for_each(|(row, dst)| {
+            let (i, y) = (row / h, row % h);
+            let p = planes.start + i;
+            let plane = &blocks[i * per_plane..(i + 1) * per_plane];
+            let homs = &self.homs[p * m..(p + 1) * m];
+            match self.pairs {
+                None => self.interpolate_row(plane, 0, 1, homs, &self.views.sources, y, dst),
+                Some(consensus) => ROW_CONSENSUS.with_borrow_mut(|(acc, pair)| {
+                    acc.reset(consensus, w);
+                    pair.resize(w, 0.0);
+                    for k in 0..m {
+                        self.interpolate_row(plane, k, m, &homs[k..k + 1], &self.views.sources[k..k + 1], y, pair);
+                        acc.add(pair); // [W] pair k → running consensus
+                    }
+                    acc.finish(dst); // [W]
+                }),
+            }
+        });
+        Ok(())
+    }
+}
+
+thread_local! {
+    /// Per-thread consensus of the 2-view mode: the accumulator and one pair's row.
+    static ROW_CONSENSUS: RefCell<(Accumulator, Vec<f32>)> = RefCell::new(Default::default());
+}
+
+impl PreparedLearned<'_> {
+    /// Row y of group `g` (of `groups`) of one plane's tile blocks, interpolated to pixels;
+    /// `INFINITY` where none of `sources` (with their homographies) sees the pixel's ray.
+    #[allow(clippy::too_many_arguments)]
+    fn interpolate_row(
+        &self,
+        plane: &[f32],
+        g: usize,
+        groups: usize,
+        homs: &[Matrix3<f64>],
+        sources: &[&View],
+        y: usize,
+        dst: &mut [f32],
+    ) {
+        let layout = &self.layout;
+        let value = |gxi: usize, gyi: usize| {
+            let ((i, a), (j, b)) = (layout.col[gxi], layout.row[gyi]);
+            let t = j * layout.tx + i;
+            let tile = &layout.tiles[t];
+            plane[groups * layout.offset[t] + (g * tile.sh + b) * tile.sw + a]
+        };
+        let (y0, y1, wy) = anchors(y, layout.stride, layout.gy);
+        for (x, d) in dst.iter_mut().enumerate() {
+            *d = if !seen(homs, sources, x, y) {
+                f32::INFINITY
+            } else {
+                let (x0, x1, wx) = anchors(x, layout.stride, layout.gx);
+                let top = lerp(value(x0, y0), value(x1, y0), wx);
+                let bot = lerp(value(x0, y1), value(x1, y1), wx);
+                lerp(top, bot, wy)
+            };
+        }
+    }
+}
+
+/// The two anchors of pixel coordinate `v` on a grid of `n` anchors every `stride` pixels, and
+/// the weight of the second.
+#[inline]
+fn anchors(v: usize, stride: usize, n: usize) -> (usize, usize, f32) {
+    let f = v as f64 / stride as f64;
+    let a0 = (f.floor() as usize).min(n - 1);
+    let a1 = (a0 + 1).min(n - 1);
+    (a0, a1, (f - a0 as f64) as f32)
+}
+
+/// a·(1 − t) + b·t, and exactly `a` at t = 0 even when b is infinite (a cascade's unscored
+/// neighbour tile must not turn a pixel on an anchor into NaN).
+#[inline]
+fn lerp(a: f32, b: f32, t: f32) -> f32 {
+    if t == 0.0 { a } else { a * (1.0 - t) + b * t }
+}
+
+/// Whether some source sees reference pixel (x, y) at the plane of `homs`.
+#[inline]
+fn seen(homs: &[Matrix3<f64>], sources: &[&View], x: usize, y: usize) -> bool {
+    homs.iter().zip(sources).any(|(hm, v)| {
+        let (u, vv) = apply(hm, x as f64, y as f64);
+        u >= 0.0 && vv >= 0.0 && u <= (v.image.width - 1) as f64 && vv <= (v.image.height - 1) as f64
+    })
 }

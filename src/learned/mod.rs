@@ -23,6 +23,7 @@ pub mod bench;
 pub mod checkpoint;
 pub mod curves;
 pub mod data;
+pub mod host_net;
 pub mod inference;
 pub mod model;
 pub mod shipped;

@@ -82,20 +82,45 @@ pub struct MultiPatchNetConfig {
 impl MultiPatchNetConfig {
     /// Checks the widths; the error names the offending field.
     pub fn validate(&self) -> Result<(), String> {
+        use crate::limits::{MAX_BRANCH_CHANNELS, MAX_HEAD_CHANNELS, MAX_KERNEL, MAX_PARAMETERS};
         let b = &self.branch;
-        if b.channels1 == 0 || b.channels2 == 0 || self.head_channels == 0 {
-            return Err("model widths must be > 0".into());
+        for (key, v, max) in [
+            ("channels1", b.channels1, MAX_BRANCH_CHANNELS),
+            ("channels2", b.channels2, MAX_BRANCH_CHANNELS),
+            ("head_channels", self.head_channels, MAX_HEAD_CHANNELS),
+        ] {
+            if v == 0 || v > max {
+                return Err(format!("{key} = {v} must be in 1..={max}"));
+            }
         }
-        if b.kernel == 0 || b.kernel.is_multiple_of(2) || self.head_kernel == 0 {
-            return Err(format!(
-                "kernel = {} must be odd and head_kernel = {} > 0",
-                b.kernel, self.head_kernel
-            ));
+        if b.kernel == 0 || b.kernel.is_multiple_of(2) || b.kernel > MAX_KERNEL {
+            return Err(format!("kernel = {} must be odd and in 1..={MAX_KERNEL}", b.kernel));
+        }
+        if self.head_kernel == 0 || self.head_kernel > MAX_KERNEL {
+            return Err(format!("head_kernel = {} must be in 1..={MAX_KERNEL}", self.head_kernel));
         }
         if self.views < 2 || self.views > 1 + data_prep::sample::MAX_SOURCES {
             return Err(format!("views = {} must be in 2..=9", self.views));
         }
+        let params = self.parameter_count();
+        if params > MAX_PARAMETERS {
+            return Err(format!(
+                "the network would have {params} parameters (limit {MAX_PARAMETERS}); narrow channels1/channels2/head_channels"
+            ));
+        }
         Ok(())
+    }
+
+    /// Weights and biases of every layer (u64 arithmetic: no overflow for widths in limits).
+    pub fn parameter_count(&self) -> u64 {
+        let b = &self.branch;
+        let (k, hk) = ((b.kernel * b.kernel) as u64, (self.head_kernel * self.head_kernel) as u64);
+        let (c1, c2, h) = (b.channels1 as u64, b.channels2 as u64, self.head_channels as u64);
+        let fused = match self.fusion {
+            Fusion::Mean => c2,
+            Fusion::Concat => c2 * self.views as u64,
+        };
+        (k + 1) * c1 + (k * c1 + 1) * c2 + (fused * hk + 1) * h + (h + 1) * h + (h + 1) * 2
     }
 
     /// Side of the square input that yields exactly one score (32 for the paper's model).
@@ -258,25 +283,46 @@ impl MultiPatchNet {
     }
 
     /// The branch for training on untracked patches [N, 1, S, S] → [N, c2·s'·s'] in (c, y, x)
-    /// order. The convolutions are matmuls on im2col rows of channels-last maps `[N·h·w, C]`
-    /// (so im2col gathers whole rows of C values and no layout copies sit between the layers);
-    /// max-pool and tanh run on the host in one pass and enter the graph through their exact
-    /// local derivatives ([`pool_tanh_train`]).
+    /// order, in chunks of patches whose largest buffer fits a cache budget (see
+    /// [`CHUNK_BYTES`]).
     fn branch_train(&self, patches: Tensor<4>) -> Tensor<2> {
         let [count, _, s, _] = patches.dims();
         let device = patches.device();
         let [c1, _, k, _] = self.conv1.weight.dims();
-        let [c2, ..] = self.conv2.weight.dims();
-        let pool = self.pool.is_some();
+        let o1 = s + 1 - k;
+        let p1 = if self.pool.is_some() { o1 / 2 } else { o1 };
+        let o2 = p1 + 1 - k;
+        // Per patch: conv 1's columns and output, conv 2's columns (and their gradients).
+        let largest = 4 * (o1 * o1 * (k * k).max(c1)).max(o2 * o2 * k * k * c1);
+        let chunk = (std::env::var("CHUNK_KB").ok().and_then(|v| v.parse::<usize>().ok()).map_or(CHUNK_BYTES, |v| v << 10) / largest).clamp(1, count);
         let data = patches.into_data();
         let x: &[f32] = data.as_slice().expect("patches are f32");
+        let parts: Vec<Tensor<2>> = (0..count)
+            .step_by(chunk)
+            .map(|start| {
+                let n = chunk.min(count - start);
+                self.branch_train_chunk(&x[start * s * s..(start + n) * s * s], n, s, &device)
+            })
+            .collect(); // [n, c2·s'·s'] each
+        Tensor::cat(parts, 0) // [N, c2·s'·s']
+    }
+
+    /// [`branch_train`](Self::branch_train) on `count` patches S×S (flat host data). The
+    /// convolutions are matmuls on im2col rows of channels-last maps `[N·h·w, C]` (so im2col
+    /// gathers whole rows of C values and no layout copies sit between the layers); max-pool
+    /// and tanh run on the host in one pass and enter the graph through their exact local
+    /// derivatives ([`pool_tanh_train`]).
+    fn branch_train_chunk(&self, x: &[f32], count: usize, s: usize, device: &Device) -> Tensor<2> {
+        let [c1, _, k, _] = self.conv1.weight.dims();
+        let [c2, ..] = self.conv2.weight.dims();
+        let pool = self.pool.is_some();
 
         // Conv 1: the im2col rows of the (untracked) data are built on the host, so the matmul's
         // backward is only the weight gradient, one GEMM over all output pixels.
         let o1 = s + 1 - k;
         let cols1 = Tensor::<2>::from_data(
             TensorData::new(im2col_single_channel(x, count, s, k), [count * o1 * o1, k * k]),
-            &device,
+            device,
         ); // [N·o1·o1, k·k] in (n, y, x) × (ky, kx) order
         let w1 = self.conv1.weight.val().reshape([c1, k * k]).transpose(); // [k·k, c1]
         let y1 = cols1.matmul(w1); // [N·o1·o1, c1]
@@ -287,7 +333,7 @@ impl MultiPatchNet {
         let o2 = p1 + 1 - k;
         let idx = Tensor::<1, Int>::from_data(
             TensorData::new(im2col_rows(count, p1, k), [count * o2 * o2 * k * k]),
-            (&device, DType::I64),
+            (device, DType::I64),
         ); // [N·o2·o2·k·k]
         let cols2 = h1.select(0, idx).reshape([count * o2 * o2, k * k * c1]); // [N·o2·o2, k·k·c1]
         let w2 = self.conv2.weight.val().permute([0, 2, 3, 1]).reshape([c2, k * k * c1]).transpose(); // [k·k·c1, c2]
@@ -331,6 +377,13 @@ fn dense(conv: &Conv2d, x: Tensor<2>) -> Tensor<2> {
         None => y,
     }
 }
+
+/// Byte budget of the largest per-chunk buffer of the training branch. The branch is memory
+/// bound (im2col multiplies the maps by k·k, and every buffer is written once and read two or
+/// three times forward and backward); chunks whose buffers stay in the caches run those passes
+/// several times faster than whole-batch buffers of ~100 MB (measured 25–45 GB/s vs 6 GB/s on
+/// the 2-core VM), for a few more graph nodes.
+const CHUNK_BYTES: usize = 8 << 20;
 
 /// Makes glibc keep freed memory for reuse instead of returning it to the system (once per
 /// process, on the first training forward). A training step allocates and frees the same
@@ -427,36 +480,46 @@ fn pool_tanh_train(
     let mut idx = vec![0i64; if gather { total } else { 0 }];
     let mut z = vec![0f32; total];
     if gather {
-        idx.par_chunks_mut(per).zip(z.par_chunks_mut(per)).enumerate().for_each(|(n, (ib, zb))| {
-            for py in 0..p {
-                for px in 0..p {
-                    for ch in 0..c {
-                        let mut best = if pool {
-                            ((n * h + 2 * py) * h + 2 * px) * c + ch
-                        } else {
-                            ((n * h + py) * h + px) * c + ch
-                        };
-                        if pool {
-                            // The first maximum of the 2×2 window, as max-pool takes it.
-                            for cand in [best + c, best + h * c, best + h * c + c] {
-                                if yv[cand] > yv[best] {
-                                    best = cand;
+        idx.par_chunks_mut(per)
+            .zip(z.par_chunks_mut(per))
+            .enumerate()
+            .for_each(|(n, (ib, zb))| {
+                for py in 0..p {
+                    for px in 0..p {
+                        for ch in 0..c {
+                            let mut best = if pool {
+                                ((n * h + 2 * py) * h + 2 * px) * c + ch
+                            } else {
+                                ((n * h + py) * h + px) * c + ch
+                            };
+                            if pool {
+                                // The first maximum of the 2×2 window, as max-pool takes it.
+                                for cand in [best + c, best + h * c, best + h * c + c] {
+                                    if yv[cand] > yv[best] {
+                                        best = cand;
+                                    }
                                 }
                             }
+                            let o = if chw {
+                                (ch * p + py) * p + px
+                            } else {
+                                (py * p + px) * c + ch
+                            };
+                            ib[o] = best as i64;
+                            zb[o] = yv[best] + bias_host[ch];
                         }
-                        let o = if chw { (ch * p + py) * p + px } else { (py * p + px) * c + ch };
-                        ib[o] = best as i64;
-                        zb[o] = yv[best] + bias_host[ch];
                     }
                 }
-            }
-        });
+            });
     } else {
-        z.par_chunks_mut(c).zip(yv.par_chunks(c)).with_min_len(256).for_each(|(zb, yb)| {
-            for ((v, &w), &b) in zb.iter_mut().zip(yb).zip(&bias_host) {
-                *v = w + b;
-            }
-        });
+        z.par_chunks_mut(c)
+            .zip(yv.par_chunks(c))
+            .with_min_len(256)
+            .for_each(|(zb, yb)| {
+                for ((v, &w), &b) in zb.iter_mut().zip(yb).zip(&bias_host) {
+                    *v = w + b;
+                }
+            });
     }
     drop(data);
     let (mut t, mut s, mut cst) = (vec![0f32; total], vec![0f32; total], vec![0f32; total]);

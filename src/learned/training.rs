@@ -305,21 +305,27 @@ pub fn train(cfg: &TrainingConfig, opts: &TrainOptions) -> Result<TrainReport> {
         batch_size: t.batch_size,
         log: Vec::new(),
     };
+    // The newest checkpoint that loads and verifies; unusable newer ones (a truncated or
+    // corrupt write) are named in a warning and skipped.
     if opts.resume
-        && let Some((_, dir)) = existing.last()
+        && let Some(r) = checkpoint::load_newest_valid(&existing, || (net_cfg.init(&device), optimizer(cfg)))?
     {
-        let (m, o, s) = checkpoint::load_checkpoint(dir, model, optim)?;
-        if s.batch_size != t.batch_size {
+        if r.state.batch_size != t.batch_size {
             return Err(Error::invalid(
-                dir,
+                &r.dir,
                 format!(
                     "checkpoint was trained with batch_size {}, config says {}",
-                    s.batch_size, t.batch_size
+                    r.state.batch_size, t.batch_size
                 ),
             ));
         }
-        (model, optim, state) = (m, o, s);
-        eprintln!("resuming {} at iteration {}", run_dir.display(), state.step);
+        (model, optim, state) = (r.model, r.optim, r.state);
+        eprintln!(
+            "resuming {} at iteration {} ({})",
+            run_dir.display(),
+            state.step,
+            r.dir.display()
+        );
     }
 
     eprintln!(
@@ -382,33 +388,42 @@ pub fn train(cfg: &TrainingConfig, opts: &TrainOptions) -> Result<TrainReport> {
         let lr = t.learning_rate_at(step);
         let batch = next.take().ok_or_else(|| Error::config("internal: no batch"))?;
         let next_ids = (step + 1 < end).then(|| order.batch(step + 1, t.batch_size));
-        let (trained, prefetched) = rayon::join(
-            || -> Result<(MultiPatchNet, f64, f64)> {
-                let (x, target) = batch_tensors(&batch, &device);
-                let (loss, logits) = loss_and_logits(&model, x, target);
-                let loss_value = to_vec(loss.clone())?[0] as f64;
-                let acc = accuracy(&to_vec(logits)?, &batch.labels);
-                if !loss_value.is_finite() {
-                    return Ok((model.clone(), loss_value, acc));
-                }
-                let grads = GradientsParams::from_grads(loss.backward(), &model);
-                Ok((optim.step(lr, model.clone(), grads), loss_value, acc))
-            },
-            || {
-                next_ids
-                    .map(|ids| {
-                        let specs = train_set.specs(&ids)?;
-                        Ok(cut_training_batch(
-                            &train_set.scenes,
-                            &specs,
-                            window,
-                            &augmenter,
-                            step + 1,
-                        ))
-                    })
-                    .transpose()
-            },
-        );
+        // The step runs on this thread while the next batch is cut on the pool beside it (not
+        // rayon::join, which would move the step onto a pool worker): the step's large buffers
+        // then come from this thread's malloc arena, which keeps them for the next step instead
+        // of returning them to the system (see `MultiPatchNet::forward_train`).
+        let mut train_step = || -> Result<(MultiPatchNet, f64, f64)> {
+            let (x, target) = batch_tensors(&batch, &device);
+            let (loss, logits) = loss_and_logits(&model, x, target);
+            let loss_value = to_vec(loss.clone())?[0] as f64;
+            let acc = accuracy(&to_vec(logits)?, &batch.labels);
+            if !loss_value.is_finite() {
+                return Ok((model.clone(), loss_value, acc));
+            }
+            let grads = GradientsParams::from_grads(loss.backward(), &model);
+            Ok((optim.step(lr, model.clone(), grads), loss_value, acc))
+        };
+        let mut prefetched = None;
+        let trained = rayon::in_place_scope(|scope| {
+            scope.spawn(|_| {
+                prefetched = Some(
+                    next_ids
+                        .map(|ids| {
+                            let specs = train_set.specs(&ids)?;
+                            Ok(cut_training_batch(
+                                &train_set.scenes,
+                                &specs,
+                                window,
+                                &augmenter,
+                                step + 1,
+                            ))
+                        })
+                        .transpose(),
+                );
+            });
+            train_step()
+        });
+        let prefetched = prefetched.ok_or_else(|| Error::config("internal: no prefetched batch"))?;
         let (m, loss_value, acc) = trained?;
         if !loss_value.is_finite() {
             bar.abandon();

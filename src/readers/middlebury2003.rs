@@ -95,12 +95,7 @@ pub fn load(dir: &Path) -> Result<Scene> {
 
 /// Reads a `dispK.pgm` (8-bit, value = 4 × disparity, 0 = unknown) as depth.
 fn load_disparity_as_depth(path: &Path, w: usize, h: usize) -> Result<DepthMap> {
-    let img = image::ImageReader::open(path)
-        .map_err(|e| Error::io(path, e))?
-        .with_guessed_format()
-        .map_err(|e| Error::io(path, e))?
-        .decode()
-        .map_err(|e| Error::image(path, e))?;
+    let img = crate::gray_image::open_image(path)?;
     if img.color().channel_count() != 1 {
         return Err(Error::invalid(
             path,

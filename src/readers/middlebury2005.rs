@@ -57,15 +57,27 @@ pub fn load(dir: &Path) -> Result<Scene> {
     load_with(dir, DisparityUnits::ImagePixels, "middlebury2005")
 }
 
+/// Largest `dmin` accepted: a disparity offset beyond the widest Middlebury image (and more) is
+/// a typo; taken as is it squeezes the depth range to nothing.
+pub const MAX_DMIN: f64 = 100_000.0;
+
 /// `dmin.txt`: one non-negative number, in the release's [`DisparityUnits`].
 pub fn read_dmin(dir: &Path) -> Result<f64> {
     let dmin_path = dir.join("dmin.txt");
     match parse_numbers(&dmin_path, &read_text(&dmin_path)?)?.as_slice() {
-        [d] if *d >= 0.0 => Ok(*d),
+        [d] if (0.0..=MAX_DMIN).contains(d) => Ok(*d),
+        [d] => Err(Error::parse(
+            &dmin_path,
+            1,
+            format!(
+                "dmin = {} must be in [0, {MAX_DMIN}] pixels (the disparity offset of the set)",
+                crate::limits::format_number(*d)
+            ),
+        )),
         other => Err(Error::parse(
             &dmin_path,
             1,
-            format!("expected one non-negative number, found {other:?}"),
+            format!("expected one non-negative number, found {} numbers", other.len()),
         )),
     }
 }
@@ -167,11 +179,7 @@ pub fn size_class(width: usize) -> f64 {
 
 /// The stored uint8 values of a `disp*.png` (0 = unknown), checked to be `w`×`h`.
 pub fn read_disparity(path: &Path, w: usize, h: usize) -> Result<Vec<u8>> {
-    let img = image::ImageReader::open(path)
-        .map_err(|e| Error::io(path, e))?
-        .decode()
-        .map_err(|e| Error::image(path, e))?
-        .to_luma8();
+    let img = crate::gray_image::open_image(path)?.to_luma8();
     if (img.width() as usize, img.height() as usize) != (w, h) {
         return Err(Error::invalid(
             path,

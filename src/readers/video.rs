@@ -131,10 +131,7 @@ pub fn read_poses(path: &Path) -> Result<Vec<(usize, Matrix4<f64>)>> {
 
 /// A uint16 depth PNG in millimetres (0 = invalid) as depth in metres; must be `w`×`h`.
 pub fn read_depth_png(path: &PathBuf, w: usize, h: usize) -> Result<DepthMap> {
-    let img = image::ImageReader::open(path)
-        .map_err(|e| Error::io(path, e))?
-        .decode()
-        .map_err(|e| Error::image(path, e))?;
+    let img = crate::gray_image::open_image(path)?;
     let Some(img) = img.as_luma16() else {
         return Err(Error::invalid(
             path,

@@ -3,14 +3,13 @@
 //! runs SAD and ZNCC; a learned 2-view score plugs in the same way.
 
 use crate::error::{Error, Result};
-use crate::sweep::cost::{PlaneCost, SweepViews};
+use crate::sweep::cost::{PlaneCost, PreparedCost, SweepViews};
 use crate::sweep::depth_planes::DepthPlanes;
 use crate::sweep::homography::PlaneHomography;
 use crate::sweep::pairwise::PairwiseCost;
 use crate::sweep::warp::WarpedSource;
 use std::ops::Range;
 use std::str::FromStr;
-use std::sync::{Arc, Mutex};
 
 /// How the pairwise costs of one pixel and plane become one cost. Pairs without a score
 /// (INFINITY) never take part; a pixel with no scored pair gets INFINITY.
@@ -69,9 +68,10 @@ impl Consensus {
 }
 
 /// Running per-pixel state of a consensus over the pairs of one plane (never all pairs at once).
-/// Its buffers are reused across planes (see [`Scratch`]).
+/// Its buffers are reused across planes (see [`Scratch`]); the learned 2-view mode combines its
+/// pairs through the same code, so both consensus paths agree to the bit.
 #[derive(Default)]
-struct Accumulator {
+pub(crate) struct Accumulator {
     kind: Option<Consensus>,
     pixels: usize,
     /// Mean: sum of scored costs. BestK: the K lowest costs so far, sorted, pixel-major.  // [W·H] or [W·H, K]
@@ -81,14 +81,14 @@ struct Accumulator {
 }
 
 impl Accumulator {
-    fn new(kind: Consensus, pixels: usize) -> Self {
+    pub(crate) fn new(kind: Consensus, pixels: usize) -> Self {
         let mut a = Accumulator::default();
         a.reset(kind, pixels);
         a
     }
 
     /// Starts a new plane (keeps the allocations).
-    fn reset(&mut self, kind: Consensus, pixels: usize) {
+    pub(crate) fn reset(&mut self, kind: Consensus, pixels: usize) {
         self.kind = Some(kind);
         self.pixels = pixels;
         self.values.clear();
@@ -102,7 +102,7 @@ impl Accumulator {
         }
     }
 
-    fn add(&mut self, pair: &[f32]) {
+    pub(crate) fn add(&mut self, pair: &[f32]) {
         match self.kind.unwrap_or(Consensus::Mean) {
             Consensus::Mean => {
                 for ((s, n), &c) in self.values.iter_mut().zip(self.counts.iter_mut()).zip(pair) {
@@ -128,7 +128,7 @@ impl Accumulator {
         }
     }
 
-    fn finish(&self, out: &mut [f32]) {
+    pub(crate) fn finish(&self, out: &mut [f32]) {
         debug_assert_eq!(out.len(), self.pixels);
         match self.kind.unwrap_or(Consensus::Mean) {
             Consensus::Mean => {
@@ -162,9 +162,6 @@ thread_local! {
     static SCRATCH: std::cell::RefCell<Scratch> = std::cell::RefCell::new(Scratch::default());
 }
 
-/// The last reference's prepared data, with a copy of its pixels to recognise it.
-type PreparedReference<P> = (Vec<f32>, Arc<P>);
-
 /// A [`PlaneCost`] made of a [`PairwiseCost`] between the reference and each source, combined
 /// per pixel by a [`Consensus`]. The sweep may call it from several threads at once (one plane
 /// per call); each call streams the sources one at a time, so memory is a few W×H buffers per
@@ -172,32 +169,22 @@ type PreparedReference<P> = (Vec<f32>, Arc<P>);
 pub struct PairwiseConsensus<C: PairwiseCost> {
     pub cost: C,
     pub consensus: Consensus,
-    prepared: Mutex<Option<PreparedReference<C::Prepared>>>,
 }
 
 impl<C: PairwiseCost> PairwiseConsensus<C> {
     pub fn new(cost: C, consensus: Consensus) -> Self {
-        PairwiseConsensus {
-            cost,
-            consensus,
-            prepared: Mutex::new(None),
-        }
+        PairwiseConsensus { cost, consensus }
     }
+}
 
-    fn prepared_for(&self, views: &SweepViews) -> Arc<C::Prepared> {
-        let image = &views.reference.image;
-        let mut slot = self.prepared.lock().unwrap_or_else(|p| p.into_inner());
-        if let Some((pixels, prepared)) = slot.as_ref()
-            && pixels.len() == image.data.len()
-            && pixels == &image.data
-        {
-            return prepared.clone();
-        }
-        // Computed under the lock so that concurrent first calls do it once.
-        let prepared = Arc::new(self.cost.prepare(image));
-        *slot = Some((image.data.clone(), prepared.clone()));
-        prepared
-    }
+/// [`PairwiseConsensus`] set up for one depth map: the reference's prepared data (e.g. its
+/// window sums) and the pairs' plane homographies, computed once for all planes.
+pub struct PreparedConsensus<'a, C: PairwiseCost> {
+    owner: &'a PairwiseConsensus<C>,
+    views: &'a SweepViews<'a>,
+    depth_planes: &'a DepthPlanes,
+    reference: C::Prepared,
+    homographies: Vec<PlaneHomography>,
 }
 
 impl<C: PairwiseCost> PlaneCost for PairwiseConsensus<C> {
@@ -209,13 +196,39 @@ impl<C: PairwiseCost> PlaneCost for PairwiseConsensus<C> {
         true
     }
 
-    fn cost_planes(
-        &self,
-        views: &SweepViews,
-        depth_planes: &DepthPlanes,
-        planes: Range<usize>,
-        out: &mut [f32],
-    ) -> Result<()> {
+    fn prepare<'a>(&'a self, views: &'a SweepViews<'a>, planes: &'a DepthPlanes) -> Result<Box<dyn PreparedCost + 'a>> {
+        Ok(Box::new(self.prepare_consensus(views, planes)?))
+    }
+}
+
+impl<C: PairwiseCost> PairwiseConsensus<C> {
+    /// [`PlaneCost::prepare`] with the concrete type (a cascade scores through it directly).
+    pub fn prepare_consensus<'a>(
+        &'a self,
+        views: &'a SweepViews<'a>,
+        depth_planes: &'a DepthPlanes,
+    ) -> Result<PreparedConsensus<'a, C>> {
+        if views.sources.is_empty() {
+            return Err(Error::config("the sweep needs at least one source view"));
+        }
+        let reference = views.reference;
+        Ok(PreparedConsensus {
+            owner: self,
+            views,
+            depth_planes,
+            reference: self.cost.prepare(&reference.image),
+            homographies: views
+                .sources
+                .iter()
+                .map(|s| PlaneHomography::new(&reference.camera, &s.camera))
+                .collect(),
+        })
+    }
+}
+
+impl<C: PairwiseCost> PreparedCost for PreparedConsensus<'_, C> {
+    fn cost_planes(&self, planes: Range<usize>, out: &mut [f32]) -> Result<()> {
+        let views = self.views;
         let reference = views.reference;
         let (w, h) = (reference.image.width, reference.image.height);
         let pixels = w * h;
@@ -227,24 +240,16 @@ impl<C: PairwiseCost> PlaneCost for PairwiseConsensus<C> {
                 planes.len() * pixels
             )));
         }
-        if views.sources.is_empty() {
-            return Err(Error::config("the sweep needs at least one source view"));
-        }
-        let prepared = self.prepared_for(views);
-        let homographies: Vec<PlaneHomography> = views
-            .sources
-            .iter()
-            .map(|s| PlaneHomography::new(&reference.camera, &s.camera))
-            .collect();
+        let (cost, consensus) = (&self.owner.cost, self.owner.consensus);
         SCRATCH.with_borrow_mut(|scratch| {
             let Scratch { pair, acc } = scratch;
             pair.resize(pixels, 0.0);
             for (p, plane_out) in planes.zip(out.chunks_exact_mut(pixels)) {
-                let depth = depth_planes.depth(p);
-                acc.reset(self.consensus, pixels);
-                for (src, hom) in views.sources.iter().zip(&homographies) {
+                let depth = self.depth_planes.depth(p);
+                acc.reset(consensus, pixels);
+                for (src, hom) in views.sources.iter().zip(&self.homographies) {
                     let warped = WarpedSource::new(&src.image, hom.at_depth(depth), w, h);
-                    self.cost.pair_cost(&reference.image, &prepared, &warped, pair);
+                    cost.pair_cost(&reference.image, &self.reference, &warped, pair);
                     acc.add(pair); // [W·H] pairwise → running consensus
                 }
                 acc.finish(plane_out); // [W·H]

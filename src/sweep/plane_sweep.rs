@@ -1,6 +1,7 @@
-//! The plane sweep: score every depth plane with a [`PlaneCost`], optionally box-filter each
-//! plane's costs, fold the planes near → far into a running winner-take-all, refine the winner
-//! with a parabola in inverse depth and report depth and confidence.
+//! The plane sweep: prepare a [`PlaneCost`] for the depth map once, score every depth plane
+//! with it, optionally box-filter each plane's costs, fold the planes near → far into a running
+//! winner-take-all, refine the winner with a parabola in inverse depth and report depth and
+//! confidence.
 //!
 //! Planes are processed in chunks (one plane per worker for costs that allow concurrent calls,
 //! `planes_per_call` for batched ones) and folded in order, so memory is one chunk of cost
@@ -74,6 +75,8 @@ impl PlaneSweep {
             return Err(Error::invalid(&reference.path, "reference image is empty"));
         }
         self.options.validate_for(w, h)?;
+        // Once per depth map: everything that does not depend on the plane being scored.
+        let prepared = cost.prepare(views, planes)?;
         let per_call = cost.planes_per_call().max(1);
         let concurrent = cost.concurrent_calls();
         let calls_per_chunk = if concurrent {
@@ -95,7 +98,7 @@ impl PlaneSweep {
                 .collect();
             let run_call = |(first, out): (usize, &mut [f32])| -> Result<()> {
                 let n = out.len() / pixels;
-                cost.cost_planes(views, planes, first..first + n, out)?;
+                prepared.cost_planes(first..first + n, out)?;
                 if self.options.box_filter > 1 {
                     for slice in out.chunks_exact_mut(pixels) {
                         box_filter_plane(slice, w, h, self.options.box_filter);

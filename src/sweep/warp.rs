@@ -42,9 +42,43 @@ impl<'a> WarpedSource<'a> {
     }
 }
 
+/// A source image whose layout has been checked: `data.len() == width·height` (no overflow)
+/// and at least 2×2 — the invariant [`bilinear`]'s unchecked reads rely on. `GrayImage`'s
+/// fields are public, so safe code can build one that breaks it; only [`CheckedSource::new`]
+/// builds this, and it checks (O(1)) instead of assuming.
+#[derive(Clone, Copy)]
+struct CheckedSource<'a> {
+    data: &'a [f32],
+    width: usize,
+    height: usize,
+}
+
+impl<'a> CheckedSource<'a> {
+    /// Panics if `src.data` does not hold exactly `width·height` values; `None` for an image
+    /// under 2×2 (no bilinear cell).
+    #[inline(always)]
+    fn new(src: &'a GrayImage) -> Option<Self> {
+        assert!(
+            src.width.checked_mul(src.height) == Some(src.data.len()),
+            "GrayImage of {}×{} pixels holds {} values",
+            src.width,
+            src.height,
+            src.data.len()
+        );
+        (src.width >= 2 && src.height >= 2).then_some(CheckedSource {
+            data: &src.data,
+            width: src.width,
+            height: src.height,
+        })
+    }
+}
+
 /// Warps reference row `y` of the source `src` through `h` into `out`.
+///
+/// Panics if `src.data.len() != src.width · src.height` (checked once per call, before any read).
 #[inline(always)]
 pub fn warp_row(src: &GrayImage, h: &Matrix3<f64>, y: usize, out: &mut [f32]) {
+    let checked = CheckedSource::new(src);
     let yf = y as f64;
     let (bu, bv, bw) = (
         h[(0, 1)] * yf + h[(0, 2)],
@@ -54,7 +88,7 @@ pub fn warp_row(src: &GrayImage, h: &Matrix3<f64>, y: usize, out: &mut [f32]) {
     let (au, av, aw) = (h[(0, 0)], h[(1, 0)], h[(2, 0)]);
     let max_u = src.width as f64 - 1.0;
     let max_v = src.height as f64 - 1.0;
-    if src.width < 2 || src.height < 2 {
+    let Some(checked) = checked else {
         for (x, o) in out.iter_mut().enumerate() {
             let xf = x as f64;
             let w = aw * xf + bw;
@@ -65,7 +99,7 @@ pub fn warp_row(src: &GrayImage, h: &Matrix3<f64>, y: usize, out: &mut [f32]) {
             };
         }
         return;
-    }
+    };
     if aw == 0.0 && bw > 0.0 {
         // Affine along the row (parallel image planes, e.g. rectified sets): no division.
         let inv = 1.0 / bw;
@@ -76,7 +110,7 @@ pub fn warp_row(src: &GrayImage, h: &Matrix3<f64>, y: usize, out: &mut [f32]) {
         }
         for (x, o) in out.iter_mut().enumerate() {
             let xf = x as f64;
-            *o = bilinear(src, u0 + du * xf, v0 + dv * xf, max_u, max_v);
+            *o = bilinear(checked, u0 + du * xf, v0 + dv * xf, max_u, max_v);
         }
         return;
     }
@@ -86,7 +120,7 @@ pub fn warp_row(src: &GrayImage, h: &Matrix3<f64>, y: usize, out: &mut [f32]) {
         // `w > 0`: in front of the source camera.
         *o = if w > 0.0 {
             let inv = 1.0 / w;
-            bilinear(src, (au * xf + bu) * inv, (av * xf + bv) * inv, max_u, max_v)
+            bilinear(checked, (au * xf + bu) * inv, (av * xf + bv) * inv, max_u, max_v)
         } else {
             f32::NAN
         };
@@ -160,7 +194,7 @@ fn translate_row(src: &GrayImage, u0: f64, v0: f64, out: &mut [f32]) {
 
 /// Bilinear sample with [`GrayImage::sample`]'s rule (NaN outside), for images ≥ 2×2.
 #[inline(always)]
-fn bilinear(src: &GrayImage, u: f64, v: f64, max_u: f64, max_v: f64) -> f32 {
+fn bilinear(src: CheckedSource, u: f64, v: f64, max_u: f64, max_v: f64) -> f32 {
     if !(u >= 0.0 && v >= 0.0 && u <= max_u && v <= max_v) {
         return f32::NAN;
     }
@@ -171,8 +205,9 @@ fn bilinear(src: &GrayImage, u: f64, v: f64, max_u: f64, max_v: f64) -> f32 {
     let fy = (v - y0 as f64) as f32;
     let i = y0 * sw + x0;
     debug_assert!(i + sw + 1 < src.data.len());
-    // SAFETY: x0 ≤ W − 2 and y0 ≤ H − 2, so i + W + 1 ≤ (H − 1)·W + W − 1 < W·H = data.len()
-    // (GrayImage keeps data.len() = width·height).
+    // SAFETY: `CheckedSource::new` asserted data.len() = W·H with W, H ≥ 2. x0 ≤ W − 2 and
+    // y0 ≤ H − 2 (the `min`s above; `as usize` saturates, and u, v ≥ 0 were checked), so the
+    // largest index, i + W + 1 ≤ (H − 2)·W + (W − 2) + W + 1 = W·H − 1, is in bounds.
     let (a, b, c, d) = unsafe {
         (
             *src.data.get_unchecked(i),

@@ -365,8 +365,12 @@ impl SynthConfig {
     pub fn validate(&self, path: &Path) -> Result<()> {
         let bad = |msg: String| Err(Error::invalid(path, msg));
         let c = &self.cameras;
-        if c.views == 0 {
-            return bad("cameras.views must be at least 1, got 0".into());
+        if c.views == 0 || c.views > crate::limits::MAX_SYNTH_VIEWS {
+            return bad(format!(
+                "cameras.views must be in 1..={}, got {}",
+                crate::limits::MAX_SYNTH_VIEWS,
+                c.views
+            ));
         }
         if c.dtu_calibration.is_none() && (c.arcs == 0 || c.arcs > c.views) {
             return bad(format!(

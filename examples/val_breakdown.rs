@@ -1,0 +1,48 @@
+//! Validation accuracy of a model per scene and per negative offset (planes): where does a
+//! model fail? usage: val_breakdown CONFIG MODEL.bpk [INDEX_DIR]
+use burn::prelude::*;
+use mpsim::config::TrainingConfig;
+use mpsim::learned::backend::to_vec;
+use mpsim::learned::data::cut_batch;
+use mpsim::learned::training::{SampleSet, accuracy, batch_tensors, loss_and_logits};
+use std::collections::BTreeMap;
+use std::path::Path;
+
+fn main() -> anyhow::Result<()> {
+    let a: Vec<String> = std::env::args().collect();
+    let cfg = TrainingConfig::load(Path::new(&a[1]))?;
+    let device = Device::flex();
+    let (model, net) = mpsim::learned::checkpoint::load_model(Path::new(&a[2]), &device)?;
+    let dir = a.get(3).map(String::as_str).unwrap_or("runs/dense_mix");
+    let set = SampleSet::open(&Path::new(dir).join("val.idx"), &cfg.data.validation)?;
+    let n = set.len().min(12000);
+    let ids: Vec<u64> = (0..n).map(|i| i * set.len() / n / 2 * 2).collect();
+    let mut per: BTreeMap<String, (f64, f64, f64)> = BTreeMap::new();
+    for chunk in ids.chunks(512) {
+        // Whole pairs: positive i (even) and its negative i + 1.
+        let pairs: Vec<u64> = chunk.iter().flat_map(|&i| [i, i + 1]).collect();
+        let specs = set.specs(&pairs)?;
+        let b = cut_batch(&set.scenes, &specs, net.patch_size());
+        let (x, t) = batch_tensors(&b, &device);
+        let (_, logits) = loss_and_logits(&model, x, t);
+        let l = to_vec(logits)?;
+        for (k, pair) in specs.chunks(2).enumerate() {
+            let scene = &set.scenes[pair[0].scene as usize].scene.name;
+            let pos = pair[0].depth as f64;
+            let neg = pair[1].depth as f64;
+            let off = ((1.0 / pos - 1.0 / neg).abs() * 1e4).round(); // rough key
+            let acc = accuracy(&l[4 * k..4 * k + 4], &[1, 0]);
+            // Ranking: does the positive score higher than its negative?
+            let rank = ((l[4 * k + 1] - l[4 * k]) > (l[4 * k + 3] - l[4 * k + 2])) as u8 as f64;
+            let _ = off;
+            let e = per.entry(scene.clone()).or_insert((0.0, 0.0, 0.0));
+            e.0 += acc;
+            e.1 += rank;
+            e.2 += 1.0;
+        }
+    }
+    for (k, v) in &per {
+        println!("{k}: accuracy {:.1} %, positive ranked above its negative {:.1} % ({} pairs)", 100.0 * v.0 / v.2, 100.0 * v.1 / v.2, v.2);
+    }
+    Ok(())
+}

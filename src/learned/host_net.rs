@@ -1,0 +1,644 @@
+//! The network's inference forward on the host, for the sweep: the same parameters and the same
+//! function as [`MultiPatchNet::branch`] / [`MultiPatchNet::head`], computed as single-threaded
+//! GEMMs on channels-last maps in reusable buffers.
+//!
+//! Why a second forward: burn-flex runs a convolution as an NCHW → NHWC copy and a scalar
+//! im2col on one thread, GEMMs of 512 output pixels against the kernel, a scattered write back
+//! to NCHW and a fresh allocation per layer; its tanh is scalar libm. On a tile that is about a
+//! sixth of the GEMM rate, and its own rayon splitting inside each convolution competes with the
+//! sweep's tiles for the same cores. Here every layer is im2col of a block of output rows
+//! (contiguous `k·C` runs of the channels-last input) and one GEMM against the kernel, the
+//! pooling, bias and activation run in one vectorised pass on the block while it is in cache,
+//! and the head's 1×1 convolutions are plain matmuls on the hidden rows. The caller runs one
+//! tile per thread, so the GEMMs are single-threaded and nothing is oversubscribed.
+//!
+//! The branch's tanh is the rational approximation the training path uses (absolute error
+//! < 4e-7); scores agree with the burn forward to ~1e-6 (tests/learned_inference.rs).
+
+use crate::error::{Error, Result};
+use crate::learned::inference::ScoreCost;
+use crate::learned::model::{Fusion, MultiPatchNet, MultiPatchNetConfig};
+use burn::module::{Module, ModuleVisitor, Param};
+use burn::prelude::*;
+use std::collections::HashMap;
+
+/// One valid k×k convolution as a GEMM operand.
+#[derive(Clone, Debug)]
+struct ConvLayer {
+    k: usize,
+    cin: usize,
+    cout: usize,
+    /// `[k·k·cin, cout]`, rows in (ky, kx, c) order: the im2col row layout of a channels-last map.
+    weight: Vec<f32>,
+    bias: Vec<f32>, // [cout]
+}
+
+impl ConvLayer {
+    /// From burn's `[cout, cin, k, k]` weight (+ optional `[cout]` bias).
+    fn from_burn(name: &str, params: &Params) -> Result<Self> {
+        let (dims, w) = params.get(&format!("{name}.weight"))?;
+        let &[cout, cin, kh, kw] = dims.as_slice() else {
+            return Err(Error::config(format!("{name}.weight has shape {dims:?}, expected 4 dims")));
+        };
+        if kh != kw {
+            return Err(Error::config(format!("{name}: non-square kernel {kh}×{kw}")));
+        }
+        let k = kh;
+        let mut weight = vec![0f32; k * k * cin * cout];
+        for o in 0..cout {
+            for c in 0..cin {
+                for ky in 0..k {
+                    for kx in 0..k {
+                        weight[((ky * k + kx) * cin + c) * cout + o] = w[((o * cin + c) * k + ky) * k + kx];
+                    }
+                }
+            }
+        }
+        let bias = match params.get(&format!("{name}.bias")) {
+            Ok((_, b)) if b.len() == cout => b.to_vec(),
+            Ok((d, _)) => return Err(Error::config(format!("{name}.bias has shape {d:?}, expected [{cout}]"))),
+            Err(_) => vec![0.0; cout],
+        };
+        Ok(ConvLayer {
+            k,
+            cin,
+            cout,
+            weight,
+            bias,
+        })
+    }
+
+    fn rows(&self) -> usize {
+        self.k * self.k * self.cin
+    }
+}
+
+/// The model's float parameters by module path ("conv1.weight" → (dims, values)).
+struct Params(HashMap<String, (Vec<usize>, Vec<f32>)>);
+
+impl Params {
+    fn of(model: &MultiPatchNet) -> Result<Self> {
+        #[derive(Default)]
+        struct Collect {
+            path: Vec<String>,
+            params: HashMap<String, (Vec<usize>, Vec<f32>)>,
+            error: Option<String>,
+        }
+        impl ModuleVisitor for Collect {
+            fn enter_module(&mut self, name: &str, _container: &str) {
+                self.path.push(name.to_string());
+            }
+            fn exit_module(&mut self, _name: &str, _container: &str) {
+                self.path.pop();
+            }
+            fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+                let t = param.val();
+                let dims = t.dims().to_vec();
+                match t.into_data().convert::<f32>().try_into_vec::<f32>() {
+                    Ok(v) => {
+                        self.params.insert(self.path.join("."), (dims, v));
+                    }
+                    Err(e) => self.error = Some(format!("{}: {e:?}", self.path.join("."))),
+                }
+            }
+        }
+        let mut c = Collect::default();
+        model.visit(&mut c);
+        match c.error {
+            Some(e) => Err(Error::config(format!("reading the model's parameters failed: {e}"))),
+            None => Ok(Params(c.params)),
+        }
+    }
+
+    fn get(&self, key: &str) -> Result<&(Vec<usize>, Vec<f32>)> {
+        self.0.get(key).ok_or_else(|| {
+            let mut names: Vec<&String> = self.0.keys().collect();
+            names.sort();
+            Error::config(format!("the model has no parameter '{key}' (it has {names:?})"))
+        })
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Act {
+    Tanh,
+    Relu,
+}
+
+/// Floats of im2col rows one GEMM block holds: ~512 KiB, so the block, its GEMM output and the
+/// packed kernel stay in the 2 MiB L2 while pooling and the activation run on them.
+const BLOCK_FLOATS: usize = 1 << 16;
+
+/// Reusable per-thread buffers of [`HostNet`] (grown on first use, never shrunk).
+#[derive(Default)]
+pub struct HostScratch {
+    cols: Vec<f32>,  // im2col rows of one block  [M, k·k·C]
+    block: Vec<f32>, // GEMM output of one block  [M, C_out]
+    act1: Vec<f32>,  // first branch layer        [h1·w1, c1]
+    hidden: Vec<f32>, // second head layer         [M, H]
+}
+
+/// The network's parameters laid out for host GEMMs (see the module docs).
+#[derive(Clone, Debug)]
+pub struct HostNet {
+    conv1: ConvLayer,
+    conv2: ConvLayer,
+    pool: bool,
+    head1: ConvLayer,
+    head2: ConvLayer,
+    /// Last layer as two rows `[2, H]` (dissimilar, similar) for per-pixel dot products.
+    head3: [Vec<f32>; 2],
+    head3_bias: [f32; 2],
+    fusion: Fusion,
+}
+
+impl HostNet {
+    pub fn new(model: &MultiPatchNet, config: &MultiPatchNetConfig) -> Result<Self> {
+        let p = Params::of(model)?;
+        let conv1 = ConvLayer::from_burn("conv1", &p)?;
+        let conv2 = ConvLayer::from_burn("conv2", &p)?;
+        let head1 = ConvLayer::from_burn("head1", &p)?;
+        let head2 = ConvLayer::from_burn("head2", &p)?;
+        let head3 = ConvLayer::from_burn("head3", &p)?;
+        let fits = conv1.cin == 1
+            && conv2.cin == conv1.cout
+            && head2.k == 1
+            && head2.cin == head1.cout
+            && head3.k == 1
+            && head3.cin == head2.cout
+            && head3.cout == 2
+            && conv1.k == config.branch.kernel
+            && conv2.k == config.branch.kernel
+            && head1.k == config.head_kernel;
+        if !fits {
+            return Err(Error::config(format!(
+                "the model's layers do not have the shapes model.json describes ({config:?})"
+            )));
+        }
+        let row = |o: usize| (0..head3.cin).map(|c| head3.weight[c * 2 + o]).collect::<Vec<f32>>();
+        Ok(HostNet {
+            head3: [row(0), row(1)],
+            head3_bias: [head3.bias[0], head3.bias[1]],
+            conv1,
+            conv2,
+            pool: config.branch.pool,
+            head1,
+            head2,
+            fusion: model.fusion(),
+        })
+    }
+
+    /// Channels of one view's branch features.
+    pub fn feature_channels(&self) -> usize {
+        self.conv2.cout
+    }
+
+    pub fn fusion(&self) -> Fusion {
+        self.fusion
+    }
+
+    /// Side of the branch output for an input side (the inverse of the tile geometry).
+    pub fn branch_output(&self, input: usize) -> usize {
+        let k = self.conv1.k;
+        let pool = |s: usize| if self.pool { s / 2 } else { s };
+        pool(pool(input + 1 - k) + 1 - self.conv2.k)
+    }
+
+    /// The branch on one single-channel `iw`×`ih` input (row-major) → channels-last features
+    /// `[fh·fw, c2]` in `out`; returns (fw, fh).
+    pub fn branch(&self, input: &[f32], iw: usize, ih: usize, out: &mut Vec<f32>, s: &mut HostScratch) -> (usize, usize) {
+        let mut act1 = std::mem::take(&mut s.act1);
+        let (w1, h1) = conv_act(&self.conv1, input, iw, ih, self.pool, Act::Tanh, &mut act1, s); // [h1·w1, c1]
+        let dims = conv_act(&self.conv2, &act1, w1, h1, self.pool, Act::Tanh, out, s); // [fh·fw, c2]
+        s.act1 = act1;
+        dims
+    }
+
+    /// The head on fused channels-last features `[fh·fw, C_f]` → one cost per score
+    /// `[sh·sw]` (row-major) in `out`; returns (sw, sh).
+    pub fn head(
+        &self,
+        fused: &[f32],
+        fw: usize,
+        fh: usize,
+        cost: ScoreCost,
+        out: &mut [f32],
+        s: &mut HostScratch,
+    ) -> (usize, usize) {
+        let l1 = &self.head1;
+        let (sw, sh) = (fw + 1 - l1.k, fh + 1 - l1.k);
+        debug_assert!(out.len() >= sw * sh);
+        let hc = l1.cout;
+        let kk = l1.rows();
+        let rows_per_block = (BLOCK_FLOATS / (sw * kk)).clamp(1, sh);
+        let mut y0 = 0;
+        while y0 < sh {
+            let y1 = (y0 + rows_per_block).min(sh);
+            let m = (y1 - y0) * sw;
+            // Head 1: k×k convolution of the fused map, as im2col + GEMM.  // [M, H]
+            grow(&mut s.block, m * hc);
+            if l1.k == 1 {
+                matmul(&mut s.block[..m * hc], &fused[y0 * fw * kk..y1 * fw * kk], &l1.weight, m, kk, hc);
+            } else {
+                grow(&mut s.cols, m * kk);
+                im2col(fused, fw, l1.cin, l1.k, y0, y1, &mut s.cols[..m * kk]);
+                matmul(&mut s.block[..m * hc], &s.cols[..m * kk], &l1.weight, m, kk, hc);
+            }
+            bias_act(&mut s.block[..m * hc], &l1.bias, Act::Relu);
+            // Head 2: 1×1 convolution = matmul on the hidden rows.  // [M, H]
+            let l2 = &self.head2;
+            grow(&mut s.hidden, m * l2.cout);
+            matmul(&mut s.hidden[..m * l2.cout], &s.block[..m * hc], &l2.weight, m, hc, l2.cout);
+            bias_act(&mut s.hidden[..m * l2.cout], &l2.bias, Act::Relu);
+            // Head 3: two logits per score, then the cost of log-softmax's "similar" entry.
+            logits_to_cost(
+                &s.hidden[..m * l2.cout],
+                &self.head3,
+                self.head3_bias,
+                cost,
+                &mut out[y0 * sw..y1 * sw],
+            );
+            y0 = y1;
+        }
+        (sw, sh)
+    }
+}
+
+/// Makes `v` hold at least `n` values (keeps its allocation otherwise).
+fn grow(v: &mut Vec<f32>, n: usize) {
+    if v.len() < n {
+        v.resize(n, 0.0);
+    }
+}
+
+/// A valid convolution of the channels-last map `[ih·iw, cin]` (+ optional 2×2 max-pool,
+/// stride 2, floor) + bias + activation → `out` `[oh·ow, cout]`; returns (ow, oh).
+/// Max-pool before bias and activation equals burn's order (conv + bias, pool, tanh): adding
+/// a per-channel constant and tanh are both increasing, so they commute with the max.
+#[allow(clippy::too_many_arguments)]
+fn conv_act(
+    layer: &ConvLayer,
+    input: &[f32],
+    iw: usize,
+    ih: usize,
+    pool: bool,
+    act: Act,
+    out: &mut Vec<f32>,
+    s: &mut HostScratch,
+) -> (usize, usize) {
+    let (k, cin, cout) = (layer.k, layer.cin, layer.cout);
+    debug_assert_eq!(input.len(), iw * ih * cin);
+    let (cw, ch) = (iw + 1 - k, ih + 1 - k); // convolution output
+    let (ow, oh) = if pool { (cw / 2, ch / 2) } else { (cw, ch) };
+    out.resize(ow * oh * cout, 0.0); // every value is written below
+    let kk = layer.rows();
+    let used_rows = if pool { 2 * oh } else { ch };
+    let mut rows_per_block = (BLOCK_FLOATS / (cw * kk)).clamp(1, used_rows.max(1));
+    if pool {
+        rows_per_block = (rows_per_block / 2 * 2).max(2);
+    }
+    let mut y0 = 0;
+    while y0 < used_rows {
+        let y1 = (y0 + rows_per_block).min(used_rows);
+        let m = (y1 - y0) * cw;
+        grow(&mut s.cols, m * kk);
+        im2col(input, iw, cin, k, y0, y1, &mut s.cols[..m * kk]);
+        if pool {
+            grow(&mut s.block, m * cout);
+            matmul(&mut s.block[..m * cout], &s.cols[..m * kk], &layer.weight, m, kk, cout); // [M, cout]
+            let dst = &mut out[(y0 / 2) * ow * cout..(y1 / 2) * ow * cout]; // [(y1−y0)/2 · ow, cout]
+            max_pool(&s.block[..m * cout], cw, cout, ow, dst);
+            bias_act(dst, &layer.bias, act);
+        } else {
+            let dst = &mut out[y0 * cw * cout..y1 * cw * cout]; // [M, cout]
+            matmul(dst, &s.cols[..m * kk], &layer.weight, m, kk, cout);
+            bias_act(dst, &layer.bias, act);
+        }
+        y0 = y1;
+    }
+    (ow, oh)
+}
+
+/// im2col of output rows `y0..y1` of a valid k×k convolution of the channels-last map
+/// `[·, iw, cin]`: one row `[k·k·cin]` per output pixel in (ky, kx, c) order, each `ky` a
+/// contiguous run of `k·cin` input values. Short runs (the first layer's single channel) are
+/// copied with a compile-time length: a `memcpy` call per 5 floats costs more than the copy.
+fn im2col(input: &[f32], iw: usize, cin: usize, k: usize, y0: usize, y1: usize, cols: &mut [f32]) {
+    match k * cin {
+        3 => im2col_runs::<3>(input, iw, cin, k, y0, y1, cols),
+        5 => im2col_runs::<5>(input, iw, cin, k, y0, y1, cols),
+        7 => im2col_runs::<7>(input, iw, cin, k, y0, y1, cols),
+        _ => im2col_runs::<0>(input, iw, cin, k, y0, y1, cols),
+    }
+}
+
+/// [`im2col`] with runs of `R` values (`R = 0`: any length, copied by `copy_from_slice`).
+fn im2col_runs<const R: usize>(input: &[f32], iw: usize, cin: usize, k: usize, y0: usize, y1: usize, cols: &mut [f32]) {
+    let ow = iw + 1 - k;
+    let run = k * cin;
+    debug_assert!(R == 0 || R == run);
+    let kk = k * run;
+    debug_assert_eq!(cols.len(), (y1 - y0) * ow * kk);
+    for (r, y) in (y0..y1).enumerate() {
+        let out_row = &mut cols[r * ow * kk..(r + 1) * ow * kk];
+        for ky in 0..k {
+            let src_row = &input[(y + ky) * iw * cin..(y + ky + 1) * iw * cin];
+            for (x, dst) in out_row.chunks_exact_mut(kk).enumerate() {
+                let src = &src_row[x * cin..x * cin + run];
+                let dst = &mut dst[ky * run..(ky + 1) * run];
+                if R == 0 {
+                    dst.copy_from_slice(src);
+                } else {
+                    let d: &mut [f32; R] = dst.try_into().expect("run length");
+                    *d = src.try_into().expect("run length");
+                }
+            }
+        }
+    }
+}
+
+/// `dst[m×n] = a[m×k] · b[k×n]`, all row-major and contiguous, on the calling thread (the
+/// sweep runs one tile per thread; see the module docs).
+fn matmul(dst: &mut [f32], a: &[f32], b: &[f32], m: usize, k: usize, n: usize) {
+    assert!(dst.len() >= m * n && a.len() >= m * k && b.len() >= k * n, "matmul: operand too small");
+    if m == 0 || n == 0 {
+        return;
+    }
+    // SAFETY: `dst`, `a` and `b` hold at least m·n, m·k and k·n values (asserted above); the
+    // strides (column stride 1, row stride n / k / n) address exactly those row-major values;
+    // `dst` is a unique borrow, so it aliases neither input; `read_dst = false`, so its old
+    // contents are never read.
+    unsafe {
+        gemm::gemm(
+            m,
+            n,
+            k,
+            dst.as_mut_ptr(),
+            1,
+            n as isize,
+            false,
+            a.as_ptr(),
+            1,
+            k as isize,
+            b.as_ptr(),
+            1,
+            n as isize,
+            0.0,
+            1.0,
+            false,
+            false,
+            false,
+            gemm::Parallelism::None,
+        );
+    }
+}
+
+/// 2×2 max-pool (stride 2) of conv rows `[2r, cw, c]` (channels-last) → `[r, ow, c]`.
+fn max_pool(src: &[f32], cw: usize, c: usize, ow: usize, dst: &mut [f32]) {
+    max_pool_dispatch(src, cw, c, ow, dst)
+}
+
+crate::sweep::simd::multiversion!(fn max_pool_dispatch / max_pool_avx2 = max_pool_generic(src: &[f32], cw: usize, c: usize, ow: usize, dst: &mut [f32]));
+
+#[inline(always)]
+fn max_pool_generic(src: &[f32], cw: usize, c: usize, ow: usize, dst: &mut [f32]) {
+    let rows = dst.len() / (ow * c);
+    for r in 0..rows {
+        let top = &src[2 * r * cw * c..(2 * r + 1) * cw * c];
+        let bot = &src[(2 * r + 1) * cw * c..(2 * r + 2) * cw * c];
+        for x in 0..ow {
+            let d = &mut dst[(r * ow + x) * c..(r * ow + x + 1) * c];
+            let (a, b) = (&top[2 * x * c..(2 * x + 2) * c], &bot[2 * x * c..(2 * x + 2) * c]);
+            for (i, v) in d.iter_mut().enumerate() {
+                // The first maximum wins ties, as burn's max-pool (values are equal anyway).
+                *v = a[i].max(a[c + i]).max(b[i]).max(b[c + i]);
+            }
+        }
+    }
+}
+
+/// `x ← act(x + bias)` on rows `[·, C]`.
+fn bias_act(x: &mut [f32], bias: &[f32], act: Act) {
+    match act {
+        Act::Tanh => bias_tanh_dispatch(x, bias),
+        Act::Relu => bias_relu_dispatch(x, bias),
+    }
+}
+
+crate::sweep::simd::multiversion!(fn bias_tanh_dispatch / bias_tanh_avx2 = bias_tanh_generic(x: &mut [f32], bias: &[f32]));
+crate::sweep::simd::multiversion!(fn bias_relu_dispatch / bias_relu_avx2 = bias_relu_generic(x: &mut [f32], bias: &[f32]));
+
+#[inline(always)]
+fn bias_tanh_generic(x: &mut [f32], bias: &[f32]) {
+    for row in x.chunks_exact_mut(bias.len()) {
+        for (v, &b) in row.iter_mut().zip(bias) {
+            *v = fast_tanh(*v + b);
+        }
+    }
+}
+
+#[inline(always)]
+fn bias_relu_generic(x: &mut [f32], bias: &[f32]) {
+    for row in x.chunks_exact_mut(bias.len()) {
+        for (v, &b) in row.iter_mut().zip(bias) {
+            *v = (*v + b).max(0.0);
+        }
+    }
+}
+
+/// Rows `[M, H]` of the last hidden layer → M costs: logits l = W₃·h + b₃, and the cost of
+/// p(similar) = softmax(l)₁: −ln p = softplus(l₀ − l₁), 1 − p = σ(l₀ − l₁).
+fn logits_to_cost(hidden: &[f32], w: &[Vec<f32>; 2], b: [f32; 2], cost: ScoreCost, out: &mut [f32]) {
+    logits_dispatch(hidden, &w[0], &w[1], b, cost, out)
+}
+
+crate::sweep::simd::multiversion!(fn logits_dispatch / logits_avx2 = logits_generic(hidden: &[f32], w0: &[f32], w1: &[f32], b: [f32; 2], cost: ScoreCost, out: &mut [f32]));
+
+#[inline(always)]
+fn logits_generic(hidden: &[f32], w0: &[f32], w1: &[f32], b: [f32; 2], cost: ScoreCost, out: &mut [f32]) {
+    let h = w0.len();
+    for (row, o) in hidden.chunks_exact(h).zip(out.iter_mut()) {
+        // 8 partial sums per logit so the dot products vectorise.
+        let (mut s0, mut s1) = ([0f32; 8], [0f32; 8]);
+        for ((r, a), c) in row.chunks_exact(8).zip(w0.chunks_exact(8)).zip(w1.chunks_exact(8)) {
+            for i in 0..8 {
+                s0[i] += r[i] * a[i];
+                s1[i] += r[i] * c[i];
+            }
+        }
+        let tail = h - h % 8;
+        let (mut l0, mut l1) = (b[0] + s0.iter().sum::<f32>(), b[1] + s1.iter().sum::<f32>());
+        for i in tail..h {
+            l0 += row[i] * w0[i];
+            l1 += row[i] * w1[i];
+        }
+        let d = l0 - l1;
+        *o = match cost {
+            ScoreCost::NegLog => d.max(0.0) + (-d.abs()).exp().ln_1p(),
+            ScoreCost::OneMinus => 1.0 / (1.0 + (-d).exp()),
+        };
+    }
+}
+
+/// tanh as a branch-free [13/6] rational function on [−7.905, 7.905] (Eigen's float
+/// coefficients, as the training path uses), saturating outside: absolute error < 4e-7.
+#[inline(always)]
+fn fast_tanh(x: f32) -> f32 {
+    const CLAMP: f32 = 7.905_311;
+    const A: [f32; 7] = [
+        4.893_524_6e-3,
+        6.372_619_3e-4,
+        1.485_722_4e-5,
+        5.122_297e-8,
+        -8.604_672e-11,
+        2.000_188e-13,
+        -2.760_768_5e-16,
+    ];
+    const B: [f32; 4] = [4.893_525e-3, 2.268_434_6e-3, 1.185_347_1e-4, 1.198_258_4e-6];
+    let x = x.clamp(-CLAMP, CLAMP);
+    let x2 = x * x;
+    let mut p = A[6];
+    for &a in A[..6].iter().rev() {
+        p = p * x2 + a;
+    }
+    let mut q = B[3];
+    for &b in B[..3].iter().rev() {
+        q = q * x2 + b;
+    }
+    x * p / q
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::learned::backend::to_vec;
+    use crate::learned::model::BranchConfig;
+    use burn::tensor::activation::log_softmax;
+
+    /// Host branch + head on random inputs equal burn's forward of the same parameters, for the
+    /// pooled and the dense geometry and both fusions.
+    #[test]
+    fn host_forward_equals_burn_forward() {
+        let device = Device::flex();
+        device.seed(7);
+        let pooled = MultiPatchNetConfig::new()
+            .with_branch(BranchConfig::new().with_channels1(8).with_channels2(16))
+            .with_head_channels(24)
+            .with_views(3);
+        let dense = MultiPatchNetConfig::new()
+            .with_branch(BranchConfig::new().with_channels1(8).with_channels2(16).with_pool(false))
+            .with_head_channels(24)
+            .with_head_kernel(3)
+            .with_views(3);
+        for (cfg, side) in [(pooled, 44usize), (dense, 23)] {
+            for fusion in [Fusion::Mean, Fusion::Concat] {
+                let cfg = cfg.clone().with_fusion(fusion);
+                let net = cfg.init(&device);
+                let host = HostNet::new(&net, &cfg).unwrap();
+                let x = Tensor::<4>::random([1, 3, side, side], burn::tensor::Distribution::Normal(0.0, 1.0), &device);
+                let logits = net.forward(x.clone()); // [1, 2, s, s]
+                let [_, _, s, _] = logits.dims();
+                let want: Vec<f32> = to_vec(log_softmax(logits, 1).narrow(1, 1, 1)).unwrap().iter().map(|v| -v).collect();
+                let xs = to_vec(x).unwrap();
+                let mut scratch = HostScratch::default();
+                let c2 = host.feature_channels();
+                let mut feats = Vec::new();
+                let (mut fw, mut fh) = (0, 0);
+                for v in 0..3 {
+                    let mut f = Vec::new();
+                    (fw, fh) = host.branch(&xs[v * side * side..(v + 1) * side * side], side, side, &mut f, &mut scratch);
+                    feats.push(f);
+                }
+                assert_eq!(host.branch_output(side), fw);
+                let fused: Vec<f32> = match fusion {
+                    Fusion::Mean => (0..fw * fh * c2).map(|i| feats.iter().map(|f| f[i]).sum::<f32>() / 3.0).collect(),
+                    Fusion::Concat => (0..fw * fh)
+                        .flat_map(|p| feats.iter().flat_map(move |f| f[p * c2..(p + 1) * c2].to_vec()))
+                        .collect(),
+                };
+                let mut got = vec![0f32; s * s];
+                assert_eq!(host.head(&fused, fw, fh, ScoreCost::NegLog, &mut got, &mut scratch), (s, s));
+                for (g, w) in got.iter().zip(&want) {
+                    assert!((g - w).abs() < 1e-4, "{fusion} side {side}: {g} vs {w}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn fast_tanh_is_close_to_tanh() {
+        for i in -2000..=2000 {
+            let x = i as f32 * 0.005;
+            assert!((fast_tanh(x) - x.tanh()).abs() < 1e-6, "{x}");
+        }
+    }
+
+    /// Single-thread rates of the host engine's pieces (run by hand: `cargo test --release
+    /// --lib host_engine_rates -- --ignored --nocapture`).
+    #[test]
+    #[ignore]
+    fn host_engine_rates() {
+        // Thread CPU time, so that other processes on the machine do not count.
+        #[repr(C)]
+        struct Timespec {
+            sec: i64,
+            nsec: i64,
+        }
+        unsafe extern "C" {
+            fn clock_gettime(clock: i32, ts: *mut Timespec) -> i32;
+        }
+        let cpu = || {
+            let mut ts = Timespec { sec: 0, nsec: 0 };
+            // SAFETY: `ts` is a valid, writable timespec; 3 = CLOCK_THREAD_CPUTIME_ID.
+            unsafe { clock_gettime(3, &mut ts) };
+            ts.sec as f64 + ts.nsec as f64 * 1e-9
+        };
+        let time = |f: &mut dyn FnMut()| {
+            f();
+            let t = cpu();
+            for _ in 0..5 {
+                f();
+            }
+            (cpu() - t) / 5.0
+        };
+        let n = 512;
+        let a = vec![0.5f32; n * n];
+        let b = vec![0.25f32; n * n];
+        let mut c = vec![0f32; n * n];
+        let t = time(&mut || matmul(&mut c, &a, &b, n, n, n));
+        eprintln!("gemm {n}³ 1 thread: {:.1} GFLOP/s", 2.0 * (n as f64).powi(3) / t / 1e9);
+        let device = Device::flex();
+        let dense = MultiPatchNetConfig::new()
+            .with_branch(BranchConfig::new().with_channels1(16).with_channels2(32).with_pool(false))
+            .with_head_channels(128)
+            .with_head_kernel(3);
+        let pooled = MultiPatchNetConfig::new()
+            .with_branch(BranchConfig::new().with_channels1(16).with_channels2(32))
+            .with_head_channels(256);
+        for (name, cfg) in [("dense 16/32/128", dense), ("pooled 16/32/256", pooled)] {
+            let host = HostNet::new(&cfg.init(&device), &cfg).unwrap();
+            let side = 128;
+            let input: Vec<f32> = (0..side * side).map(|i| ((i * 7919) % 251) as f32 / 125.0 - 1.0).collect();
+            let mut s = HostScratch::default();
+            let mut f = Vec::new();
+            let tb = time(&mut || {
+                host.branch(&input, side, side, &mut f, &mut s);
+            });
+            let fw = host.branch_output(side);
+            let sw = fw + 1 - cfg.head_kernel;
+            let mut out = vec![0f32; sw * sw];
+            let th = time(&mut || {
+                host.head(&f, fw, fw, ScoreCost::NegLog, &mut out, &mut s);
+            });
+            let bf = cfg.branch_flops(side);
+            let hf = cfg.head_flops(sw, 5);
+            eprintln!(
+                "{name}: branch {:.2} ms ({:.1} GFLOP/s), head {:.2} ms ({:.1} GFLOP/s)",
+                tb * 1e3,
+                bf / tb / 1e9,
+                th * 1e3,
+                hf / th / 1e9
+            );
+        }
+    }
+}

@@ -1,0 +1,124 @@
+//! Plane candidates for a cascade: a cheap cost (ZNCC) swept over every plane keeps, per
+//! pixel, the K planes it likes best; an expensive cost then scores only the planes some pixel
+//! of a region nominated (plus their direct neighbours, so that the parabola refinement of a
+//! winner still has both sides). Memory is W·H·K, never the cost volume.
+
+use crate::error::{Error, Result};
+use crate::sweep::cost::{PlaneCost, SweepViews};
+use crate::sweep::depth_planes::DepthPlanes;
+use rayon::prelude::*;
+use std::ops::Range;
+
+const NONE: u32 = u32::MAX;
+
+/// Each pixel's K lowest-cost planes under one cost.
+#[derive(Clone, Debug)]
+pub struct PlaneCandidates {
+    pub width: usize,
+    pub height: usize,
+    /// K.
+    pub keep: usize,
+    /// Plane indices, K per pixel, lowest cost first; `u32::MAX` where fewer than K planes
+    /// had a finite cost.  // [W·H, K]
+    planes: Vec<u32>,
+}
+
+impl PlaneCandidates {
+    /// Sweeps `cost` over all planes (in parallel where it allows concurrent calls) and keeps
+    /// each pixel's `keep` best planes.
+    pub fn from_cost(cost: &dyn PlaneCost, views: &SweepViews, depth_planes: &DepthPlanes, keep: usize) -> Result<Self> {
+        if keep == 0 {
+            return Err(Error::config("a cascade must keep at least 1 plane per pixel"));
+        }
+        let (w, h) = (views.reference.image.width, views.reference.image.height);
+        let pixels = w * h;
+        let n = depth_planes.len();
+        let prepared = cost.prepare(views, depth_planes)?;
+        let per_call = cost.planes_per_call().max(1);
+        let calls = if cost.concurrent_calls() {
+            rayon::current_num_threads().max(1)
+        } else {
+            1
+        };
+        let chunk = (per_call * calls).min(n.max(1));
+        let mut best_cost = vec![f32::INFINITY; pixels * keep]; // [W·H, K], ascending
+        let mut best_plane = vec![NONE; pixels * keep]; // [W·H, K]
+        let mut buf = vec![0f32; chunk * pixels]; // [chunk, W·H]
+        let mut start = 0;
+        while start < n {
+            let end = (start + chunk).min(n);
+            let buf = &mut buf[..(end - start) * pixels];
+            let run = |(i, out): (usize, &mut [f32])| {
+                let first = start + i * per_call;
+                prepared.cost_planes(first..first + out.len() / pixels, out)
+            };
+            if cost.concurrent_calls() {
+                buf.par_chunks_mut(per_call * pixels).enumerate().try_for_each(run)?;
+            } else {
+                buf.chunks_mut(per_call * pixels).enumerate().try_for_each(run)?;
+            }
+            // Fold the chunk into the per-pixel top K, in parallel over pixel ranges.
+            const ROWS: usize = 4096;
+            let slices: &[f32] = buf;
+            best_cost
+                .par_chunks_mut(ROWS * keep)
+                .zip(best_plane.par_chunks_mut(ROWS * keep))
+                .enumerate()
+                .for_each(|(c, (bc, bp))| {
+                    let first_pixel = c * ROWS;
+                    for (i, (costs, planes)) in bc.chunks_exact_mut(keep).zip(bp.chunks_exact_mut(keep)).enumerate() {
+                        for p in start..end {
+                            let v = slices[(p - start) * pixels + first_pixel + i];
+                            // NaN and INFINITY never enter.
+                            if v < costs[keep - 1] {
+                                let mut j = keep - 1;
+                                while j > 0 && costs[j - 1] > v {
+                                    costs[j] = costs[j - 1];
+                                    planes[j] = planes[j - 1];
+                                    j -= 1;
+                                }
+                                costs[j] = v;
+                                planes[j] = p as u32;
+                            }
+                        }
+                    }
+                });
+            start = end;
+        }
+        Ok(PlaneCandidates {
+            width: w,
+            height: h,
+            keep,
+            planes: best_plane,
+        })
+    }
+
+    /// The candidate planes of pixel (x, y), best first.
+    pub fn of_pixel(&self, x: usize, y: usize) -> impl Iterator<Item = usize> + '_ {
+        let i = (y * self.width + x) * self.keep;
+        self.planes[i..i + self.keep]
+            .iter()
+            .take_while(|&&p| p != NONE)
+            .map(|&p| p as usize)
+    }
+
+    /// Per plane (of `planes`), whether some pixel in the rectangle `xs` × `ys` (clipped to the
+    /// image) has it, or a plane within `neighbours` of it, among its candidates.
+    pub fn planes_in(&self, xs: Range<usize>, ys: Range<usize>, planes: usize, neighbours: usize) -> Vec<bool> {
+        let mut hit = vec![false; planes];
+        for y in ys.start..ys.end.min(self.height) {
+            for x in xs.start..xs.end.min(self.width) {
+                for p in self.of_pixel(x, y) {
+                    hit[p.min(planes - 1)] = true;
+                }
+            }
+        }
+        let mut out = vec![false; planes];
+        for (p, _) in hit.iter().enumerate().filter(|(_, h)| **h) {
+            let lo = p.saturating_sub(neighbours);
+            let hi = (p + neighbours).min(planes - 1);
+            out[lo..=hi].iter_mut().for_each(|v| *v = true);
+        }
+        out
+    }
+}
