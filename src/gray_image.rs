@@ -127,7 +127,11 @@ fn check_jpeg_complete(path: &Path, bytes: &[u8]) -> Result<()> {
             path,
             format!(
                 "truncated JPEG: no end-of-image marker after the {} ({} bytes)",
-                if last_scan.is_some() { "last scan's data" } else { "headers (no scan at all)" },
+                if last_scan.is_some() {
+                    "last scan's data"
+                } else {
+                    "headers (no scan at all)"
+                },
                 bytes.len()
             ),
         ));

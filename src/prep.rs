@@ -263,7 +263,10 @@ struct StagedIndices {
 impl StagedIndices {
     /// The staging path for the index `path`.
     fn add(&mut self, path: &Path) -> PathBuf {
-        let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        let name = path
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
         let staging = path.with_file_name(format!(".{name}.staging-{}", std::process::id()));
         self.files.push((staging.clone(), path.to_path_buf()));
         staging

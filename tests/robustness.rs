@@ -69,10 +69,22 @@ fn infer_options_out_of_range_are_refused_before_work() {
     let dir = tempfile::tempdir().unwrap();
     // Before: nan was taken as 0; 100000 planes ran for hours; 100000 threads hung at start.
     let cases: &[(&[&str], &str)] = &[
-        (&["--ref", "1", "--min-confidence", "nan"], "--min-confidence must be in [0, 1]"),
-        (&["--ref", "1", "--min-confidence", "2"], "--min-confidence must be in [0, 1]"),
-        (&["--ref", "1", "--planes", "100000"], "--planes 100000 exceeds the limit of 8192"),
-        (&["--ref", "1", "--threads", "100000"], "--threads 100000 exceeds the limit of 1024"),
+        (
+            &["--ref", "1", "--min-confidence", "nan"],
+            "--min-confidence must be in [0, 1]",
+        ),
+        (
+            &["--ref", "1", "--min-confidence", "2"],
+            "--min-confidence must be in [0, 1]",
+        ),
+        (
+            &["--ref", "1", "--planes", "100000"],
+            "--planes 100000 exceeds the limit of 8192",
+        ),
+        (
+            &["--ref", "1", "--threads", "100000"],
+            "--threads 100000 exceeds the limit of 1024",
+        ),
     ];
     for (i, (extra, want)) in cases.iter().enumerate() {
         let out = dir.path().join(format!("case{i}"));
@@ -94,7 +106,10 @@ fn out_that_cannot_be_replaced_is_refused_before_the_sweep() {
     let o = infer(&file, &["--ref", "1"]);
     let e = stderr(&o);
     assert!(!o.status.success());
-    assert!(e.contains("a_file") && e.contains("--out exists and is not a folder"), "{e}");
+    assert!(
+        e.contains("a_file") && e.contains("--out exists and is not a folder"),
+        "{e}"
+    );
     assert!(!e.contains("sweep:"), "the sweep ran first: {e}");
     assert_eq!(std::fs::read_to_string(&file).unwrap(), "keep");
 
@@ -104,7 +119,10 @@ fn out_that_cannot_be_replaced_is_refused_before_the_sweep() {
     std::fs::write(mine.join("notes.md"), "mine").unwrap();
     let o = infer(&mine, &["--ref", "1"]);
     let e = stderr(&o);
-    assert!(!o.status.success() && e.contains("notes.md") && !e.contains("sweep:"), "{e}");
+    assert!(
+        !o.status.success() && e.contains("notes.md") && !e.contains("sweep:"),
+        "{e}"
+    );
     assert!(mine.join("notes.md").is_file());
 }
 
@@ -143,7 +161,10 @@ fn model_paths_name_the_missing_file_and_accept_a_run_folder() {
         &["--ref", "1", "--similarity", "learned", "--model", "nope/model.bpk"],
     );
     let e = stderr(&o);
-    assert!(!o.status.success() && e.contains("nope/model.bpk") && !e.contains("model.json"), "{e}");
+    assert!(
+        !o.status.success() && e.contains("nope/model.bpk") && !e.contains("model.json"),
+        "{e}"
+    );
     // Before: `--model DIR` looked for model.json in DIR's parent.
     let run = Path::new(env!("CARGO_MANIFEST_DIR")).join("runs/tiny");
     let o = infer(
@@ -163,7 +184,14 @@ fn model_paths_name_the_missing_file_and_accept_a_run_folder() {
     assert!(dir.path().join("b/depth.pfm").is_file());
     let o = infer(
         &dir.path().join("c"),
-        &["--ref", "1", "--similarity", "learned", "--model", dir.path().to_str().unwrap()],
+        &[
+            "--ref",
+            "1",
+            "--similarity",
+            "learned",
+            "--model",
+            dir.path().to_str().unwrap(),
+        ],
     );
     let e = stderr(&o);
     assert!(!o.status.success() && e.contains("holds no model.bpk"), "{e}");
@@ -203,7 +231,10 @@ fn corrupt_weights_and_edited_model_json_are_refused() {
     assert_ne!(edited, json);
     std::fs::write(dir.path().join("model.json"), &edited).unwrap();
     let e = load_model(&path, &device).err().unwrap().to_string();
-    assert!(e.contains("checksum mismatch") && e.contains("model.json was edited"), "{e}");
+    assert!(
+        e.contains("checksum mismatch") && e.contains("model.json was edited"),
+        "{e}"
+    );
 
     // A model.json from before the checksum loads unchecked, but widths must fit the tensors.
     let mut value: serde_json::Value = serde_json::from_str(&json).unwrap();
@@ -263,9 +294,7 @@ fn config(dir: &Path, name: &str, data: &str, model: &str, train: &str) -> Resul
     let p = dir.join(name);
     std::fs::write(
         &p,
-        format!(
-            "name = \"x\"\n[data]\nscenes = [{{ path = \"a\" }}]\n{data}\n[model]\n{model}\n[train]\n{train}\n"
-        ),
+        format!("name = \"x\"\n[data]\nscenes = [{{ path = \"a\" }}]\n{data}\n[model]\n{model}\n[train]\n{train}\n"),
     )
     .unwrap();
     TrainingConfig::load(&p).map_err(|e| e.to_string())
@@ -277,10 +306,16 @@ fn training_configs_past_the_limits_are_named() {
     let d = dir.path();
     // Before: memory allocation of 800000000000 bytes failed (exit 134).
     let e = config(d, "head.toml", "", "head_channels = 1000000000", "").unwrap_err();
-    assert!(e.contains("head.toml") && e.contains("head_channels = 1000000000 must be in 1..=16384"), "{e}");
+    assert!(
+        e.contains("head.toml") && e.contains("head_channels = 1000000000 must be in 1..=16384"),
+        "{e}"
+    );
     // Before: memory grew without a message.
     let e = config(d, "batch.toml", "", "", "batch_size = 1000000000").unwrap_err();
-    assert!(e.contains("batch.toml") && e.contains("batch_size = 1000000000 exceeds the limit"), "{e}");
+    assert!(
+        e.contains("batch.toml") && e.contains("batch_size = 1000000000 exceeds the limit"),
+        "{e}"
+    );
     if mpsim::limits::total_memory_bytes().is_some() {
         let e = config(d, "mem.toml", "", "", "batch_size = 1048576").unwrap_err();
         assert!(e.contains("batch_size = 1048576") && e.contains("needs about"), "{e}");
@@ -341,7 +376,11 @@ fn prep_keeps_the_previous_index_pair_when_validation_fails() {
     assert!(e.contains("no view named '9'"), "{e}");
     // Before: train.idx was already replaced when the validation reference failed.
     for f in ["train.idx", "val.idx"] {
-        assert_eq!(std::fs::read_to_string(out.join(f)).unwrap(), "previous", "{f} replaced");
+        assert_eq!(
+            std::fs::read_to_string(out.join(f)).unwrap(),
+            "previous",
+            "{f} replaced"
+        );
     }
     assert_eq!(std::fs::read_dir(&out).unwrap().count(), 2, "staging files left behind");
 }
@@ -369,7 +408,10 @@ fn bad_records_and_scene_files_name_the_file() {
         Duration::from_secs(60),
     );
     let e = stderr(&o);
-    assert!(!o.status.success() && e.contains("sweep.json") && e.contains("\"scale\": 0"), "{e}");
+    assert!(
+        !o.status.success() && e.contains("sweep.json") && e.contains("\"scale\": 0"),
+        "{e}"
+    );
 
     // Before: dmin = 1e300 printed a depth range of 300 digits.
     let scene = dir.path().join("art");
@@ -392,7 +434,10 @@ fn bad_records_and_scene_files_name_the_file() {
         Duration::from_secs(60),
     );
     let e = stderr(&o);
-    assert!(!o.status.success() && e.contains("dmin.txt") && e.contains("1e300"), "{e}");
+    assert!(
+        !o.status.success() && e.contains("dmin.txt") && e.contains("1e300"),
+        "{e}"
+    );
     assert!(e.len() < 400, "{} characters: {e}", e.len());
 }
 
@@ -410,7 +455,10 @@ fn a_truncated_jpeg_is_refused() {
             Ok(_) => panic!("{keep} of {} bytes accepted", bytes.len()),
             Err(e) => e.to_string(),
         };
-        assert!(e.contains(&format!("cut{keep}.jpg")) && e.contains("JPEG"), "{keep}: {e}");
+        assert!(
+            e.contains(&format!("cut{keep}.jpg")) && e.contains("JPEG"),
+            "{keep}: {e}"
+        );
     }
     // A truncated PNG fails in the decoder itself (its chunks are length-prefixed).
     let png = std::fs::read(art().join("view1.png")).unwrap();
@@ -460,7 +508,11 @@ fn bench_runs_the_shipped_learned_model_and_refuses_zero_repeats() {
     );
     assert!(o.status.success(), "{}", stderr(&o));
     let table = String::from_utf8_lossy(&o.stdout);
-    assert_eq!(table.matches("| learned").count(), 1, "one row for the learned cost: {table}");
+    assert_eq!(
+        table.matches("| learned").count(),
+        1,
+        "one row for the learned cost: {table}"
+    );
     let o = mpsim(&["bench", "--repeats", "0"], Duration::from_secs(30));
     assert!(!o.status.success() && stderr(&o).contains("--repeats must be ≥ 1"));
 }

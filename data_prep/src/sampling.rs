@@ -281,7 +281,7 @@ pub fn sample_reference(
             OffsetUnit::Planes => delta * offset,
             OffsetUnit::Pixels => {
                 let moved = parallax_per_plane(cam, &input.sources, x, y, z, delta);
-                if !(moved > 1e-9) {
+                if moved.is_nan() || moved <= 1e-9 {
                     out.rejected_by_range += 1;
                     continue;
                 }

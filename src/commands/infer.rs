@@ -74,7 +74,8 @@ pub struct InferArgs {
     /// Image scale (0.5 = half resolution); depth.pfm is at this resolution.
     #[arg(long, default_value_t = 1.0)]
     pub scale: f64,
-    /// Output folder (created if missing).
+    /// Output folder (created if missing; an existing one is replaced as a whole once the new
+    /// result is complete, so it may hold only infer's own files).
     #[arg(long)]
     pub out: PathBuf,
     /// Pairwise consensus: "mean" or "bestk:K" (mean of the K best pairs).
@@ -89,15 +90,17 @@ pub struct InferArgs {
     /// Source views by name, overriding the automatic selection (and --views).
     #[arg(long, value_delimiter = ',')]
     pub sources: Option<Vec<String>>,
-    /// Trained model for --similarity learned / learned-stereo (model.bpk; model.json beside it);
-    /// default: the shipped model compiled into mpsim (see the README).
+    /// Trained model for --similarity learned / learned-stereo: a model.bpk (model.json beside
+    /// it) or a run folder holding one; default: the shipped model compiled into mpsim (see the
+    /// README).
     #[arg(long)]
     pub model: Option<PathBuf>,
     /// Backend that runs the learned network (wgpu needs the `wgpu` cargo feature).
     #[arg(long, value_enum, default_value_t = BackendKind::Flex)]
     pub backend: BackendKind,
-    /// Input tile side of the fully convolutional learned sweep (paper: 128 → 25×25 scores).
-    #[arg(long, default_value_t = 128)]
+    /// Largest input tile side of the fully convolutional learned sweep (paper: 128 → 25×25
+    /// scores; larger tiles recompute less of the overlap between neighbouring tiles).
+    #[arg(long, default_value_t = 192)]
     pub tile: usize,
     /// Planes the learned cost scores per call (the reference features are shared by all).
     #[arg(long, default_value_t = 8)]
@@ -349,8 +352,10 @@ fn infer(args: &InferArgs) -> Result<()> {
     let views = prep.views();
     let (w, h) = (views.reference.image.width, views.reference.image.height);
     let source_names: Vec<String> = views.sources.iter().map(|v| v.name.clone()).collect();
+    // The workload up front (planes are limited to MAX_PLANES), so a long sweep says so.
+    let workload = (w * h) as f64 * prep.planes.len() as f64 * views.sources.len() as f64;
     eprintln!(
-        "sweep: {} ref {} sources [{}], {w}×{h}, {} planes {:.4}..{:.4} {}, {}",
+        "sweep: {} ref {} sources [{}], {w}×{h}, {} planes {:.4}..{:.4} {}, {}: {:.3} G pixel·plane·view evaluations",
         prep.scene.name,
         views.reference.name,
         source_names.join(", "),
@@ -358,7 +363,8 @@ fn infer(args: &InferArgs) -> Result<()> {
         prep.range.min,
         prep.range.max,
         prep.scene.unit,
-        cost.name()
+        cost.name(),
+        workload / 1e9
     );
     let t = Instant::now();
     let result = PlaneSweep::new(options).run(&views, &prep.planes, cost.as_ref())?;
@@ -534,15 +540,25 @@ mod tests {
         let tmp = tempfile::tempdir().unwrap();
         let out = tmp.path().join("o");
         let ok: Writer = Box::new(|p: &Path| write_bytes_atomic(p, b"old"));
-        write_all_or_nothing(&out, &[("depth.pfm", ok), ("sweep.json", Box::new(|p: &Path| write_bytes_atomic(p, b"{}")))])
-            .unwrap();
+        write_all_or_nothing(
+            &out,
+            &[
+                ("depth.pfm", ok),
+                ("sweep.json", Box::new(|p: &Path| write_bytes_atomic(p, b"{}"))),
+            ],
+        )
+        .unwrap();
         let new: Writer = Box::new(|p: &Path| write_bytes_atomic(p, b"new"));
         let fail: Writer = Box::new(|p: &Path| Err(Error::io(p, std::io::Error::other("no space left on device"))));
         let e = write_all_or_nothing(&out, &[("depth.pfm", new), ("points.ply", fail)]).unwrap_err();
         assert!(e.to_string().contains("no space left"), "{e}");
         assert_eq!(std::fs::read(out.join("depth.pfm")).unwrap(), b"old");
         assert!(out.join("sweep.json").is_file() && !out.join("points.ply").exists());
-        assert_eq!(std::fs::read_dir(tmp.path()).unwrap().count(), 1, "staging folder left behind");
+        assert_eq!(
+            std::fs::read_dir(tmp.path()).unwrap().count(),
+            1,
+            "staging folder left behind"
+        );
     }
 
     #[test]

@@ -154,7 +154,10 @@ pub fn parse_mat(path: &Path, bytes: &[u8]) -> Result<MatFile> {
     if bytes.len() < HEADER {
         return Err(Error::invalid(
             path,
-            format!("{} bytes is too short for a MAT-file header ({HEADER} bytes)", bytes.len()),
+            format!(
+                "{} bytes is too short for a MAT-file header ({HEADER} bytes)",
+                bytes.len()
+            ),
         ));
     }
     let text = String::from_utf8_lossy(&bytes[..116]);
@@ -174,7 +177,11 @@ pub fn parse_mat(path: &Path, bytes: &[u8]) -> Result<MatFile> {
     };
     let u32_at = |b: &[u8], i: usize| {
         let w = [b[i], b[i + 1], b[i + 2], b[i + 3]];
-        if little { u32::from_le_bytes(w) } else { u32::from_be_bytes(w) }
+        if little {
+            u32::from_le_bytes(w)
+        } else {
+            u32::from_be_bytes(w)
+        }
     };
     let version = if little {
         u16::from_le_bytes([bytes[124], bytes[125]])
@@ -415,7 +422,10 @@ mod tests {
         bytes.extend(tag_le(MI_COMPRESSED, z.len() as u32));
         bytes.extend(z);
         let e = parse_mat(p, &bytes).unwrap_err().to_string();
-        assert!(e.contains("bad.mat") && e.contains("byte 128") && e.contains("cannot be"), "{e}");
+        assert!(
+            e.contains("bad.mat") && e.contains("byte 128") && e.contains("cannot be"),
+            "{e}"
+        );
 
         // A stored value count that disagrees with the dimensions.
         let mut el = small_matrix_le();

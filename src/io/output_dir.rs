@@ -65,7 +65,10 @@ pub struct StagedDir {
 
 /// `.NAME.KIND-PID-N` beside `out`.
 fn sibling(out: &Path, kind: &str) -> PathBuf {
-    let name = out.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let name = out
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
     let n = COUNTER.fetch_add(1, Ordering::Relaxed);
     let file = format!(".{name}.{kind}-{}-{n}", std::process::id());
     match out.parent().filter(|p| !p.as_os_str().is_empty()) {
@@ -78,7 +81,10 @@ impl StagedDir {
     /// Checks `out` ([`check_replaceable`]) and creates a fresh staging folder beside it.
     pub fn begin(out: &Path, known: &[&str], option: &str) -> Result<StagedDir> {
         if out.file_name().is_none() {
-            return Err(Error::invalid(out, format!("{option} must name a folder (not '..' or '/')")));
+            return Err(Error::invalid(
+                out,
+                format!("{option} must name a folder (not '..' or '/')"),
+            ));
         }
         check_replaceable(out, known, option)?;
         if let Some(dir) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
@@ -189,7 +195,11 @@ mod tests {
         write(s.path(), "a.txt", "2");
         drop(s);
         assert_eq!(std::fs::read_to_string(out.join("a.txt")).unwrap(), "1");
-        assert_eq!(std::fs::read_dir(tmp.path()).unwrap().count(), 1, "staging folder left behind");
+        assert_eq!(
+            std::fs::read_dir(tmp.path()).unwrap().count(),
+            1,
+            "staging folder left behind"
+        );
 
         // A rerun that writes fewer files leaves no stale one.
         let s = StagedDir::begin(&out, KNOWN, "--out").unwrap();

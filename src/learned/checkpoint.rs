@@ -149,7 +149,11 @@ pub fn config_path_for(model: &Path) -> PathBuf {
 
 /// What `--model` names: a weights file, or a run folder (its `model.bpk`).
 pub fn resolve_model_path(path: &Path) -> Result<PathBuf> {
-    let file = if path.is_dir() { path.join("model.bpk") } else { path.to_path_buf() };
+    let file = if path.is_dir() {
+        path.join("model.bpk")
+    } else {
+        path.to_path_buf()
+    };
     if !file.is_file() {
         let why = if path.is_dir() {
             format!("the folder {} holds no model.bpk (is it a run folder?)", path.display())
@@ -357,7 +361,10 @@ pub fn load_checkpoint(
         {
             return Err(Error::invalid(
                 &path,
-                format!("checksum mismatch with state.json ({} bytes): the file is corrupt", bytes.len()),
+                format!(
+                    "checksum mismatch with state.json ({} bytes): the file is corrupt",
+                    bytes.len()
+                ),
             ));
         }
         Ok(bytes)
@@ -366,7 +373,10 @@ pub fn load_checkpoint(
     let model = load_weights(model, &mpath, read_verified("model.bpk", model_digest.as_ref())?)?;
     let opath = dir.join("optim.bpk");
     let optim = optim
-        .from_bytes(Bytes::from_bytes_vec(read_verified("optim.bpk", optim_digest.as_ref())?))
+        .from_bytes(Bytes::from_bytes_vec(read_verified(
+            "optim.bpk",
+            optim_digest.as_ref(),
+        )?))
         .map_err(|e| record_err(&opath, e))?;
     Ok((model, optim, state))
 }

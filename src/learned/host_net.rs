@@ -127,15 +127,108 @@ enum Act {
 
 /// Floats of im2col rows one GEMM block holds: ~512 KiB, so the block, its GEMM output and the
 /// packed kernel stay in the 2 MiB L2 while pooling and the activation run on them.
-const BLOCK_FLOATS: usize = 1 << 16;
+const BLOCK_FLOATS: usize = 1 << 18;
 
 /// Reusable per-thread buffers of [`HostNet`] (grown on first use, never shrunk).
 #[derive(Default)]
 pub struct HostScratch {
-    cols: Vec<f32>,  // im2col rows of one block  [M, k·k·C]
-    block: Vec<f32>, // GEMM output of one block  [M, C_out]
-    act1: Vec<f32>,  // first branch layer        [h1·w1, c1]
+    cols: Vec<f32>,   // im2col rows of one block  [M, k·k·C]
+    block: Vec<f32>,  // GEMM output of one block  [M, C_out]
+    conv: Vec<f32>,   // a layer's output before pooling [ch·cw, C_out]
+    act1: Vec<f32>,   // first branch layer        [h1·w1, c1]
     hidden: Vec<f32>, // second head layer         [M, H]
+    costs: Vec<f32>,  // one block's costs         [M]
+    mask: Vec<bool>,  // dilation's intermediate
+}
+
+/// The positions of one map that a [`Plan`] computes: a `[h, w]` bitmap and its set positions
+/// (y·w + x, ascending).
+#[derive(Clone, Debug, Default)]
+pub struct Needed {
+    pub w: usize,
+    pub h: usize,
+    mask: Vec<bool>,
+    list: Vec<u32>,
+}
+
+impl Needed {
+    fn set(&mut self, w: usize, h: usize, f: impl Fn(usize, usize) -> bool) {
+        (self.w, self.h) = (w, h);
+        self.mask.clear();
+        self.mask.extend((0..w * h).map(|i| f(i % w, i / w)));
+        self.index();
+    }
+
+    fn index(&mut self) {
+        self.list.clear();
+        self.list
+            .extend(self.mask.iter().enumerate().filter(|(_, m)| **m).map(|(i, _)| i as u32));
+    }
+
+    /// Set positions, row-major.
+    pub fn positions(&self) -> &[u32] {
+        &self.list
+    }
+
+    pub fn is_full(&self) -> bool {
+        self.list.len() == self.w * self.h
+    }
+
+    /// `self` = `src` dilated by a valid k×k convolution's footprint: (w + k − 1)×(h + k − 1),
+    /// (x, y) set when some (x − dx, y − dy) of `src` is, dx, dy < k: the inputs the outputs
+    /// of `src` read.
+    fn dilate(&mut self, src: &Needed, k: usize, tmp: &mut Vec<bool>) {
+        let (w, h) = (src.w + k - 1, src.h + k - 1);
+        tmp.clear();
+        tmp.resize(w * src.h, false); // horizontal pass  [src.h, w]
+        for y in 0..src.h {
+            for x in 0..src.w {
+                if src.mask[y * src.w + x] {
+                    tmp[y * w + x..y * w + x + k].iter_mut().for_each(|m| *m = true);
+                }
+            }
+        }
+        (self.w, self.h) = (w, h);
+        self.mask.clear();
+        self.mask.resize(w * h, false); // vertical pass  [h, w]
+        for y in 0..src.h {
+            for x in 0..w {
+                if tmp[y * w + x] {
+                    for dy in 0..k {
+                        self.mask[(y + dy) * w + x] = true;
+                    }
+                }
+            }
+        }
+        self.index();
+    }
+
+    /// `self` = the w×h positions before a 2×2 max-pool of `src`: (x, y) set when (x/2, y/2) is.
+    fn unpool(&mut self, src: &Needed, w: usize, h: usize) {
+        self.set(w, h, |x, y| x / 2 < src.w && y / 2 < src.h && src.mask[(y / 2) * src.w + x / 2]);
+    }
+}
+
+/// Which positions each layer computes for one input tile: every score, or the subset a
+/// cascade asks for, each layer computing exactly what the next one reads (no halo beyond).
+#[derive(Clone, Debug, Default)]
+pub struct Plan {
+    pub scores: Needed, // head output       [sh, sw]
+    pub fused: Needed,  // branch output     [fh, fw]
+    conv2: Needed,      // conv 2 before pooling (unused without pooling)
+    act1: Needed,       // branch layer 1 output
+    conv1: Needed,      // conv 1 before pooling (unused without pooling)
+    pub input: Needed,  // the tile          [th, tw]
+}
+
+impl Plan {
+    fn conv2(&self, pool: bool) -> &Needed {
+        if pool { &self.conv2 } else { &self.fused }
+    }
+
+    fn conv1(&self, pool: bool) -> &Needed {
+        if pool { &self.conv1 } else { &self.act1 }
+    }
 }
 
 /// The network's parameters laid out for host GEMMs (see the module docs).
@@ -199,19 +292,56 @@ impl HostNet {
 
     /// Side of the branch output for an input side (the inverse of the tile geometry).
     pub fn branch_output(&self, input: usize) -> usize {
-        let k = self.conv1.k;
         let pool = |s: usize| if self.pool { s / 2 } else { s };
-        pool(pool(input + 1 - k) + 1 - self.conv2.k)
+        pool(pool(input + 1 - self.conv1.k) + 1 - self.conv2.k)
+    }
+
+    /// The plan of a `tw`×`th` input computing the scores where `wanted(x, y)` (score
+    /// coordinates) holds, and what they read; `tmp` is scratch.
+    pub fn plan(&self, tw: usize, th: usize, wanted: impl Fn(usize, usize) -> bool, plan: &mut Plan, tmp: &mut Vec<bool>) {
+        let (fw, fh) = (self.branch_output(tw), self.branch_output(th));
+        let hk = self.head1.k;
+        plan.scores.set(fw + 1 - hk, fh + 1 - hk, wanted);
+        plan.fused.dilate(&plan.scores, hk, tmp); // [fh, fw]
+        let conv = |s: usize, k: usize| s + 1 - k; // valid convolution output side
+        let (a1w, a1h) = (self.pooled_input(fw), self.pooled_input(fh)); // conv 2 input sides
+        if self.pool {
+            plan.conv2.unpool(&plan.fused, conv(a1w, self.conv2.k), conv(a1h, self.conv2.k));
+        }
+        let src = if self.pool { &plan.conv2 } else { &plan.fused };
+        plan.act1.dilate(src, self.conv2.k, tmp); // [a1h, a1w]
+        debug_assert_eq!((plan.act1.w, plan.act1.h), (a1w, a1h));
+        if self.pool {
+            plan.conv1.unpool(&plan.act1, conv(tw, self.conv1.k), conv(th, self.conv1.k));
+        }
+        let src = if self.pool { &plan.conv1 } else { &plan.act1 };
+        plan.input.dilate(src, self.conv1.k, tmp); // [th, tw]
+        debug_assert_eq!((plan.input.w, plan.input.h), (tw, th));
+    }
+
+    /// Side of layer 1's output (= conv 2's input) that yields a branch output of side `f`.
+    fn pooled_input(&self, f: usize) -> usize {
+        let c2 = if self.pool { 2 * f } else { f };
+        c2 + self.conv2.k - 1
     }
 
     /// The branch on one single-channel `iw`×`ih` input (row-major) → channels-last features
     /// `[fh·fw, c2]` in `out`; returns (fw, fh).
     pub fn branch(&self, input: &[f32], iw: usize, ih: usize, out: &mut Vec<f32>, s: &mut HostScratch) -> (usize, usize) {
+        let mut plan = Plan::default();
+        self.plan(iw, ih, |_, _| true, &mut plan, &mut s.mask);
+        self.branch_planned(input, &plan, out, s);
+        (plan.fused.w, plan.fused.h)
+    }
+
+    /// The branch at the positions of `plan` → features `[fh·fw, c2]` in `out` (channels-last;
+    /// positions outside `plan.fused` are left unspecified).
+    pub fn branch_planned(&self, input: &[f32], plan: &Plan, out: &mut Vec<f32>, s: &mut HostScratch) {
         let mut act1 = std::mem::take(&mut s.act1);
-        let (w1, h1) = conv_act(&self.conv1, input, iw, ih, self.pool, Act::Tanh, &mut act1, s); // [h1·w1, c1]
-        let dims = conv_act(&self.conv2, &act1, w1, h1, self.pool, Act::Tanh, out, s); // [fh·fw, c2]
+        let p = self.pool;
+        conv_stage(&self.conv1, input, plan.input.w, plan.conv1(p), &plan.act1, p, Act::Tanh, &mut act1, s); // [h1·w1, c1]
+        conv_stage(&self.conv2, &act1, plan.act1.w, plan.conv2(p), &plan.fused, p, Act::Tanh, out, s); // [fh·fw, c2]
         s.act1 = act1;
-        dims
     }
 
     /// The head on fused channels-last features `[fh·fw, C_f]` → one cost per score
@@ -225,42 +355,57 @@ impl HostNet {
         out: &mut [f32],
         s: &mut HostScratch,
     ) -> (usize, usize) {
+        let k = self.head1.k;
+        let mut scores = Needed::default();
+        scores.set(fw + 1 - k, fh + 1 - k, |_, _| true);
+        self.head_planned(fused, fw, &scores, cost, out, s);
+        (scores.w, scores.h)
+    }
+
+    /// The head at the positions of `scores` (of a `fw`-wide fused map) → costs in `out`
+    /// `[sh·sw]`, `INFINITY` at the positions not computed.
+    pub fn head_planned(&self, fused: &[f32], fw: usize, scores: &Needed, cost: ScoreCost, out: &mut [f32], s: &mut HostScratch) {
         let l1 = &self.head1;
-        let (sw, sh) = (fw + 1 - l1.k, fh + 1 - l1.k);
-        debug_assert!(out.len() >= sw * sh);
-        let hc = l1.cout;
-        let kk = l1.rows();
-        let rows_per_block = (BLOCK_FLOATS / (sw * kk)).clamp(1, sh);
-        let mut y0 = 0;
-        while y0 < sh {
-            let y1 = (y0 + rows_per_block).min(sh);
-            let m = (y1 - y0) * sw;
+        debug_assert_eq!(scores.w + l1.k - 1, fw);
+        debug_assert!(out.len() >= scores.w * scores.h);
+        if !scores.is_full() {
+            out.fill(f32::INFINITY);
+        }
+        let (hc, kk) = (l1.cout, l1.rows());
+        let l2 = &self.head2;
+        for chunk in scores.positions().chunks((BLOCK_FLOATS / kk).max(1)) {
+            let m = chunk.len();
             // Head 1: k×k convolution of the fused map, as im2col + GEMM.  // [M, H]
             grow(&mut s.block, m * hc);
-            if l1.k == 1 {
-                matmul(&mut s.block[..m * hc], &fused[y0 * fw * kk..y1 * fw * kk], &l1.weight, m, kk, hc);
-            } else {
-                grow(&mut s.cols, m * kk);
-                im2col(fused, fw, l1.cin, l1.k, y0, y1, &mut s.cols[..m * kk]);
-                matmul(&mut s.block[..m * hc], &s.cols[..m * kk], &l1.weight, m, kk, hc);
+            let run = contiguous(chunk);
+            match run {
+                Some(first) if l1.k == 1 => {
+                    matmul(&mut s.block[..m * hc], &fused[first * kk..(first + m) * kk], &l1.weight, m, kk, hc)
+                }
+                _ => {
+                    grow(&mut s.cols, m * kk);
+                    im2col(fused, fw, l1.cin, l1.k, scores.w, chunk, &mut s.cols[..m * kk]);
+                    matmul(&mut s.block[..m * hc], &s.cols[..m * kk], &l1.weight, m, kk, hc);
+                }
             }
             bias_act(&mut s.block[..m * hc], &l1.bias, Act::Relu);
             // Head 2: 1×1 convolution = matmul on the hidden rows.  // [M, H]
-            let l2 = &self.head2;
             grow(&mut s.hidden, m * l2.cout);
             matmul(&mut s.hidden[..m * l2.cout], &s.block[..m * hc], &l2.weight, m, hc, l2.cout);
             bias_act(&mut s.hidden[..m * l2.cout], &l2.bias, Act::Relu);
             // Head 3: two logits per score, then the cost of log-softmax's "similar" entry.
-            logits_to_cost(
-                &s.hidden[..m * l2.cout],
-                &self.head3,
-                self.head3_bias,
-                cost,
-                &mut out[y0 * sw..y1 * sw],
-            );
-            y0 = y1;
+            let hidden = &s.hidden[..m * l2.cout];
+            match run {
+                Some(first) => logits_to_cost(hidden, &self.head3, self.head3_bias, cost, &mut out[first..first + m]),
+                None => {
+                    grow(&mut s.costs, m);
+                    logits_to_cost(hidden, &self.head3, self.head3_bias, cost, &mut s.costs[..m]);
+                    for (&pos, &c) in chunk.iter().zip(&s.costs) {
+                        out[pos as usize] = c;
+                    }
+                }
+            }
         }
-        (sw, sh)
     }
 }
 
@@ -271,87 +416,145 @@ fn grow(v: &mut Vec<f32>, n: usize) {
     }
 }
 
-/// A valid convolution of the channels-last map `[ih·iw, cin]` (+ optional 2×2 max-pool,
-/// stride 2, floor) + bias + activation → `out` `[oh·ow, cout]`; returns (ow, oh).
-/// Max-pool before bias and activation equals burn's order (conv + bias, pool, tanh): adding
-/// a per-channel constant and tanh are both increasing, so they commute with the max.
+/// The first position when `positions` are consecutive (a dense run: results can be written in
+/// place instead of scattered).
+fn contiguous(positions: &[u32]) -> Option<usize> {
+    let (&first, &last) = (positions.first()?, positions.last()?);
+    (last - first + 1 == positions.len() as u32).then_some(first as usize)
+}
+
+/// One layer at the positions `conv` (convolution-output coordinates, `conv.w` wide): a valid
+/// convolution of the channels-last map `[·, iw, cin]`, then (with `pool`) a 2×2 max-pool at
+/// the positions `out_needed`, the bias and the activation → `out` `[out_needed.h·out_needed.w, cout]`.
+/// Max-pool before bias and activation equals burn's order (conv + bias, pool, tanh): adding a
+/// per-channel constant and tanh are both increasing, so they commute with the max.
 #[allow(clippy::too_many_arguments)]
-fn conv_act(
+fn conv_stage(
     layer: &ConvLayer,
     input: &[f32],
     iw: usize,
-    ih: usize,
+    conv: &Needed,
+    out_needed: &Needed,
     pool: bool,
     act: Act,
     out: &mut Vec<f32>,
     s: &mut HostScratch,
-) -> (usize, usize) {
+) {
     let (k, cin, cout) = (layer.k, layer.cin, layer.cout);
-    debug_assert_eq!(input.len(), iw * ih * cin);
-    let (cw, ch) = (iw + 1 - k, ih + 1 - k); // convolution output
-    let (ow, oh) = if pool { (cw / 2, ch / 2) } else { (cw, ch) };
-    out.resize(ow * oh * cout, 0.0); // every value is written below
     let kk = layer.rows();
-    let used_rows = if pool { 2 * oh } else { ch };
-    let mut rows_per_block = (BLOCK_FLOATS / (cw * kk)).clamp(1, used_rows.max(1));
+    debug_assert_eq!(conv.w, iw + 1 - k);
+    out.resize(out_needed.w * out_needed.h * cout, 0.0); // the needed positions are written below
+    let mut conv_out = std::mem::take(&mut s.conv);
     if pool {
-        rows_per_block = (rows_per_block / 2 * 2).max(2);
+        conv_out.resize(conv.w * conv.h * cout, 0.0); // [ch·cw, cout]
     }
-    let mut y0 = 0;
-    while y0 < used_rows {
-        let y1 = (y0 + rows_per_block).min(used_rows);
-        let m = (y1 - y0) * cw;
+    for chunk in conv.positions().chunks((BLOCK_FLOATS / kk).max(1)) {
+        let m = chunk.len();
         grow(&mut s.cols, m * kk);
-        im2col(input, iw, cin, k, y0, y1, &mut s.cols[..m * kk]);
-        if pool {
-            grow(&mut s.block, m * cout);
-            matmul(&mut s.block[..m * cout], &s.cols[..m * kk], &layer.weight, m, kk, cout); // [M, cout]
-            let dst = &mut out[(y0 / 2) * ow * cout..(y1 / 2) * ow * cout]; // [(y1−y0)/2 · ow, cout]
-            max_pool(&s.block[..m * cout], cw, cout, ow, dst);
-            bias_act(dst, &layer.bias, act);
-        } else {
-            let dst = &mut out[y0 * cw * cout..y1 * cw * cout]; // [M, cout]
-            matmul(dst, &s.cols[..m * kk], &layer.weight, m, kk, cout);
+        im2col(input, iw, cin, k, conv.w, chunk, &mut s.cols[..m * kk]);
+        let dst: &mut [f32] = match (pool, contiguous(chunk)) {
+            (true, Some(first)) => &mut conv_out[first * cout..(first + m) * cout],
+            (false, Some(first)) => &mut out[first * cout..(first + m) * cout],
+            _ => {
+                grow(&mut s.block, m * cout);
+                &mut s.block[..m * cout]
+            }
+        };
+        matmul(dst, &s.cols[..m * kk], &layer.weight, m, kk, cout); // [M, cout]
+        if !pool {
             bias_act(dst, &layer.bias, act);
         }
-        y0 = y1;
+        if contiguous(chunk).is_none() {
+            let target: &mut [f32] = if pool { &mut conv_out } else { out };
+            for (i, &pos) in chunk.iter().enumerate() {
+                let pos = pos as usize;
+                copy_row(&mut target[pos * cout..(pos + 1) * cout], &s.block[i * cout..(i + 1) * cout]);
+            }
+        }
     }
-    (ow, oh)
+    if pool {
+        // 2×2 max-pool at the needed outputs, a block at a time, then bias and activation.
+        let ow = out_needed.w;
+        for chunk in out_needed.positions().chunks(BLOCK_FLOATS / cout) {
+            let m = chunk.len();
+            grow(&mut s.block, m * cout);
+            let block = &mut s.block[..m * cout];
+            for (i, &q) in chunk.iter().enumerate() {
+                let (x, y) = (2 * (q as usize % ow), 2 * (q as usize / ow));
+                let at = |dx: usize, dy: usize| ((y + dy) * conv.w + x + dx) * cout;
+                max4(
+                    &conv_out[at(0, 0)..at(0, 0) + cout],
+                    &conv_out[at(1, 0)..at(1, 0) + cout],
+                    &conv_out[at(0, 1)..at(0, 1) + cout],
+                    &conv_out[at(1, 1)..at(1, 1) + cout],
+                    &mut block[i * cout..(i + 1) * cout],
+                );
+            }
+            bias_act(block, &layer.bias, act);
+            match contiguous(chunk) {
+                Some(first) => out[first * cout..(first + m) * cout].copy_from_slice(block),
+                None => {
+                    for (i, &q) in chunk.iter().enumerate() {
+                        let q = q as usize;
+                        copy_row(&mut out[q * cout..(q + 1) * cout], &block[i * cout..(i + 1) * cout]);
+                    }
+                }
+            }
+        }
+    }
+    s.conv = conv_out;
 }
 
-/// im2col of output rows `y0..y1` of a valid k×k convolution of the channels-last map
-/// `[·, iw, cin]`: one row `[k·k·cin]` per output pixel in (ky, kx, c) order, each `ky` a
-/// contiguous run of `k·cin` input values. Short runs (the first layer's single channel) are
-/// copied with a compile-time length: a `memcpy` call per 5 floats costs more than the copy.
-fn im2col(input: &[f32], iw: usize, cin: usize, k: usize, y0: usize, y1: usize, cols: &mut [f32]) {
+/// `dst.copy_from_slice(src)` for one channel row, inlined for the common widths (scatters
+/// and gathers copy millions of 16- or 32-float rows; a `memcpy` call each costs as much).
+#[inline]
+pub fn copy_row(dst: &mut [f32], src: &[f32]) {
+    fn fixed<const N: usize>(dst: &mut [f32], src: &[f32]) {
+        let d: &mut [f32; N] = dst.try_into().expect("row length");
+        *d = src.try_into().expect("row length");
+    }
+    match dst.len() {
+        16 => fixed::<16>(dst, src),
+        32 => fixed::<32>(dst, src),
+        64 => fixed::<64>(dst, src),
+        _ => dst.copy_from_slice(src),
+    }
+}
+
+/// im2col of a valid k×k convolution of the channels-last map `[·, iw, cin]` at `positions`
+/// (y·ow + x in output coordinates): one row `[k·k·cin]` per position in (ky, kx, c) order,
+/// each `ky` a contiguous run of `k·cin` input values. Short runs (the first layer's single
+/// channel) and the common channel counts are copied with a compile-time length: a `memcpy`
+/// call per run costs as much as the copy.
+fn im2col(input: &[f32], iw: usize, cin: usize, k: usize, ow: usize, positions: &[u32], cols: &mut [f32]) {
     match k * cin {
-        3 => im2col_runs::<3>(input, iw, cin, k, y0, y1, cols),
-        5 => im2col_runs::<5>(input, iw, cin, k, y0, y1, cols),
-        7 => im2col_runs::<7>(input, iw, cin, k, y0, y1, cols),
-        _ => im2col_runs::<0>(input, iw, cin, k, y0, y1, cols),
+        3 => im2col_runs::<3>(input, iw, cin, k, ow, positions, cols),
+        5 => im2col_runs::<5>(input, iw, cin, k, ow, positions, cols),
+        7 => im2col_runs::<7>(input, iw, cin, k, ow, positions, cols),
+        // 5×5 over 16 channels, 3×3 and 5×5 over 32 (the shipped and the cpu_mix nets).
+        80 => im2col_runs::<80>(input, iw, cin, k, ow, positions, cols),
+        96 => im2col_runs::<96>(input, iw, cin, k, ow, positions, cols),
+        160 => im2col_runs::<160>(input, iw, cin, k, ow, positions, cols),
+        _ => im2col_runs::<0>(input, iw, cin, k, ow, positions, cols),
     }
 }
 
 /// [`im2col`] with runs of `R` values (`R = 0`: any length, copied by `copy_from_slice`).
-fn im2col_runs<const R: usize>(input: &[f32], iw: usize, cin: usize, k: usize, y0: usize, y1: usize, cols: &mut [f32]) {
-    let ow = iw + 1 - k;
+fn im2col_runs<const R: usize>(input: &[f32], iw: usize, cin: usize, k: usize, ow: usize, positions: &[u32], cols: &mut [f32]) {
     let run = k * cin;
     debug_assert!(R == 0 || R == run);
     let kk = k * run;
-    debug_assert_eq!(cols.len(), (y1 - y0) * ow * kk);
-    for (r, y) in (y0..y1).enumerate() {
-        let out_row = &mut cols[r * ow * kk..(r + 1) * ow * kk];
-        for ky in 0..k {
-            let src_row = &input[(y + ky) * iw * cin..(y + ky + 1) * iw * cin];
-            for (x, dst) in out_row.chunks_exact_mut(kk).enumerate() {
-                let src = &src_row[x * cin..x * cin + run];
-                let dst = &mut dst[ky * run..(ky + 1) * run];
-                if R == 0 {
-                    dst.copy_from_slice(src);
-                } else {
-                    let d: &mut [f32; R] = dst.try_into().expect("run length");
-                    *d = src.try_into().expect("run length");
-                }
+    debug_assert_eq!(cols.len(), positions.len() * kk);
+    for (&pos, row) in positions.iter().zip(cols.chunks_exact_mut(kk)) {
+        let (x, y) = (pos as usize % ow, pos as usize / ow);
+        for (ky, dst) in row.chunks_exact_mut(run).enumerate() {
+            let start = ((y + ky) * iw + x) * cin;
+            let src = &input[start..start + run];
+            if R == 0 {
+                dst.copy_from_slice(src);
+            } else {
+                let d: &mut [f32; R] = dst.try_into().expect("run length");
+                *d = src.try_into().expect("run length");
             }
         }
     }
@@ -393,27 +596,12 @@ fn matmul(dst: &mut [f32], a: &[f32], b: &[f32], m: usize, k: usize, n: usize) {
     }
 }
 
-/// 2×2 max-pool (stride 2) of conv rows `[2r, cw, c]` (channels-last) → `[r, ow, c]`.
-fn max_pool(src: &[f32], cw: usize, c: usize, ow: usize, dst: &mut [f32]) {
-    max_pool_dispatch(src, cw, c, ow, dst)
-}
-
-crate::sweep::simd::multiversion!(fn max_pool_dispatch / max_pool_avx2 = max_pool_generic(src: &[f32], cw: usize, c: usize, ow: usize, dst: &mut [f32]));
-
-#[inline(always)]
-fn max_pool_generic(src: &[f32], cw: usize, c: usize, ow: usize, dst: &mut [f32]) {
-    let rows = dst.len() / (ow * c);
-    for r in 0..rows {
-        let top = &src[2 * r * cw * c..(2 * r + 1) * cw * c];
-        let bot = &src[(2 * r + 1) * cw * c..(2 * r + 2) * cw * c];
-        for x in 0..ow {
-            let d = &mut dst[(r * ow + x) * c..(r * ow + x + 1) * c];
-            let (a, b) = (&top[2 * x * c..(2 * x + 2) * c], &bot[2 * x * c..(2 * x + 2) * c]);
-            for (i, v) in d.iter_mut().enumerate() {
-                // The first maximum wins ties, as burn's max-pool (values are equal anyway).
-                *v = a[i].max(a[c + i]).max(b[i]).max(b[c + i]);
-            }
-        }
+/// Elementwise max of the four conv outputs under one 2×2 pooling window (first maximum on
+/// ties, as burn's max-pool; the values are equal then anyway).
+#[inline]
+fn max4(a: &[f32], b: &[f32], c: &[f32], d: &[f32], out: &mut [f32]) {
+    for ((((o, &a), &b), &c), &d) in out.iter_mut().zip(a).zip(b).zip(c).zip(d) {
+        *o = a.max(b).max(c).max(d);
     }
 }
 

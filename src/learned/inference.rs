@@ -26,7 +26,7 @@ use crate::error::{Error, Result};
 use crate::learned::backend::{BackendKind, to_vec};
 use crate::learned::checkpoint::load_model;
 use crate::learned::data::{NormalizedImage, warp_window};
-use crate::learned::host_net::{HostNet, HostScratch};
+use crate::learned::host_net::{HostNet, HostScratch, Plan, copy_row};
 use crate::learned::model::{Fusion, MultiPatchNet, MultiPatchNetConfig};
 use crate::scene::View;
 use crate::sweep::consensus::{Accumulator, Consensus, PairwiseConsensus};
@@ -272,15 +272,22 @@ impl LearnedCost {
             .flat_map(|p| base.iter().map(move |b| b.at_depth(depth_planes.depth(p))))
             .collect(); // [planes · m]
         let layout = TileLayout::new(&self.config, w, h, self.opts.tile);
-        // The reference branch once per tile, for every plane of the depth map.
-        let ref_features: Vec<Vec<f32>> = layout
+        // Every tile's plan for all of its scores, and its reference branch, once for all planes.
+        let (plans, ref_features): (Vec<Plan>, Vec<Vec<f32>>) = layout
             .tiles
             .par_iter()
-            .map(|tile| TILE_SCRATCH.with_borrow_mut(|s| reference_features(net, &reference, tile, s)))
-            .collect(); // per tile [fh·fw, c2]
-        let scored = match self.opts.cascade {
+            .map(|tile| {
+                TILE_SCRATCH.with_borrow_mut(|s| {
+                    let mut plan = Plan::default();
+                    net.plan(tile.tw, tile.th, |_, _| true, &mut plan, &mut s.mask);
+                    let features = reference_features(net, &reference, tile, &plan, s); // [fh·fw, c2]
+                    (plan, features)
+                })
+            })
+            .unzip();
+        let cascade = match self.opts.cascade {
             None => None,
-            Some(c) => Some(cascade_planes(c, views, depth_planes, &layout)?),
+            Some(c) => Some(cascade_anchors(c, views, depth_planes, &layout)?),
         };
         Ok(PreparedLearned {
             net,
@@ -289,8 +296,9 @@ impl LearnedCost {
             sources,
             homs,
             layout,
+            plans,
             ref_features,
-            scored,
+            cascade,
             pairs,
             blocks: Mutex::new(Vec::new()),
         })
@@ -320,10 +328,17 @@ impl LearnedCost {
             th: t,
         };
         debug_assert_eq!(self.config.patch_size() + (s - 1) * stride, t);
-        let rf = TILE_SCRATCH.with_borrow_mut(|sc| reference_features(net, reference, &tile, sc));
+        let (plan, rf) = TILE_SCRATCH.with_borrow_mut(|sc| {
+            let mut plan = Plan::default();
+            net.plan(t, t, |_, _| true, &mut plan, &mut sc.mask);
+            let rf = reference_features(net, reference, &tile, &plan, sc);
+            (plan, rf)
+        });
         let mut out = vec![0f32; homs.len() * s * s];
         out.par_chunks_mut(s * s).zip(homs.par_iter()).for_each(|(o, hp)| {
-            TILE_SCRATCH.with_borrow_mut(|sc| host_tile_plane(net, self.opts.cost, &tile, &rf, sources, hp, false, o, sc))
+            TILE_SCRATCH.with_borrow_mut(|sc| {
+                host_tile_plane(net, self.opts.cost, &tile, &plan, &rf, sources, hp, false, o, sc)
+            })
         });
         Ok(out)
     }
@@ -577,51 +592,67 @@ impl TileLayout {
             offset,
         }
     }
+}
 
-    /// Reference pixels whose interpolated cost reads an anchor of `tile` (x range, y range):
-    /// pixel x reads anchor ⌊x/s⌋ and, unless x is on it, ⌊x/s⌋ + 1.
-    fn influence(&self, tile: &Tile, width: usize, height: usize) -> (Range<usize>, Range<usize>) {
-        let s = self.stride;
-        let span = |g0: usize, len: usize, size: usize| {
-            let lo = if g0 == 0 { 0 } else { (g0 - 1) * s + 1 };
-            lo..((g0 + len) * s).min(size)
-        };
-        (span(tile.gx0, tile.sw, width), span(tile.gy0, tile.sh, height))
+/// The cascade's choice: per anchor of the grid, the planes the network scores there.
+struct AnchorPlanes {
+    /// u64 words per anchor.
+    words: usize,
+    bits: Vec<u64>, // [gy·gx, words]
+}
+
+impl AnchorPlanes {
+    fn has(&self, anchor: usize, p: usize) -> bool {
+        self.bits[anchor * self.words + p / 64] >> (p % 64) & 1 == 1
     }
 }
 
-/// Per tile, per plane: whether the cascade scores it (see the module docs).
-fn cascade_planes(c: Cascade, views: &SweepViews, depth_planes: &DepthPlanes, layout: &TileLayout) -> Result<Vec<Vec<bool>>> {
+/// Runs the cascade's ZNCC pass and marks, for every anchor, the planes some pixel reading it
+/// nominated (each pixel's K best, ±1): a pixel's own candidates are then scored at every
+/// anchor it interpolates from, and nothing else is.
+fn cascade_anchors(c: Cascade, views: &SweepViews, depth_planes: &DepthPlanes, layout: &TileLayout) -> Result<AnchorPlanes> {
     let t0 = std::time::Instant::now();
     let (w, h) = (views.reference.image.width, views.reference.image.height);
     check_window_fits(c.window, w, h)?;
     let zncc = PairwiseConsensus::new(Zncc::new(c.window)?, Consensus::Mean);
     let candidates = PlaneCandidates::from_cost(&zncc, views, depth_planes, c.keep)?;
     let n = depth_planes.len();
-    let scored: Vec<Vec<bool>> = layout
-        .tiles
-        .par_iter()
-        .map(|tile| {
-            let (xs, ys) = layout.influence(tile, w, h);
-            candidates.planes_in(xs, ys, n, 1)
-        })
-        .collect();
-    let kept = scored.iter().flatten().filter(|&&s| s).count();
+    let words = n.div_ceil(64);
+    let mut bits = vec![0u64; layout.gx * layout.gy * words];
+    for y in 0..h {
+        let (y0, y1, wy) = anchors(y, layout.stride, layout.gy);
+        let ys = if wy > 0.0 { [y0, y1] } else { [y0, y0] };
+        for x in 0..w {
+            let (x0, x1, wx) = anchors(x, layout.stride, layout.gx);
+            let xs = if wx > 0.0 { [x0, x1] } else { [x0, x0] };
+            for p in candidates.of_pixel(x, y) {
+                for q in p.saturating_sub(1)..=(p + 1).min(n - 1) {
+                    for &ay in &ys {
+                        for &ax in &xs {
+                            bits[(ay * layout.gx + ax) * words + q / 64] |= 1 << (q % 64);
+                        }
+                    }
+                }
+            }
+        }
+    }
+    let kept: u64 = bits.iter().map(|b| b.count_ones() as u64).sum();
     eprintln!(
-        "cascade: ZNCC {0}×{0} top-{1} (±1 plane) in {2:.2} s → the network scores {3:.1} % of {4} tile·planes",
+        "cascade: ZNCC {0}×{0} top-{1} (±1 plane) in {2:.2} s → the network scores {3:.1} % of the anchor·planes",
         c.window,
         c.keep,
         t0.elapsed().as_secs_f64(),
-        100.0 * kept as f64 / (layout.tiles.len() * n).max(1) as f64,
-        layout.tiles.len() * n
+        100.0 * kept as f64 / (layout.gx * layout.gy * n).max(1) as f64,
     );
-    Ok(scored)
+    Ok(AnchorPlanes { words, bits })
 }
 
 /// Per-thread buffers of the host engine (grown on first use, reused for every tile).
 #[derive(Default)]
 struct TileScratch {
     net: HostScratch,
+    plan: Plan,       // a cascade task's plan
+    mask: Vec<bool>,  // plan building
     input: Vec<f32>, // one warped tile   [th·tw]
     feat: Vec<f32>,  // one view's branch [fh·fw, c2]
     fused: Vec<f32>, // fused features    [fh·fw, C_f]
@@ -631,22 +662,33 @@ thread_local! {
     static TILE_SCRATCH: RefCell<TileScratch> = RefCell::new(TileScratch::default());
 }
 
-/// The reference branch of one tile: channels-last `[fh·fw, c2]`.
-fn reference_features(net: &HostNet, reference: &NormalizedImage, tile: &Tile, s: &mut TileScratch) -> Vec<f32> {
+/// The reference branch of one tile at the positions of its full `plan`: `[fh·fw, c2]`.
+fn reference_features(net: &HostNet, reference: &NormalizedImage, tile: &Tile, plan: &Plan, s: &mut TileScratch) -> Vec<f32> {
     s.input.resize(tile.tw * tile.th, 0.0);
     warp_window(reference, None, tile.ox, tile.oy, tile.tw, tile.th, &mut s.input);
     let mut out = Vec::new();
-    net.branch(&s.input, tile.tw, tile.th, &mut out, &mut s.net);
+    net.branch_planned(&s.input, plan, &mut out, &mut s.net);
     out
 }
 
-/// Costs of one tile and plane on the host engine: `out` `[groups, sh, sw]` with one group
-/// (all views fused) or, with `pairs`, one per source (the pair reference + that source).
+/// [`warp_window`] at `positions` of the `tw`-wide tile only (y·tw + x), same arithmetic.
+fn warp_positions(image: &NormalizedImage, h: &Matrix3<f64>, ox: f64, oy: f64, tw: usize, positions: &[u32], out: &mut [f32]) {
+    for &pos in positions {
+        let (i, j) = (pos as usize % tw, pos as usize / tw);
+        let (u, v) = apply(h, ox + i as f64, oy + j as f64);
+        out[pos as usize] = image.sample(u, v);
+    }
+}
+
+/// Costs of one tile and plane on the host engine at the positions of `plan`: `out`
+/// `[groups, sh, sw]` with one group (all views fused) or, with `pairs`, one per source (the
+/// pair reference + that source); `INFINITY` at scores the plan leaves out.
 #[allow(clippy::too_many_arguments)]
 fn host_tile_plane(
     net: &HostNet,
     cost: ScoreCost,
     tile: &Tile,
+    plan: &Plan,
     ref_feat: &[f32],
     sources: &[NormalizedImage],
     homs: &[Matrix3<f64>],
@@ -654,61 +696,73 @@ fn host_tile_plane(
     out: &mut [f32],
     s: &mut TileScratch,
 ) {
-    let TileScratch { net: ns, input, feat, fused } = s;
+    let TileScratch {
+        net: ns, input, feat, fused, ..
+    } = s;
     let (tw, th) = (tile.tw, tile.th);
-    let (fw, fh) = (net.branch_output(tw), net.branch_output(th));
+    let (fw, fh) = (plan.fused.w, plan.fused.h);
     let c = net.feature_channels();
-    let per = fw * fh * c;
-    debug_assert_eq!(ref_feat.len(), per);
+    debug_assert_eq!(ref_feat.len(), fw * fh * c);
     let scores = tile.sw * tile.sh;
     let m = sources.len();
+    let at = plan.fused.positions(); // the feature positions the head reads
     input.resize(tw * th, 0.0);
     let mut branch = |k: usize, feat: &mut Vec<f32>, ns: &mut HostScratch| {
-        warp_window(&sources[k], Some(&homs[k]), tile.ox, tile.oy, tw, th, input); // [th·tw]
-        net.branch(input, tw, th, feat, ns); // [fh·fw, c2]
+        warp_positions(&sources[k], &homs[k], tile.ox, tile.oy, tw, plan.input.positions(), input); // [th·tw]
+        net.branch_planned(input, plan, feat, ns); // [fh·fw, c2]
     };
+    let rows = |q: u32, c: usize| (q as usize * c)..(q as usize + 1) * c;
     if pairs {
-        fused.resize(per, 0.0);
+        fused.resize(fw * fh * c, 0.0);
         for k in 0..m {
             branch(k, feat, ns);
             // Mean fusion of n = 2, in burn's order: (Σ sources + reference) / n.
-            for ((f, &a), &r) in fused.iter_mut().zip(feat.iter()).zip(ref_feat) {
-                *f = (a + r) / 2.0;
+            for &q in at {
+                let r = rows(q, c);
+                for ((f, &a), &b) in fused[r.clone()].iter_mut().zip(&feat[r.clone()]).zip(&ref_feat[r]) {
+                    *f = (a + b) / 2.0;
+                }
             }
-            net.head(fused, fw, fh, cost, &mut out[k * scores..(k + 1) * scores], ns);
+            net.head_planned(fused, fw, &plan.scores, cost, &mut out[k * scores..(k + 1) * scores], ns);
         }
         return;
     }
     match net.fusion() {
         Fusion::Mean => {
-            fused.resize(per, 0.0);
+            fused.resize(fw * fh * c, 0.0);
             for k in 0..m {
                 branch(k, feat, ns);
-                if k == 0 {
-                    fused.copy_from_slice(feat);
-                } else {
-                    fused.iter_mut().zip(feat.iter()).for_each(|(f, &a)| *f += a); // Σ sources
+                for &q in at {
+                    let r = rows(q, c);
+                    if k == 0 {
+                        copy_row(&mut fused[r.clone()], &feat[r]);
+                    } else {
+                        fused[r.clone()].iter_mut().zip(&feat[r]).for_each(|(f, &a)| *f += a); // Σ sources
+                    }
                 }
             }
             let n = (m + 1) as f32;
-            fused.iter_mut().zip(ref_feat).for_each(|(f, &r)| *f = (*f + r) / n); // [fh·fw, c2]
+            for &q in at {
+                let r = rows(q, c);
+                fused[r.clone()].iter_mut().zip(&ref_feat[r]).for_each(|(f, &b)| *f = (*f + b) / n); // [fh·fw, c2]
+            }
         }
         Fusion::Concat => {
             // Channels in view order, reference first: [fh·fw, (1 + m)·c2].
             let cf = (m + 1) * c;
             fused.resize(fw * fh * cf, 0.0);
-            for (dst, src) in fused.chunks_exact_mut(cf).zip(ref_feat.chunks_exact(c)) {
-                dst[..c].copy_from_slice(src);
+            for &q in at {
+                copy_row(&mut fused[rows(q, cf)][..c], &ref_feat[rows(q, c)]);
             }
             for k in 0..m {
                 branch(k, feat, ns);
-                for (dst, src) in fused.chunks_exact_mut(cf).zip(feat.chunks_exact(c)) {
-                    dst[(k + 1) * c..(k + 2) * c].copy_from_slice(src);
+                for &q in at {
+                    copy_row(&mut fused[rows(q, cf)][(k + 1) * c..(k + 2) * c], &feat[rows(q, c)]);
                 }
             }
         }
     }
-    net.head(fused, fw, fh, cost, &mut out[..scores], ns);
+    net.head_planned(fused, fw, &plan.scores, cost, &mut out[..scores], ns);
 }
 
 /// The host engine prepared for one depth map (see the module docs).
@@ -720,10 +774,12 @@ pub(crate) struct PreparedLearned<'a> {
     /// Plane homographies, `m` per plane.  // [planes · m]
     homs: Vec<Matrix3<f64>>,
     layout: TileLayout,
+    /// Per tile, the plan computing all of its scores.
+    plans: Vec<Plan>,
     /// The reference branch per tile.  // per tile [fh·fw, c2]
     ref_features: Vec<Vec<f32>>,
-    /// The cascade's choice: per tile, per plane (None: all planes).
-    scored: Option<Vec<Vec<bool>>>,
+    /// The cascade's choice of planes per anchor (None: all planes).
+    cascade: Option<AnchorPlanes>,
     /// 2-view mode: each pair scored alone, combined per pixel by this consensus.
     pairs: Option<Consensus>,
     /// One call's tile scores, kept between calls.  // [P, groups · gx·gy] tile-major
@@ -757,24 +813,33 @@ impl PreparedCost for PreparedLearned<'_> {
             }
         }
         tasks.into_par_iter().for_each(|(p, t, block)| {
-            if self.scored.as_ref().is_some_and(|s| !s[t][p]) {
-                block.fill(f32::INFINITY); // the cascade skipped this plane here
-                return;
-            }
+            let tile = &layout.tiles[t];
             let homs = &self.homs[p * m..(p + 1) * m];
-            TILE_SCRATCH.with_borrow_mut(|s| {
-                host_tile_plane(
-                    self.net,
-                    self.cost,
-                    &layout.tiles[t],
-                    &self.ref_features[t],
-                    &self.sources,
-                    homs,
-                    self.pairs.is_some(),
-                    block,
-                    s,
-                )
-            });
+            let run = |plan: &Plan, block: &mut [f32], s: &mut TileScratch| {
+                let rf = &self.ref_features[t];
+                host_tile_plane(self.net, self.cost, tile, plan, rf, &self.sources, homs, self.pairs.is_some(), block, s)
+            };
+            let Some(cascade) = &self.cascade else {
+                return TILE_SCRATCH.with_borrow_mut(|s| run(&self.plans[t], block, s));
+            };
+            // The cascade: only the anchors that want this plane (and what they read).
+            let wanted = |a: usize, b: usize| cascade.has((tile.gy0 + b) * layout.gx + tile.gx0 + a, p);
+            let count = (0..tile.sh)
+                .flat_map(|b| (0..tile.sw).map(move |a| (a, b)))
+                .filter(|&(a, b)| wanted(a, b))
+                .count();
+            if count == 0 {
+                block.fill(f32::INFINITY);
+            } else if count == tile.sw * tile.sh {
+                TILE_SCRATCH.with_borrow_mut(|s| run(&self.plans[t], block, s));
+            } else {
+                TILE_SCRATCH.with_borrow_mut(|s| {
+                    let mut plan = std::mem::take(&mut s.plan);
+                    self.net.plan(tile.tw, tile.th, wanted, &mut plan, &mut s.mask);
+                    run(&plan, block, s);
+                    s.plan = plan;
+                });
+            }
         });
         // Interpolate to pixels, one row per task.
         let blocks: &[f32] = &blocks;
@@ -832,9 +897,15 @@ impl PreparedLearned<'_> {
                 f32::INFINITY
             } else {
                 let (x0, x1, wx) = anchors(x, layout.stride, layout.gx);
-                let top = lerp(value(x0, y0), value(x1, y0), wx);
-                let bot = lerp(value(x0, y1), value(x1, y1), wx);
-                lerp(top, bot, wy)
+                // Only the anchors with a weight are read (the dense net: one per pixel).
+                let row = |yi: usize| match wx == 0.0 {
+                    true => value(x0, yi),
+                    false => lerp(value(x0, yi), value(x1, yi), wx),
+                };
+                match wy == 0.0 {
+                    true => row(y0),
+                    false => lerp(row(y0), row(y1), wy),
+                }
             };
         }
     }
@@ -844,10 +915,10 @@ impl PreparedLearned<'_> {
 /// the weight of the second.
 #[inline]
 fn anchors(v: usize, stride: usize, n: usize) -> (usize, usize, f32) {
-    let f = v as f64 / stride as f64;
-    let a0 = (f.floor() as usize).min(n - 1);
+    let a0 = (v / stride).min(n - 1);
     let a1 = (a0 + 1).min(n - 1);
-    (a0, a1, (f - a0 as f64) as f32)
+    // (v − stride·a0) / stride: exact in f32 for the strides in use (1 and 4).
+    (a0, a1, (v - a0 * stride) as f32 / stride as f32)
 }
 
 /// a·(1 − t) + b·t, and exactly `a` at t = 0 even when b is infinite (a cascade's unscored

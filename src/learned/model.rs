@@ -97,7 +97,10 @@ impl MultiPatchNetConfig {
             return Err(format!("kernel = {} must be odd and in 1..={MAX_KERNEL}", b.kernel));
         }
         if self.head_kernel == 0 || self.head_kernel > MAX_KERNEL {
-            return Err(format!("head_kernel = {} must be in 1..={MAX_KERNEL}", self.head_kernel));
+            return Err(format!(
+                "head_kernel = {} must be in 1..={MAX_KERNEL}",
+                self.head_kernel
+            ));
         }
         if self.views < 2 || self.views > 1 + data_prep::sample::MAX_SOURCES {
             return Err(format!("views = {} must be in 2..=9", self.views));
@@ -114,7 +117,10 @@ impl MultiPatchNetConfig {
     /// Weights and biases of every layer (u64 arithmetic: no overflow for widths in limits).
     pub fn parameter_count(&self) -> u64 {
         let b = &self.branch;
-        let (k, hk) = ((b.kernel * b.kernel) as u64, (self.head_kernel * self.head_kernel) as u64);
+        let (k, hk) = (
+            (b.kernel * b.kernel) as u64,
+            (self.head_kernel * self.head_kernel) as u64,
+        );
         let (c1, c2, h) = (b.channels1 as u64, b.channels2 as u64, self.head_channels as u64);
         let fused = match self.fusion {
             Fusion::Mean => c2,
@@ -292,7 +298,7 @@ impl MultiPatchNet {
         let o1 = s + 1 - k;
         let p1 = if self.pool.is_some() { o1 / 2 } else { o1 };
         let o2 = p1 + 1 - k;
-        // Per patch: conv 1's columns and output, conv 2's columns (and their gradients).
+        // Per patch: conv 1's columns and output (and conv 2's im2col inside burn's conv).
         let largest = 4 * (o1 * o1 * (k * k).max(c1)).max(o2 * o2 * k * k * c1);
         let chunk = (std::env::var("CHUNK_KB").ok().and_then(|v| v.parse::<usize>().ok()).map_or(CHUNK_BYTES, |v| v << 10) / largest).clamp(1, count);
         let data = patches.into_data();
@@ -307,40 +313,46 @@ impl MultiPatchNet {
         Tensor::cat(parts, 0) // [N, c2·s'·s']
     }
 
-    /// [`branch_train`](Self::branch_train) on `count` patches S×S (flat host data). The
-    /// convolutions are matmuls on im2col rows of channels-last maps `[N·h·w, C]` (so im2col
-    /// gathers whole rows of C values and no layout copies sit between the layers); max-pool
-    /// and tanh run on the host in one pass and enter the graph through their exact local
-    /// derivatives ([`pool_tanh_train`]).
+    /// [`branch_train`](Self::branch_train) on `count` patches S×S (flat host data) →
+    /// `[count, c2·s'·s']`. Conv 1 is one matmul on host-built im2col rows (channels-last
+    /// output); max-pool and tanh run on the host in one pass and enter the graph through their
+    /// exact local derivatives ([`pool_tanh_train`]). Conv 2 is burn's convolution after
+    /// pooling (its backward is fast on chunk-sized batches), and without pooling, where the
+    /// maps are tiny (7×7 → 3×3 for 11×11 patches) and burn's per-sample GEMMs are small, one
+    /// row gather + GEMM over the chunk (measured ~15 % faster there, ~2× slower after pooling).
     fn branch_train_chunk(&self, x: &[f32], count: usize, s: usize, device: &Device) -> Tensor<2> {
         let [c1, _, k, _] = self.conv1.weight.dims();
         let [c2, ..] = self.conv2.weight.dims();
         let pool = self.pool.is_some();
 
         // Conv 1: the im2col rows of the (untracked) data are built on the host, so the matmul's
-        // backward is only the weight gradient, one GEMM over all output pixels.
+        // backward is only the weight gradient, one GEMM over all output pixels (burn's own
+        // weight gradient of a 1-channel convolution is several times slower).
         let o1 = s + 1 - k;
         let cols1 = Tensor::<2>::from_data(
             TensorData::new(im2col_single_channel(x, count, s, k), [count * o1 * o1, k * k]),
             device,
         ); // [N·o1·o1, k·k] in (n, y, x) × (ky, kx) order
         let w1 = self.conv1.weight.val().reshape([c1, k * k]).transpose(); // [k·k, c1]
-        let y1 = cols1.matmul(w1); // [N·o1·o1, c1]
-        let (h1, p1) = pool_tanh_train(y1, self.conv1.bias.as_ref(), [count, o1, c1], pool, false); // [N·p1·p1, c1]
-
-        // Conv 2: im2col as one row gather of the tracked map (its backward is a row
-        // scatter-add), against the kernel in (ky, kx, c) order.
-        let o2 = p1 + 1 - k;
-        let idx = Tensor::<1, Int>::from_data(
-            TensorData::new(im2col_rows(count, p1, k), [count * o2 * o2 * k * k]),
-            (device, DType::I64),
-        ); // [N·o2·o2·k·k]
-        let cols2 = h1.select(0, idx).reshape([count * o2 * o2, k * k * c1]); // [N·o2·o2, k·k·c1]
-        let w2 = self.conv2.weight.val().permute([0, 2, 3, 1]).reshape([c2, k * k * c1]).transpose(); // [k·k·c1, c2]
-        let y2 = cols2.matmul(w2); // [N·o2·o2, c2]
-        let (f, p2) = pool_tanh_train(y2, self.conv2.bias.as_ref(), [count, o2, c2], pool, true); // [N, c2·p2·p2]
-        debug_assert_eq!(f.dims(), [count, c2 * p2 * p2]);
-        f
+        let y1 = cols1.matmul(w1); // [N·o1·o1, c1] channels-last, bias not added
+        let b1 = self.conv1.bias.as_ref();
+        if pool {
+            let (h1, p1) = pool_tanh_train(y1, b1, [count, o1, c1], Layout::Pool); // [N, c1·p1·p1]
+            let o2 = p1 + 1 - k;
+            let y2 = self.conv2.forward(h1.reshape([count, c1, p1, p1])); // [N, c2, o2, o2] with bias
+            pool_tanh_train(y2.reshape([count, c2 * o2 * o2]), None, [count, o2, c2], Layout::PoolNchw).0 // [N, c2·p2·p2]
+        } else {
+            let (h1, _) = pool_tanh_train(y1, b1, [count, o1, c1], Layout::Nhwc); // [N·o1·o1, c1]
+            let o2 = o1 + 1 - k;
+            let idx = Tensor::<1, Int>::from_data(
+                TensorData::new(im2col_rows(count, o1, k), [count * o2 * o2 * k * k]),
+                (device, DType::I64),
+            ); // [N·o2·o2·k·k]
+            let cols2 = h1.select(0, idx).reshape([count * o2 * o2, k * k * c1]); // [N·o2·o2, k·k·c1]
+            let w2 = self.conv2.weight.val().permute([0, 2, 3, 1]).reshape([c2, k * k * c1]).transpose(); // [k·k·c1, c2]
+            let y2 = cols2.matmul(w2); // [N·o2·o2, c2] channels-last, bias not added
+            pool_tanh_train(y2, self.conv2.bias.as_ref(), [count, o2, c2], Layout::NhwcToNchw).0 // [N, c2·o2·o2]
+        }
     }
 
     /// Patches [B, n, S, S] → logits [B, 2, S_out, S_out].
@@ -449,26 +461,40 @@ fn im2col_rows(count: usize, p: usize, k: usize) -> Vec<i64> {
     idx
 }
 
-/// `tanh(max-pool(y) + bias)` of a convolution output y `[N·h·h, C]` (channels-last, bias not
-/// yet added), for training: → `[N·p·p, C]` (channels-last), or `[N, C·p·p]` in (c, y, x)
-/// order when `chw`, with p = h/2 when `pool`, else h.
+/// Input and output layouts of [`pool_tanh_train`].
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Layout {
+    /// 2×2 max-pool of channels-last maps → channel-major maps.
+    Pool,
+    /// 2×2 max-pool of channel-major maps → channel-major maps.
+    PoolNchw,
+    /// No pooling, channels-last in and out.
+    Nhwc,
+    /// No pooling, channels-last → channel-major.
+    NhwcToNchw,
+}
+
+/// `tanh(max-pool(y + bias))` of a convolution output y of `count` maps h×h×C, flat per
+/// sample, channels-last (`nhwc`) or channel-major, for training: → `[count, C·p·p]` in
+/// (c, y, x) order, p = h/2 when `pool`, else h.
 ///
 /// burn 0.22's tanh is scalar libm and its backward evaluates tanh again, and its max-pool
 /// backward is a slow generic path, so both run here in one vectorised host pass that also
 /// yields their local derivatives. They enter the graph exactly linearised:
 /// `out = z·s + c` with z = gather(y, argmax) + bias (tracked), s = 1 − tanh²(z) and
 /// c = tanh(z) − z·s (constants), so `out` = tanh(z) (to one rounding) and ∂out/∂z = s;
-/// gather's backward routes the gradient to the argmax like max-pool's.
+/// gather's backward routes the gradient to the argmax like max-pool's. (Adding the bias after
+/// the max is exact: the max commutes with adding a per-channel constant.)
 fn pool_tanh_train(
     y: Tensor<2>,
     bias: Option<&Param<Tensor<1>>>,
     [count, h, c]: [usize; 3],
-    pool: bool,
-    chw: bool,
+    layout: Layout,
 ) -> (Tensor<2>, usize) {
+    let pool = matches!(layout, Layout::Pool | Layout::PoolNchw);
     let p = if pool { h / 2 } else { h };
-    let per = c * p * p; // outputs per sample
-    let total = count * per;
+    let plane = p * p;
+    let total = count * c * plane;
     let device = y.device();
     let bias_host: Vec<f32> = match bias {
         Some(b) => b.val().into_data().try_into_vec().expect("bias is f32"),
@@ -476,72 +502,72 @@ fn pool_tanh_train(
     };
     let data = y.clone().into_data();
     let yv: &[f32] = data.as_slice().expect("activations are f32");
-    let gather = pool || chw;
-    let mut idx = vec![0i64; if gather { total } else { 0 }];
+    let mut idx = vec![0i64; if pool { total } else { 0 }];
     let mut z = vec![0f32; total];
-    if gather {
-        idx.par_chunks_mut(per)
-            .zip(z.par_chunks_mut(per))
-            .enumerate()
-            .for_each(|(n, (ib, zb))| {
-                for py in 0..p {
-                    for px in 0..p {
-                        for ch in 0..c {
-                            let mut best = if pool {
-                                ((n * h + 2 * py) * h + 2 * px) * c + ch
-                            } else {
-                                ((n * h + py) * h + px) * c + ch
-                            };
-                            if pool {
-                                // The first maximum of the 2×2 window, as max-pool takes it.
-                                for cand in [best + c, best + h * c, best + h * c + c] {
-                                    if yv[cand] > yv[best] {
-                                        best = cand;
-                                    }
-                                }
+    match layout {
+        Layout::Pool | Layout::PoolNchw => {
+            // Input element (n, ch, y, x) sits at n·h·h·c + ch·cs + (y·h + x)·ps; one output row
+            // (n, ch, py) of p values at a time.
+            let (cs, ps) = if layout == Layout::Pool { (1, c) } else { (h * h, 1) };
+            z.par_chunks_mut(p)
+                .zip(idx.par_chunks_mut(p))
+                .enumerate()
+                .with_min_len(64)
+                .for_each(|(r, (zr, ir))| {
+                    let (n, ch, py) = (r / (c * p), r / p % c, r % p);
+                    let base = n * h * h * c + ch * cs + 2 * py * h * ps;
+                    for (px, (zv, iv)) in zr.iter_mut().zip(ir.iter_mut()).enumerate() {
+                        // The first maximum of the 2×2 window, as max-pool takes it.
+                        let a = base + 2 * px * ps;
+                        let (mut best, mut v) = (a, yv[a]);
+                        for cand in [a + ps, a + h * ps, a + (h + 1) * ps] {
+                            if yv[cand] > v {
+                                (best, v) = (cand, yv[cand]);
                             }
-                            let o = if chw {
-                                (ch * p + py) * p + px
-                            } else {
-                                (py * p + px) * c + ch
-                            };
-                            ib[o] = best as i64;
-                            zb[o] = yv[best] + bias_host[ch];
                         }
+                        *iv = best as i64;
+                        *zv = v + bias_host[ch];
                     }
-                }
-            });
-    } else {
-        z.par_chunks_mut(c)
-            .zip(yv.par_chunks(c))
-            .with_min_len(256)
-            .for_each(|(zb, yb)| {
-                for ((v, &w), &b) in zb.iter_mut().zip(yb).zip(&bias_host) {
-                    *v = w + b;
-                }
-            });
+                });
+        }
+        Layout::Nhwc => z.par_chunks_mut(c).zip(yv.par_chunks(c)).with_min_len(256).for_each(|(zr, yr)| {
+            for ((zv, &v), &b) in zr.iter_mut().zip(yr).zip(&bias_host) {
+                *zv = v + b;
+            }
+        }),
+        Layout::NhwcToNchw => z.par_chunks_mut(plane).enumerate().with_min_len(16).for_each(|(r, zr)| {
+            let (n, ch) = (r / c, r % c);
+            for (i, zv) in zr.iter_mut().enumerate() {
+                *zv = yv[(n * plane + i) * c + ch] + bias_host[ch];
+            }
+        }),
     }
     drop(data);
     let (mut t, mut s, mut cst) = (vec![0f32; total], vec![0f32; total], vec![0f32; total]);
     tanh_parts(&z, &mut t, &mut s, &mut cst);
-    let shape = if chw { [count, per] } else { [count * p * p, c] };
+    // Output: channels-last rows, or per sample (c, y, x); as 3-d for the bias broadcast.
+    let (shape, shape3, bias_shape) = match layout {
+        Layout::Nhwc => ([count * plane, c], [count * plane, 1, c], [1, 1, c]),
+        _ => ([count, c * plane], [count, c, plane], [1, c, 1]),
+    };
     if !y.is_tracked() {
-        return (Tensor::from_data(TensorData::new(t, shape), &device), p); // inference: values only
+        return (Tensor::from_data(TensorData::new(t, shape), &device), p); // values only
     }
-    let g = if gather {
-        let idx = Tensor::<1, Int>::from_data(TensorData::new(idx, [total]), (&device, DType::I64)); // [total]
-        y.reshape([count * h * h * c]).select(0, idx).reshape(shape) // argmax values in output order
-    } else {
-        y // [N·p·p, C]
+    let g: Tensor<3> = match layout {
+        Layout::Pool | Layout::PoolNchw => {
+            let idx = Tensor::<1, Int>::from_data(TensorData::new(idx, [total]), (&device, DType::I64)); // [total]
+            y.reshape([count * h * h * c]).select(0, idx).reshape(shape3) // the argmax values
+        }
+        Layout::Nhwc => y.reshape(shape3),                                     // [N·h·h, 1, C]
+        Layout::NhwcToNchw => y.reshape([count, plane, c]).swap_dims(1, 2), // [N, C, h·h] (a view)
     };
-    let z = match (bias, chw) {
-        (Some(b), false) => g + b.val().reshape([1, c]), // [N·p·p, C]
-        (Some(b), true) => (g.reshape([count, c, p * p]) + b.val().reshape([1, c, 1])).reshape(shape), // [N, C·p·p]
-        (None, _) => g,
+    let z = match bias {
+        Some(b) => g + b.val().reshape(bias_shape),
+        None => g,
     };
-    let s = Tensor::<2>::from_data(TensorData::new(s, shape), &device);
-    let cst = Tensor::<2>::from_data(TensorData::new(cst, shape), &device);
-    (z * s + cst, p) // tanh(z), ∂/∂z = 1 − tanh²(z)
+    let s = Tensor::<3>::from_data(TensorData::new(s, shape3), &device);
+    let cst = Tensor::<3>::from_data(TensorData::new(cst, shape3), &device);
+    ((z * s + cst).reshape(shape), p) // tanh(z), ∂/∂z = 1 − tanh²(z)
 }
 
 /// t = tanh(z), s = 1 − t², c = t − z·s elementwise, on the rayon pool.

@@ -1,13 +1,12 @@
 //! Plane candidates for a cascade: a cheap cost (ZNCC) swept over every plane keeps, per
-//! pixel, the K planes it likes best; an expensive cost then scores only the planes some pixel
-//! of a region nominated (plus their direct neighbours, so that the parabola refinement of a
-//! winner still has both sides). Memory is W·H·K, never the cost volume.
+//! pixel, the K planes it likes best; an expensive cost then scores only what the pixels
+//! nominated (the learned cost adds their direct neighbours, so that the parabola refinement
+//! of a winner still has both sides). Memory is W·H·K, never the cost volume.
 
 use crate::error::{Error, Result};
 use crate::sweep::cost::{PlaneCost, SweepViews};
 use crate::sweep::depth_planes::DepthPlanes;
 use rayon::prelude::*;
-use std::ops::Range;
 
 const NONE: u32 = u32::MAX;
 
@@ -100,25 +99,5 @@ impl PlaneCandidates {
             .iter()
             .take_while(|&&p| p != NONE)
             .map(|&p| p as usize)
-    }
-
-    /// Per plane (of `planes`), whether some pixel in the rectangle `xs` × `ys` (clipped to the
-    /// image) has it, or a plane within `neighbours` of it, among its candidates.
-    pub fn planes_in(&self, xs: Range<usize>, ys: Range<usize>, planes: usize, neighbours: usize) -> Vec<bool> {
-        let mut hit = vec![false; planes];
-        for y in ys.start..ys.end.min(self.height) {
-            for x in xs.start..xs.end.min(self.width) {
-                for p in self.of_pixel(x, y) {
-                    hit[p.min(planes - 1)] = true;
-                }
-            }
-        }
-        let mut out = vec![false; planes];
-        for (p, _) in hit.iter().enumerate().filter(|(_, h)| **h) {
-            let lo = p.saturating_sub(neighbours);
-            let hi = (p + neighbours).min(planes - 1);
-            out[lo..=hi].iter_mut().for_each(|v| *v = true);
-        }
-        out
     }
 }

@@ -1,0 +1,173 @@
+//! The host engine (per-depth-map setup, host GEMMs, balanced tiles) against burn's forward
+//! (the implementation before it) on real tiles of the bundled Art sample: every score of every
+//! pixel must agree to 1e-4, for the pooled and dense geometries, both fusions and the 2-view
+//! mode. And the cascade (`--prune K`) scores exactly what the exact sweep scores on the planes
+//! it keeps, keeps every pixel's K best ZNCC planes ±1, and costs the rest +∞.
+
+use burn::prelude::*;
+use mpsim::learned::inference::{Cascade, Engine, LearnedCost, LearnedCostOptions};
+use mpsim::learned::model::{BranchConfig, Fusion, MultiPatchNetConfig};
+use mpsim::learned::stereo::LearnedStereo;
+use mpsim::readers::load_scene;
+use mpsim::scene::Scene;
+use mpsim::sweep::consensus::{Consensus, PairwiseConsensus};
+use mpsim::sweep::cost::{PlaneCost, SweepViews};
+use mpsim::sweep::depth_planes::DepthPlanes;
+use mpsim::sweep::prune::PlaneCandidates;
+use mpsim::sweep::zncc::Zncc;
+use std::path::PathBuf;
+
+fn art() -> Scene {
+    load_scene(&PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("data/sample/Art-third"), None).unwrap()
+}
+
+fn views(scene: &Scene) -> SweepViews<'_> {
+    let r = scene.view_index("1").unwrap();
+    SweepViews {
+        reference: &scene.views[r],
+        sources: ["0", "2", "3", "4"]
+            .iter()
+            .map(|n| &scene.views[scene.view_index(n).unwrap()])
+            .collect(),
+    }
+}
+
+fn tiny() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("runs/tiny/model.bpk")
+}
+
+fn both(build: impl Fn(Engine) -> LearnedCost) -> (LearnedCost, LearnedCost) {
+    let host = build(Engine::Host);
+    let burn = build(Engine::Burn);
+    assert!(host.host_engine() && !burn.host_engine());
+    (host, burn)
+}
+
+/// Every value equal to 1e-4 (or both +∞).
+fn assert_same(what: &str, a: &[f32], b: &[f32]) {
+    assert_eq!(a.len(), b.len());
+    let mut finite = 0;
+    let mut worst = 0f32;
+    for (i, (&x, &y)) in a.iter().zip(b).enumerate() {
+        assert!(!x.is_nan() && !y.is_nan(), "{what}: NaN at {i}");
+        if x.is_infinite() || y.is_infinite() {
+            assert_eq!(x, y, "{what}: value {i}: {x} vs {y}");
+            continue;
+        }
+        finite += 1;
+        worst = worst.max((x - y).abs());
+        assert!((x - y).abs() <= 1e-4, "{what}: value {i}: host {x} vs burn {y}");
+    }
+    assert!(finite > a.len() / 2, "{what}: only {finite} of {} values are scores", a.len());
+    eprintln!("{what}: {finite} scores, largest difference {worst:.2e}");
+}
+
+fn compare(what: &str, scene: &Scene, host: &dyn PlaneCost, burn: &dyn PlaneCost, planes: std::ops::Range<usize>) {
+    let v = views(scene);
+    let dp = DepthPlanes::new(scene.depth_range.unwrap(), 256).unwrap();
+    let (w, h) = (v.reference.image.width, v.reference.image.height);
+    let mut a = vec![0f32; planes.len() * w * h];
+    let mut b = vec![0f32; planes.len() * w * h];
+    host.cost_planes(&v, &dp, planes.clone(), &mut a).unwrap();
+    burn.cost_planes(&v, &dp, planes, &mut b).unwrap();
+    assert_same(what, &a, &b);
+}
+
+#[test]
+fn host_engine_equals_burn_forward_pooled_model() {
+    let scene = art();
+    let (host, burn) = both(|engine| {
+        LearnedCost::load(
+            &tiny(),
+            LearnedCostOptions {
+                engine,
+                ..Default::default()
+            },
+        )
+        .unwrap()
+    });
+    compare("tiny pooled, mean", &scene, &host, &burn, 120..123);
+    // The 2-view mode: pairs share the reference features, best-2 consensus per pixel.
+    let host = LearnedStereo::new(host, Consensus::BestK(2)).unwrap();
+    let burn = LearnedStereo::new(burn, Consensus::BestK(2)).unwrap();
+    compare("tiny pooled, stereo bestk:2", &scene, &host, &burn, 140..141);
+}
+
+#[test]
+fn host_engine_equals_burn_forward_dense_models() {
+    let scene = art();
+    let device = Device::flex();
+    device.seed(17);
+    for fusion in [Fusion::Mean, Fusion::Concat] {
+        // The shipped dense geometry (11×11 window); narrower than shipped to keep burn's side fast.
+        let cfg = MultiPatchNetConfig::new()
+            .with_branch(BranchConfig::new().with_channels1(8).with_channels2(16).with_pool(false))
+            .with_head_channels(32)
+            .with_head_kernel(3)
+            .with_fusion(fusion);
+        let model = cfg.init(&device);
+        let (host, burn) = both(|engine| {
+            let opts = LearnedCostOptions {
+                engine,
+                ..Default::default()
+            };
+            LearnedCost::new(model.clone(), cfg.clone(), opts, device.clone()).unwrap()
+        });
+        compare(&format!("dense {fusion}"), &scene, &host, &burn, 200..201);
+    }
+}
+
+#[test]
+fn cascade_scores_the_kept_planes_exactly_and_the_rest_never() {
+    let scene = art();
+    let v = views(&scene);
+    let n = 48;
+    let dp = DepthPlanes::new(scene.depth_range.unwrap(), n).unwrap();
+    let (w, h) = (v.reference.image.width, v.reference.image.height);
+    let keep = 2;
+    let build = |cascade| {
+        LearnedCost::load(
+            &tiny(),
+            LearnedCostOptions {
+                cascade,
+                ..Default::default()
+            },
+        )
+        .unwrap()
+    };
+    let (exact, pruned) = (build(None), build(Some(Cascade::new(keep))));
+    assert_eq!(pruned.name(), "learned-mean-prune2");
+    let mut a = vec![0f32; n * w * h];
+    let mut b = vec![0f32; n * w * h];
+    exact.cost_planes(&v, &dp, 0..n, &mut a).unwrap();
+    pruned.cost_planes(&v, &dp, 0..n, &mut b).unwrap();
+    let zncc = PairwiseConsensus::new(Zncc::new(Cascade::DEFAULT_WINDOW).unwrap(), Consensus::Mean);
+    let candidates = PlaneCandidates::from_cost(&zncc, &v, &dp, keep).unwrap();
+    let mut skipped = 0;
+    for (i, (&x, &y)) in a.iter().zip(&b).enumerate() {
+        if y.is_infinite() && x.is_finite() {
+            skipped += 1;
+        } else {
+            assert_eq!(x.to_bits(), y.to_bits(), "a kept plane's score changed at {i}");
+        }
+    }
+    for py in 0..h {
+        for px in 0..w {
+            for c in candidates.of_pixel(px, py) {
+                for p in c.saturating_sub(1)..=(c + 1).min(n - 1) {
+                    let i = p * w * h + py * w + px;
+                    assert!(
+                        b[i].is_finite() || a[i].is_infinite(),
+                        "({px},{py}) plane {p} was nominated but not scored"
+                    );
+                }
+            }
+        }
+    }
+    let scores = a.iter().filter(|c| c.is_finite()).count();
+    eprintln!(
+        "cascade K={keep}: {:.1} % of the scores skipped",
+        100.0 * skipped as f64 / scores as f64
+    );
+    assert!(skipped > 0, "the cascade scored every plane");
+}
