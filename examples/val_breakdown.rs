@@ -42,7 +42,12 @@ fn main() -> anyhow::Result<()> {
         }
     }
     for (k, v) in &per {
-        println!("{k}: accuracy {:.1} %, positive ranked above its negative {:.1} % ({} pairs)", 100.0 * v.0 / v.2, 100.0 * v.1 / v.2, v.2);
+        println!(
+            "{k}: accuracy {:.1} %, positive ranked above its negative {:.1} % ({} pairs)",
+            100.0 * v.0 / v.2,
+            100.0 * v.1 / v.2,
+            v.2
+        );
     }
     Ok(())
 }

@@ -144,7 +144,10 @@ fn bad_input_fails_with_a_message_and_leaves_no_output() {
         (&["--depth-range", "-1", "2"], "0 < min < max"),
         (&["--consensus", "bestk:5"], "bestk:5 needs at least 5 source views"),
         (&["--consensus", "median"], "unknown consensus 'median'"),
-        (&["--similarity", "learned", "--model", "missing/model.bpk"], "missing/model"),
+        (
+            &["--similarity", "learned", "--model", "missing/model.bpk"],
+            "missing/model",
+        ),
         (&["--sources", "1,2"], "is the reference"),
         (&["--sources", "0,x"], "no view named 'x'"),
         (&["--sources", "0,2,0"], "names view '0' twice"),

@@ -18,7 +18,11 @@ use mpsim::sweep::zncc::Zncc;
 use std::path::PathBuf;
 
 fn art() -> Scene {
-    load_scene(&PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("data/sample/Art-third"), None).unwrap()
+    load_scene(
+        &PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("data/sample/Art-third"),
+        None,
+    )
+    .unwrap()
 }
 
 fn views(scene: &Scene) -> SweepViews<'_> {
@@ -58,7 +62,11 @@ fn assert_same(what: &str, a: &[f32], b: &[f32]) {
         worst = worst.max((x - y).abs());
         assert!((x - y).abs() <= 1e-4, "{what}: value {i}: host {x} vs burn {y}");
     }
-    assert!(finite > a.len() / 2, "{what}: only {finite} of {} values are scores", a.len());
+    assert!(
+        finite > a.len() / 2,
+        "{what}: only {finite} of {} values are scores",
+        a.len()
+    );
     eprintln!("{what}: {finite} scores, largest difference {worst:.2e}");
 }
 
@@ -101,7 +109,12 @@ fn host_engine_equals_burn_forward_dense_models() {
     for fusion in [Fusion::Mean, Fusion::Concat] {
         // The shipped dense geometry (11×11 window); narrower than shipped to keep burn's side fast.
         let cfg = MultiPatchNetConfig::new()
-            .with_branch(BranchConfig::new().with_channels1(8).with_channels2(16).with_pool(false))
+            .with_branch(
+                BranchConfig::new()
+                    .with_channels1(8)
+                    .with_channels2(16)
+                    .with_pool(false),
+            )
             .with_head_channels(32)
             .with_head_kernel(3)
             .with_fusion(fusion);

@@ -627,7 +627,10 @@ mod tests {
             let b = r.unproject(n.x as f64, n.y as f64, n.depth as f64);
             // The far source (baseline 0.5) moves most; its shift is the drawn pixel offset.
             let moved = (far.project(&a).0 - far.project(&b).0).norm();
-            let k = [1.0, 3.0].iter().position(|o| (moved - o).abs() < 0.02).expect("an offset");
+            let k = [1.0, 3.0]
+                .iter()
+                .position(|o| (moved - o).abs() < 0.02)
+                .expect("an offset");
             seen[k] = true;
             assert!((near.project(&a).0 - near.project(&b).0).norm() < moved);
         }

@@ -8,7 +8,7 @@ use crate::bench::{Throughput, measure, table};
 use crate::commands::infer::{InferArgs, Similarity, build_cost, prepare, thread_pool};
 use crate::error::{Error, Result};
 use crate::learned::backend::BackendKind;
-use crate::learned::bench::{LearnedBench, LearnedBenchOptions, run_learned_bench};
+use crate::learned::bench::{DepthMapBench, LearnedBench, LearnedBenchOptions, run_learned_bench};
 use crate::sweep::plane_sweep::SweepOptions;
 use std::path::PathBuf;
 
@@ -63,6 +63,10 @@ pub struct BenchArgs {
     /// Leave the paper-size network (2048-wide head, slow on CPU) out of the learned benchmark.
     #[arg(long)]
     pub no_paper_model: bool,
+    /// Planes of the learned suite's whole-depth-map rows (bundled Art sample, learned and
+    /// ZNCC 9×9 in the same run); 0 leaves them out.
+    #[arg(long, default_value_t = 16)]
+    pub map_planes: usize,
     /// Backend for the learned benchmark.
     #[arg(long, value_enum, default_value_t = BackendKind::Flex)]
     pub backend: BackendKind,
@@ -143,7 +147,7 @@ fn learned_rows(b: &LearnedBench) -> Vec<BenchRow> {
             gflops: Some(r.gflops),
             percent_of_peak: Some(r.percent_of_peak),
             peak_gflops: Some(r.peak_gflops),
-            seconds: None,
+            seconds: r.seconds,
         })
         .collect()
 }
@@ -174,6 +178,10 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             backend: args.backend,
             paper_model: !args.no_paper_model,
             repetitions: args.repeats.unwrap_or(LearnedBenchOptions::default().repetitions),
+            depth_map: (args.map_planes > 0).then(|| DepthMapBench {
+                planes: args.map_planes,
+                ..DepthMapBench::default()
+            }),
             ..LearnedBenchOptions::default()
         };
         let b = pool.install(|| run_learned_bench(&opts))?;

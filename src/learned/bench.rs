@@ -9,14 +9,22 @@
 //! 128² tile × 4 planes × 5 views, a 1024³ sgemm), and carry its JSON keys ([`LearnedRow::key`])
 //! so that a script can divide one by the other.
 
-use crate::error::Result;
+use crate::bench::measure;
+use crate::error::{Error, Result};
 use crate::gray_image::GrayImage;
 use crate::learned::backend::{BackendKind, to_vec};
 use crate::learned::data::NormalizedImage;
 use crate::learned::inference::{LearnedCost, LearnedCostOptions};
 use crate::learned::model::{BranchConfig, MultiPatchNetConfig};
 use crate::learned::training::loss_and_logits;
+use crate::readers::load_scene;
+use crate::sweep::consensus::{Consensus, PairwiseConsensus};
+use crate::sweep::cost::{PlaneCost, SweepViews};
+use crate::sweep::depth_planes::DepthPlanes;
+use crate::sweep::plane_sweep::SweepOptions;
+use crate::sweep::zncc::Zncc;
 use crate::table::Table;
+use crate::view_selection::{ViewSelectionOptions, select_sources};
 use burn::optim::momentum::MomentumConfig;
 use burn::optim::{GradientsParams, SgdConfig};
 use burn::prelude::*;
@@ -33,6 +41,32 @@ pub struct LearnedBenchOptions {
     pub planes: usize,
     /// Include the paper model (2048-wide head; slow on CPU).
     pub paper_model: bool,
+    /// Also time whole depth maps (learned and ZNCC on the same scene, in the same run).
+    pub depth_map: Option<DepthMapBench>,
+}
+
+/// The whole-depth-map rows: one real sweep per network (the shipped one, the dense geometry,
+/// the paper's when [`LearnedBenchOptions::paper_model`]) and a ZNCC 9×9 sweep of the same
+/// views and planes, with the host engine's executed FLOPs against the measured peak.
+#[derive(Clone, Debug)]
+pub struct DepthMapBench {
+    pub scene: std::path::PathBuf,
+    pub reference: String,
+    /// Views per depth map, reference included.
+    pub views: usize,
+    /// Planes (few by default: the rows time the per-plane rate, not a finished map).
+    pub planes: usize,
+}
+
+impl Default for DepthMapBench {
+    fn default() -> Self {
+        DepthMapBench {
+            scene: std::path::PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/data/sample/Art-third")),
+            reference: "1".into(),
+            views: 5,
+            planes: 16,
+        }
+    }
 }
 
 impl Default for LearnedBenchOptions {
@@ -43,6 +77,7 @@ impl Default for LearnedBenchOptions {
             train_batch: 64,
             planes: 4,
             paper_model: true,
+            depth_map: Some(DepthMapBench::default()),
         }
     }
 }
@@ -93,6 +128,8 @@ pub struct LearnedRow {
     pub peak_gflops: f64,
     /// 100 · gflops / peak_gflops.
     pub percent_of_peak: f64,
+    /// Seconds of one run (whole-depth-map rows).
+    pub seconds: Option<f64>,
 }
 
 /// Every row of one learned benchmark run.
@@ -117,7 +154,10 @@ impl LearnedBench {
             table.push([
                 r.model.clone(),
                 r.measurement.clone(),
-                format!("{:.0} {}", r.throughput, r.unit),
+                match r.throughput < 10.0 {
+                    true => format!("{:.2} {}", r.throughput, r.unit),
+                    false => format!("{:.0} {}", r.throughput, r.unit),
+                },
                 format!("{:.1}", r.gflops),
                 format!("{:.1}", r.peak_gflops),
                 format!("{:.0} %", r.percent_of_peak),
@@ -150,6 +190,7 @@ pub fn run_learned_bench(opts: &LearnedBenchOptions) -> Result<LearnedBench> {
             gflops,
             peak_gflops: peak,
             percent_of_peak: 100.0 * gflops / peak,
+            seconds: None,
         };
     rows.push(row(
         "matmul",
@@ -259,10 +300,114 @@ pub fn run_learned_bench(opts: &LearnedBenchOptions) -> Result<LearnedBench> {
             g,
         ));
     }
+    if let Some(dm) = &opts.depth_map {
+        rows.extend(depth_map_rows(dm, opts, &device, peak)?);
+    }
     Ok(LearnedBench {
         backend: opts.backend.to_string(),
         rows,
     })
+}
+
+/// The rows of [`DepthMapBench`] (see there).
+fn depth_map_rows(
+    dm: &DepthMapBench,
+    opts: &LearnedBenchOptions,
+    device: &Device,
+    peak: f64,
+) -> Result<Vec<LearnedRow>> {
+    let scene = load_scene(&dm.scene, None)?;
+    let r = scene.view_index(&dm.reference).ok_or_else(|| {
+        Error::config(format!(
+            "bench: no view '{}' in {}; views are {}",
+            dm.reference,
+            dm.scene.display(),
+            scene.view_names()
+        ))
+    })?;
+    let sources = select_sources(
+        &scene,
+        r,
+        dm.views.saturating_sub(1).max(1),
+        &ViewSelectionOptions::default(),
+    )?;
+    let range = scene.views[r]
+        .depth_range
+        .or(scene.depth_range)
+        .ok_or_else(|| Error::invalid(&dm.scene, "the scene defines no depth range"))?;
+    let planes = DepthPlanes::new(range, dm.planes.max(2)).map_err(Error::config)?;
+    let views = SweepViews {
+        reference: &scene.views[r],
+        sources: sources.iter().map(|&i| &scene.views[i]).collect(),
+    };
+    let (w, h, m) = (views.reference.image.width, views.reference.image.height, sources.len());
+    let what = |name: &str| {
+        format!(
+            "whole depth map, {} {w}×{h} × {} planes, {m} sources, {name}",
+            scene.name,
+            planes.len()
+        )
+    };
+    let pixel_planes = (w * h * planes.len()) as f64;
+    let sweep = |cost: &dyn PlaneCost| -> Result<f64> {
+        Ok(measure(&views, &planes, cost, &SweepOptions::default(), 1)?.seconds)
+    };
+    let zncc = PairwiseConsensus::new(Zncc::new(9)?, Consensus::Mean);
+    let zncc_s = sweep(&zncc)?;
+    let mut rows = vec![LearnedRow {
+        model: "zncc 9×9".into(),
+        measurement: what("mean consensus"),
+        key: None,
+        throughput: pixel_planes / zncc_s / 1e6,
+        unit: "M pixel·plane/s".into(),
+        gflops: 0.0,
+        peak_gflops: peak,
+        percent_of_peak: 0.0,
+        seconds: Some(zncc_s),
+    }];
+    let opts_cost = LearnedCostOptions {
+        backend: opts.backend,
+        tile: 192,
+        ..LearnedCostOptions::default()
+    };
+    let mut nets: Vec<(String, LearnedCost)> = vec![(
+        format!("shipped ({})", crate::learned::shipped::SHIPPED_RUN),
+        LearnedCost::load_shipped(opts_cost.clone())?,
+    )];
+    let dense = MultiPatchNetConfig::new()
+        .with_branch(
+            BranchConfig::new()
+                .with_channels1(16)
+                .with_channels2(32)
+                .with_pool(false),
+        )
+        .with_head_channels(128)
+        .with_head_kernel(3);
+    let mut configs = vec![("dense (16/32/128, 11×11)", dense)];
+    if opts.paper_model {
+        configs.push(("paper (32/64/2048)", MultiPatchNetConfig::new()));
+    }
+    for (name, cfg) in configs {
+        let cost = LearnedCost::new(cfg.init(device), cfg.clone(), opts_cost.clone(), device.clone())?;
+        nets.push((name.to_string(), cost));
+    }
+    for (name, cost) in nets {
+        let secs = sweep(&cost)?;
+        // FLOPs are counted for the host engine; a burn-engine run reports none.
+        let gflops = cost.sweep_flops(w, h, m, planes.len()).map_or(0.0, |f| f / secs / 1e9);
+        rows.push(LearnedRow {
+            model: name,
+            measurement: format!("{}: {:.1}× ZNCC 9×9", what(&cost.name()), secs / zncc_s),
+            key: None,
+            throughput: pixel_planes / secs / 1e6,
+            unit: "M pixel·plane/s".into(),
+            gflops,
+            peak_gflops: peak,
+            percent_of_peak: 100.0 * gflops / peak,
+            seconds: Some(secs),
+        });
+    }
+    Ok(rows)
 }
 
 #[cfg(test)]
@@ -291,6 +436,7 @@ mod tests {
             train_batch: 4,
             planes: 1,
             paper_model: false,
+            depth_map: None,
             ..Default::default()
         })
         .unwrap();
@@ -309,10 +455,36 @@ mod tests {
         let t = run_learned_bench(&LearnedBenchOptions {
             repetitions: 1,
             paper_model: false,
+            depth_map: None,
             ..Default::default()
         })
         .unwrap();
         let keys: Vec<String> = t.keyed().into_keys().collect();
         assert_eq!(keys, ["sgemm_gflops", "tiny_sweep_sps", "tiny_train_sps"]);
+    }
+
+    #[test]
+    fn whole_depth_map_rows_time_zncc_and_the_networks_with_counted_flops() {
+        let t = run_learned_bench(&LearnedBenchOptions {
+            repetitions: 1,
+            train_batch: 4,
+            planes: 1,
+            paper_model: false,
+            depth_map: Some(DepthMapBench {
+                planes: 2,
+                ..Default::default()
+            }),
+            ..Default::default()
+        })
+        .unwrap();
+        let maps: Vec<&LearnedRow> = t.rows.iter().filter(|r| r.seconds.is_some()).collect();
+        assert_eq!(maps.len(), 3, "zncc, shipped, dense");
+        assert!(maps[0].model.starts_with("zncc") && maps[0].gflops == 0.0);
+        for r in &maps[1..] {
+            assert!(
+                r.throughput > 0.0 && r.gflops > 0.0 && r.measurement.contains("× ZNCC"),
+                "{r:?}"
+            );
+        }
     }
 }

@@ -38,7 +38,9 @@ impl ConvLayer {
     fn from_burn(name: &str, params: &Params) -> Result<Self> {
         let (dims, w) = params.get(&format!("{name}.weight"))?;
         let &[cout, cin, kh, kw] = dims.as_slice() else {
-            return Err(Error::config(format!("{name}.weight has shape {dims:?}, expected 4 dims")));
+            return Err(Error::config(format!(
+                "{name}.weight has shape {dims:?}, expected 4 dims"
+            )));
         };
         if kh != kw {
             return Err(Error::config(format!("{name}: non-square kernel {kh}×{kw}")));
@@ -205,7 +207,9 @@ impl Needed {
 
     /// `self` = the w×h positions before a 2×2 max-pool of `src`: (x, y) set when (x/2, y/2) is.
     fn unpool(&mut self, src: &Needed, w: usize, h: usize) {
-        self.set(w, h, |x, y| x / 2 < src.w && y / 2 < src.h && src.mask[(y / 2) * src.w + x / 2]);
+        self.set(w, h, |x, y| {
+            x / 2 < src.w && y / 2 < src.h && src.mask[(y / 2) * src.w + x / 2]
+        });
     }
 }
 
@@ -298,7 +302,14 @@ impl HostNet {
 
     /// The plan of a `tw`×`th` input computing the scores where `wanted(x, y)` (score
     /// coordinates) holds, and what they read; `tmp` is scratch.
-    pub fn plan(&self, tw: usize, th: usize, wanted: impl Fn(usize, usize) -> bool, plan: &mut Plan, tmp: &mut Vec<bool>) {
+    pub fn plan(
+        &self,
+        tw: usize,
+        th: usize,
+        wanted: impl Fn(usize, usize) -> bool,
+        plan: &mut Plan,
+        tmp: &mut Vec<bool>,
+    ) {
         let (fw, fh) = (self.branch_output(tw), self.branch_output(th));
         let hk = self.head1.k;
         plan.scores.set(fw + 1 - hk, fh + 1 - hk, wanted);
@@ -306,17 +317,31 @@ impl HostNet {
         let conv = |s: usize, k: usize| s + 1 - k; // valid convolution output side
         let (a1w, a1h) = (self.pooled_input(fw), self.pooled_input(fh)); // conv 2 input sides
         if self.pool {
-            plan.conv2.unpool(&plan.fused, conv(a1w, self.conv2.k), conv(a1h, self.conv2.k));
+            plan.conv2
+                .unpool(&plan.fused, conv(a1w, self.conv2.k), conv(a1h, self.conv2.k));
         }
         let src = if self.pool { &plan.conv2 } else { &plan.fused };
         plan.act1.dilate(src, self.conv2.k, tmp); // [a1h, a1w]
         debug_assert_eq!((plan.act1.w, plan.act1.h), (a1w, a1h));
         if self.pool {
-            plan.conv1.unpool(&plan.act1, conv(tw, self.conv1.k), conv(th, self.conv1.k));
+            plan.conv1
+                .unpool(&plan.act1, conv(tw, self.conv1.k), conv(th, self.conv1.k));
         }
         let src = if self.pool { &plan.conv1 } else { &plan.act1 };
         plan.input.dilate(src, self.conv1.k, tmp); // [th, tw]
         debug_assert_eq!((plan.input.w, plan.input.h), (tw, th));
+    }
+
+    /// FLOPs (2 per multiply-add) the branch spends on one view at the positions of `plan`.
+    pub fn branch_flops(&self, plan: &Plan) -> f64 {
+        let layer = |l: &ConvLayer, at: &Needed| 2.0 * (at.positions().len() * l.rows() * l.cout) as f64;
+        layer(&self.conv1, plan.conv1(self.pool)) + layer(&self.conv2, plan.conv2(self.pool))
+    }
+
+    /// FLOPs of the head at the positions of `plan`.
+    pub fn head_flops(&self, plan: &Plan) -> f64 {
+        let per = self.head1.rows() * self.head1.cout + self.head2.rows() * self.head2.cout + 2 * self.head2.cout;
+        2.0 * (plan.scores.positions().len() * per) as f64
     }
 
     /// Side of layer 1's output (= conv 2's input) that yields a branch output of side `f`.
@@ -327,7 +352,14 @@ impl HostNet {
 
     /// The branch on one single-channel `iw`×`ih` input (row-major) → channels-last features
     /// `[fh·fw, c2]` in `out`; returns (fw, fh).
-    pub fn branch(&self, input: &[f32], iw: usize, ih: usize, out: &mut Vec<f32>, s: &mut HostScratch) -> (usize, usize) {
+    pub fn branch(
+        &self,
+        input: &[f32],
+        iw: usize,
+        ih: usize,
+        out: &mut Vec<f32>,
+        s: &mut HostScratch,
+    ) -> (usize, usize) {
         let mut plan = Plan::default();
         self.plan(iw, ih, |_, _| true, &mut plan, &mut s.mask);
         self.branch_planned(input, &plan, out, s);
@@ -339,8 +371,28 @@ impl HostNet {
     pub fn branch_planned(&self, input: &[f32], plan: &Plan, out: &mut Vec<f32>, s: &mut HostScratch) {
         let mut act1 = std::mem::take(&mut s.act1);
         let p = self.pool;
-        conv_stage(&self.conv1, input, plan.input.w, plan.conv1(p), &plan.act1, p, Act::Tanh, &mut act1, s); // [h1·w1, c1]
-        conv_stage(&self.conv2, &act1, plan.act1.w, plan.conv2(p), &plan.fused, p, Act::Tanh, out, s); // [fh·fw, c2]
+        conv_stage(
+            &self.conv1,
+            input,
+            plan.input.w,
+            plan.conv1(p),
+            &plan.act1,
+            p,
+            Act::Tanh,
+            &mut act1,
+            s,
+        ); // [h1·w1, c1]
+        conv_stage(
+            &self.conv2,
+            &act1,
+            plan.act1.w,
+            plan.conv2(p),
+            &plan.fused,
+            p,
+            Act::Tanh,
+            out,
+            s,
+        ); // [fh·fw, c2]
         s.act1 = act1;
     }
 
@@ -364,7 +416,15 @@ impl HostNet {
 
     /// The head at the positions of `scores` (of a `fw`-wide fused map) → costs in `out`
     /// `[sh·sw]`, `INFINITY` at the positions not computed.
-    pub fn head_planned(&self, fused: &[f32], fw: usize, scores: &Needed, cost: ScoreCost, out: &mut [f32], s: &mut HostScratch) {
+    pub fn head_planned(
+        &self,
+        fused: &[f32],
+        fw: usize,
+        scores: &Needed,
+        cost: ScoreCost,
+        out: &mut [f32],
+        s: &mut HostScratch,
+    ) {
         let l1 = &self.head1;
         debug_assert_eq!(scores.w + l1.k - 1, fw);
         debug_assert!(out.len() >= scores.w * scores.h);
@@ -379,9 +439,14 @@ impl HostNet {
             grow(&mut s.block, m * hc);
             let run = contiguous(chunk);
             match run {
-                Some(first) if l1.k == 1 => {
-                    matmul(&mut s.block[..m * hc], &fused[first * kk..(first + m) * kk], &l1.weight, m, kk, hc)
-                }
+                Some(first) if l1.k == 1 => matmul(
+                    &mut s.block[..m * hc],
+                    &fused[first * kk..(first + m) * kk],
+                    &l1.weight,
+                    m,
+                    kk,
+                    hc,
+                ),
                 _ => {
                     grow(&mut s.cols, m * kk);
                     im2col(fused, fw, l1.cin, l1.k, scores.w, chunk, &mut s.cols[..m * kk]);
@@ -391,7 +456,14 @@ impl HostNet {
             bias_act(&mut s.block[..m * hc], &l1.bias, Act::Relu);
             // Head 2: 1×1 convolution = matmul on the hidden rows.  // [M, H]
             grow(&mut s.hidden, m * l2.cout);
-            matmul(&mut s.hidden[..m * l2.cout], &s.block[..m * hc], &l2.weight, m, hc, l2.cout);
+            matmul(
+                &mut s.hidden[..m * l2.cout],
+                &s.block[..m * hc],
+                &l2.weight,
+                m,
+                hc,
+                l2.cout,
+            );
             bias_act(&mut s.hidden[..m * l2.cout], &l2.bias, Act::Relu);
             // Head 3: two logits per score, then the cost of log-softmax's "similar" entry.
             let hidden = &s.hidden[..m * l2.cout];
@@ -468,7 +540,10 @@ fn conv_stage(
             let target: &mut [f32] = if pool { &mut conv_out } else { out };
             for (i, &pos) in chunk.iter().enumerate() {
                 let pos = pos as usize;
-                copy_row(&mut target[pos * cout..(pos + 1) * cout], &s.block[i * cout..(i + 1) * cout]);
+                copy_row(
+                    &mut target[pos * cout..(pos + 1) * cout],
+                    &s.block[i * cout..(i + 1) * cout],
+                );
             }
         }
     }
@@ -540,7 +615,15 @@ fn im2col(input: &[f32], iw: usize, cin: usize, k: usize, ow: usize, positions: 
 }
 
 /// [`im2col`] with runs of `R` values (`R = 0`: any length, copied by `copy_from_slice`).
-fn im2col_runs<const R: usize>(input: &[f32], iw: usize, cin: usize, k: usize, ow: usize, positions: &[u32], cols: &mut [f32]) {
+fn im2col_runs<const R: usize>(
+    input: &[f32],
+    iw: usize,
+    cin: usize,
+    k: usize,
+    ow: usize,
+    positions: &[u32],
+    cols: &mut [f32],
+) {
     let run = k * cin;
     debug_assert!(R == 0 || R == run);
     let kk = k * run;
@@ -563,7 +646,10 @@ fn im2col_runs<const R: usize>(input: &[f32], iw: usize, cin: usize, k: usize, o
 /// `dst[m×n] = a[m×k] · b[k×n]`, all row-major and contiguous, on the calling thread (the
 /// sweep runs one tile per thread; see the module docs).
 fn matmul(dst: &mut [f32], a: &[f32], b: &[f32], m: usize, k: usize, n: usize) {
-    assert!(dst.len() >= m * n && a.len() >= m * k && b.len() >= k * n, "matmul: operand too small");
+    assert!(
+        dst.len() >= m * n && a.len() >= m * k && b.len() >= k * n,
+        "matmul: operand too small"
+    );
     if m == 0 || n == 0 {
         return;
     }
@@ -714,7 +800,12 @@ mod tests {
             .with_head_channels(24)
             .with_views(3);
         let dense = MultiPatchNetConfig::new()
-            .with_branch(BranchConfig::new().with_channels1(8).with_channels2(16).with_pool(false))
+            .with_branch(
+                BranchConfig::new()
+                    .with_channels1(8)
+                    .with_channels2(16)
+                    .with_pool(false),
+            )
             .with_head_channels(24)
             .with_head_kernel(3)
             .with_views(3);
@@ -723,10 +814,18 @@ mod tests {
                 let cfg = cfg.clone().with_fusion(fusion);
                 let net = cfg.init(&device);
                 let host = HostNet::new(&net, &cfg).unwrap();
-                let x = Tensor::<4>::random([1, 3, side, side], burn::tensor::Distribution::Normal(0.0, 1.0), &device);
+                let x = Tensor::<4>::random(
+                    [1, 3, side, side],
+                    burn::tensor::Distribution::Normal(0.0, 1.0),
+                    &device,
+                );
                 let logits = net.forward(x.clone()); // [1, 2, s, s]
                 let [_, _, s, _] = logits.dims();
-                let want: Vec<f32> = to_vec(log_softmax(logits, 1).narrow(1, 1, 1)).unwrap().iter().map(|v| -v).collect();
+                let want: Vec<f32> = to_vec(log_softmax(logits, 1).narrow(1, 1, 1))
+                    .unwrap()
+                    .iter()
+                    .map(|v| -v)
+                    .collect();
                 let xs = to_vec(x).unwrap();
                 let mut scratch = HostScratch::default();
                 let c2 = host.feature_channels();
@@ -734,18 +833,29 @@ mod tests {
                 let (mut fw, mut fh) = (0, 0);
                 for v in 0..3 {
                     let mut f = Vec::new();
-                    (fw, fh) = host.branch(&xs[v * side * side..(v + 1) * side * side], side, side, &mut f, &mut scratch);
+                    (fw, fh) = host.branch(
+                        &xs[v * side * side..(v + 1) * side * side],
+                        side,
+                        side,
+                        &mut f,
+                        &mut scratch,
+                    );
                     feats.push(f);
                 }
                 assert_eq!(host.branch_output(side), fw);
                 let fused: Vec<f32> = match fusion {
-                    Fusion::Mean => (0..fw * fh * c2).map(|i| feats.iter().map(|f| f[i]).sum::<f32>() / 3.0).collect(),
+                    Fusion::Mean => (0..fw * fh * c2)
+                        .map(|i| feats.iter().map(|f| f[i]).sum::<f32>() / 3.0)
+                        .collect(),
                     Fusion::Concat => (0..fw * fh)
                         .flat_map(|p| feats.iter().flat_map(move |f| f[p * c2..(p + 1) * c2].to_vec()))
                         .collect(),
                 };
                 let mut got = vec![0f32; s * s];
-                assert_eq!(host.head(&fused, fw, fh, ScoreCost::NegLog, &mut got, &mut scratch), (s, s));
+                assert_eq!(
+                    host.head(&fused, fw, fh, ScoreCost::NegLog, &mut got, &mut scratch),
+                    (s, s)
+                );
                 for (g, w) in got.iter().zip(&want) {
                     assert!((g - w).abs() < 1e-4, "{fusion} side {side}: {g} vs {w}");
                 }
@@ -797,7 +907,12 @@ mod tests {
         eprintln!("gemm {n}³ 1 thread: {:.1} GFLOP/s", 2.0 * (n as f64).powi(3) / t / 1e9);
         let device = Device::flex();
         let dense = MultiPatchNetConfig::new()
-            .with_branch(BranchConfig::new().with_channels1(16).with_channels2(32).with_pool(false))
+            .with_branch(
+                BranchConfig::new()
+                    .with_channels1(16)
+                    .with_channels2(32)
+                    .with_pool(false),
+            )
             .with_head_channels(128)
             .with_head_kernel(3);
         let pooled = MultiPatchNetConfig::new()
@@ -806,7 +921,9 @@ mod tests {
         for (name, cfg) in [("dense 16/32/128", dense), ("pooled 16/32/256", pooled)] {
             let host = HostNet::new(&cfg.init(&device), &cfg).unwrap();
             let side = 128;
-            let input: Vec<f32> = (0..side * side).map(|i| ((i * 7919) % 251) as f32 / 125.0 - 1.0).collect();
+            let input: Vec<f32> = (0..side * side)
+                .map(|i| ((i * 7919) % 251) as f32 / 125.0 - 1.0)
+                .collect();
             let mut s = HostScratch::default();
             let mut f = Vec::new();
             let tb = time(&mut || {

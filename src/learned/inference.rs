@@ -133,8 +133,10 @@ impl LearnedCostOptions {
                 return Err(Error::config("--prune K: K must be ≥ 1 plane per pixel"));
             }
             Zncc::new(c.window)?;
-            if self.engine == Engine::Burn {
-                return Err(Error::config("the cascade (--prune) runs on the host engine only"));
+            if self.resolved_engine() == Engine::Burn {
+                return Err(Error::config(
+                    "the cascade (--prune) runs on the host engine only (--engine host, CPU backends)",
+                ));
             }
         }
         Ok(())
@@ -261,7 +263,13 @@ impl LearnedCost {
         let (w, h) = (r.image.width, r.image.height);
         let (reference, sources) = rayon::join(
             || NormalizedImage::new(&r.image),
-            || views.sources.par_iter().map(|v| NormalizedImage::new(&v.image)).collect::<Vec<_>>(),
+            || {
+                views
+                    .sources
+                    .par_iter()
+                    .map(|v| NormalizedImage::new(&v.image))
+                    .collect::<Vec<_>>()
+            },
         );
         let base: Vec<PlaneHomography> = views
             .sources
@@ -302,6 +310,25 @@ impl LearnedCost {
             pairs,
             blocks: Mutex::new(Vec::new()),
         })
+    }
+
+    /// FLOPs the host engine executes for an exact sweep of `planes` planes over a `width`×`height`
+    /// reference with `sources` sources (overlap between tiles included, as computed): the
+    /// reference branch once per tile, then per plane and tile the sources' branch and the head.
+    pub fn sweep_flops(&self, width: usize, height: usize, sources: usize, planes: usize) -> Result<f64> {
+        let net = self
+            .host
+            .as_ref()
+            .ok_or_else(|| Error::config("FLOPs are counted for the host engine only"))?;
+        let layout = TileLayout::new(&self.config, width, height, self.opts.tile);
+        let (mut plan, mut tmp) = (Plan::default(), Vec::new());
+        let mut flops = 0.0;
+        for tile in &layout.tiles {
+            net.plan(tile.tw, tile.th, |_, _| true, &mut plan, &mut tmp);
+            let branch = net.branch_flops(&plan);
+            flops += branch + planes as f64 * (sources as f64 * branch + net.head_flops(&plan));
+        }
+        Ok(flops)
     }
 
     /// Scores of one tile for the planes' homographies: [P, S, S] costs (the benchmark's unit;
@@ -610,7 +637,12 @@ impl AnchorPlanes {
 /// Runs the cascade's ZNCC pass and marks, for every anchor, the planes some pixel reading it
 /// nominated (each pixel's K best, ±1): a pixel's own candidates are then scored at every
 /// anchor it interpolates from, and nothing else is.
-fn cascade_anchors(c: Cascade, views: &SweepViews, depth_planes: &DepthPlanes, layout: &TileLayout) -> Result<AnchorPlanes> {
+fn cascade_anchors(
+    c: Cascade,
+    views: &SweepViews,
+    depth_planes: &DepthPlanes,
+    layout: &TileLayout,
+) -> Result<AnchorPlanes> {
     let t0 = std::time::Instant::now();
     let (w, h) = (views.reference.image.width, views.reference.image.height);
     check_window_fits(c.window, w, h)?;
@@ -651,8 +683,8 @@ fn cascade_anchors(c: Cascade, views: &SweepViews, depth_planes: &DepthPlanes, l
 #[derive(Default)]
 struct TileScratch {
     net: HostScratch,
-    plan: Plan,       // a cascade task's plan
-    mask: Vec<bool>,  // plan building
+    plan: Plan,      // a cascade task's plan
+    mask: Vec<bool>, // plan building
     input: Vec<f32>, // one warped tile   [th·tw]
     feat: Vec<f32>,  // one view's branch [fh·fw, c2]
     fused: Vec<f32>, // fused features    [fh·fw, C_f]
@@ -663,7 +695,13 @@ thread_local! {
 }
 
 /// The reference branch of one tile at the positions of its full `plan`: `[fh·fw, c2]`.
-fn reference_features(net: &HostNet, reference: &NormalizedImage, tile: &Tile, plan: &Plan, s: &mut TileScratch) -> Vec<f32> {
+fn reference_features(
+    net: &HostNet,
+    reference: &NormalizedImage,
+    tile: &Tile,
+    plan: &Plan,
+    s: &mut TileScratch,
+) -> Vec<f32> {
     s.input.resize(tile.tw * tile.th, 0.0);
     warp_window(reference, None, tile.ox, tile.oy, tile.tw, tile.th, &mut s.input);
     let mut out = Vec::new();
@@ -672,7 +710,15 @@ fn reference_features(net: &HostNet, reference: &NormalizedImage, tile: &Tile, p
 }
 
 /// [`warp_window`] at `positions` of the `tw`-wide tile only (y·tw + x), same arithmetic.
-fn warp_positions(image: &NormalizedImage, h: &Matrix3<f64>, ox: f64, oy: f64, tw: usize, positions: &[u32], out: &mut [f32]) {
+fn warp_positions(
+    image: &NormalizedImage,
+    h: &Matrix3<f64>,
+    ox: f64,
+    oy: f64,
+    tw: usize,
+    positions: &[u32],
+    out: &mut [f32],
+) {
     for &pos in positions {
         let (i, j) = (pos as usize % tw, pos as usize / tw);
         let (u, v) = apply(h, ox + i as f64, oy + j as f64);
@@ -697,7 +743,11 @@ fn host_tile_plane(
     s: &mut TileScratch,
 ) {
     let TileScratch {
-        net: ns, input, feat, fused, ..
+        net: ns,
+        input,
+        feat,
+        fused,
+        ..
     } = s;
     let (tw, th) = (tile.tw, tile.th);
     let (fw, fh) = (plan.fused.w, plan.fused.h);
@@ -708,7 +758,15 @@ fn host_tile_plane(
     let at = plan.fused.positions(); // the feature positions the head reads
     input.resize(tw * th, 0.0);
     let mut branch = |k: usize, feat: &mut Vec<f32>, ns: &mut HostScratch| {
-        warp_positions(&sources[k], &homs[k], tile.ox, tile.oy, tw, plan.input.positions(), input); // [th·tw]
+        warp_positions(
+            &sources[k],
+            &homs[k],
+            tile.ox,
+            tile.oy,
+            tw,
+            plan.input.positions(),
+            input,
+        ); // [th·tw]
         net.branch_planned(input, plan, feat, ns); // [fh·fw, c2]
     };
     let rows = |q: u32, c: usize| (q as usize * c)..(q as usize + 1) * c;
@@ -723,7 +781,14 @@ fn host_tile_plane(
                     *f = (a + b) / 2.0;
                 }
             }
-            net.head_planned(fused, fw, &plan.scores, cost, &mut out[k * scores..(k + 1) * scores], ns);
+            net.head_planned(
+                fused,
+                fw,
+                &plan.scores,
+                cost,
+                &mut out[k * scores..(k + 1) * scores],
+                ns,
+            );
         }
         return;
     }
@@ -744,7 +809,10 @@ fn host_tile_plane(
             let n = (m + 1) as f32;
             for &q in at {
                 let r = rows(q, c);
-                fused[r.clone()].iter_mut().zip(&ref_feat[r]).for_each(|(f, &b)| *f = (*f + b) / n); // [fh·fw, c2]
+                fused[r.clone()]
+                    .iter_mut()
+                    .zip(&ref_feat[r])
+                    .for_each(|(f, &b)| *f = (*f + b) / n); // [fh·fw, c2]
             }
         }
         Fusion::Concat => {
@@ -817,7 +885,18 @@ impl PreparedCost for PreparedLearned<'_> {
             let homs = &self.homs[p * m..(p + 1) * m];
             let run = |plan: &Plan, block: &mut [f32], s: &mut TileScratch| {
                 let rf = &self.ref_features[t];
-                host_tile_plane(self.net, self.cost, tile, plan, rf, &self.sources, homs, self.pairs.is_some(), block, s)
+                host_tile_plane(
+                    self.net,
+                    self.cost,
+                    tile,
+                    plan,
+                    rf,
+                    &self.sources,
+                    homs,
+                    self.pairs.is_some(),
+                    block,
+                    s,
+                )
             };
             let Some(cascade) = &self.cascade else {
                 return TILE_SCRATCH.with_borrow_mut(|s| run(&self.plans[t], block, s));
@@ -935,4 +1014,56 @@ fn seen(homs: &[Matrix3<f64>], sources: &[&View], x: usize, y: usize) -> bool {
         let (u, vv) = apply(hm, x as f64, y as f64);
         u >= 0.0 && vv >= 0.0 && u <= (v.image.width - 1) as f64 && vv <= (v.image.height - 1) as f64
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::learned::model::BranchConfig;
+
+    /// Balanced tiles partition the anchor grid exactly, and each tile's input yields exactly
+    /// its scores.
+    #[test]
+    fn balanced_tiles_cover_the_grid_once() {
+        let dense = MultiPatchNetConfig::new()
+            .with_branch(BranchConfig::new().with_pool(false))
+            .with_head_kernel(3);
+        for cfg in [MultiPatchNetConfig::new(), dense] {
+            for (w, h, tile) in [
+                (463, 370, 128),
+                (463, 370, 192),
+                (40, 33, 128),
+                (1, 1, 128),
+                (600, 97, 256),
+            ] {
+                let l = TileLayout::new(&cfg, w, h, tile);
+                let mut hits = vec![0u8; l.gx * l.gy];
+                let s_max = cfg.output_size(tile);
+                for t in &l.tiles {
+                    assert!(t.sw <= s_max && t.sh <= s_max);
+                    assert_eq!((cfg.output_size(t.tw), cfg.output_size(t.th)), (t.sw, t.sh));
+                    for b in 0..t.sh {
+                        for a in 0..t.sw {
+                            hits[(t.gy0 + b) * l.gx + t.gx0 + a] += 1;
+                        }
+                    }
+                }
+                assert!(hits.iter().all(|&n| n == 1), "{w}×{h} tile {tile}");
+                // Sizes differ by at most one score per direction.
+                let sws: Vec<usize> = l.tiles.iter().map(|t| t.sw).collect();
+                assert!(sws.iter().max().unwrap() - sws.iter().min().unwrap() <= 1);
+            }
+        }
+    }
+
+    #[test]
+    fn anchors_and_lerp() {
+        assert_eq!(anchors(0, 4, 10), (0, 1, 0.0));
+        assert_eq!(anchors(6, 4, 10), (1, 2, 0.5));
+        assert_eq!(anchors(36, 4, 10), (9, 9, 0.0));
+        assert_eq!(anchors(5, 1, 10), (5, 6, 0.0));
+        assert_eq!(lerp(2.0, f32::INFINITY, 0.0), 2.0);
+        assert_eq!(lerp(2.0, 4.0, 0.25), 2.5);
+        assert!(lerp(2.0, f32::INFINITY, 0.5).is_infinite());
+    }
 }

@@ -6,8 +6,9 @@
 //! - [`training`]: the training loop; [`checkpoint`]: model files and resumable checkpoints;
 //!   [`curves`]: `log.csv` and `curves.png`.
 //! - [`inference`]: [`inference::LearnedCost`], the network as a [`crate::sweep::cost::PlaneCost`]
-//!   (128×128 tiles → 25×25 scores at stride 4, shared reference features), plus the 2-view pair
-//!   scorer for the pairwise consensus.
+//!   (128×128 tiles → 25×25 scores at stride 4, reference features once per depth map, the
+//!   `--prune` cascade), plus the 2-view pair scorer for the pairwise consensus;
+//!   [`host_net`]: the same forward as single-threaded host GEMMs, the sweep's CPU engine.
 //! - [`bench`](mod@bench): training and sweep throughput against a measured matmul peak.
 //! - [`backend`]: which burn device runs it (Flex CPU by default).
 //! - [`shipped`]: the default model, compiled into the binary.

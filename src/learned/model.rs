@@ -9,10 +9,24 @@
 //! kernel), the regime in which learned costs beat ZNCC on Middlebury-like scenes (small
 //! windows keep depth edges sharp; stride-4 scores must be interpolated across them).
 //!
-//! Training runs the same parameters through matmuls ([`MultiPatchNet::forward_train`]):
-//! burn 0.22 takes a convolution's weight gradient as a convolution whose kernel is the whole
-//! output gradient (a skinny GEMM), while im2col + one matmul has a backward of two large GEMMs,
-//! and the head's convolutions act on 1×1 maps in training, i.e. are plain matmuls.
+//! Training runs the same parameters through a second, equal formulation
+//! ([`MultiPatchNet::forward_train`]) shaped for burn-flex's autodiff on the CPU, where the
+//! plain one spends most of its step outside the GEMMs:
+//! - burn 0.22 takes a convolution's weight gradient as a convolution whose kernel is the whole
+//!   output gradient; for the first layer (one input channel) that is several times slower
+//!   than the weight gradient of one matmul on im2col rows, which the host builds from the
+//!   untracked patches;
+//! - burn's tanh is scalar libm (its backward evaluates tanh again) and its max-pool backward
+//!   is a generic scatter, so pool + tanh run in one vectorised host pass and enter the graph
+//!   exactly linearised (a gather of the argmax, times the constant 1 − tanh², plus a constant);
+//! - the branch runs in chunks of patches whose buffers stay in the caches (the im2col
+//!   columns of a whole batch are ~100 MB, and the VM streams those at a fraction of the cache
+//!   bandwidth);
+//! - the head's convolutions act on 1×1 maps in training, i.e. are plain matmuls (on
+//!   transposed activations, so no weight gradient needs a strided copy).
+//!
+//! Values equal [`MultiPatchNet::forward`] up to float rounding (tanh as a rational
+//! approximation, |error| < 4e-7) and so do the gradients (tests below).
 
 use burn::module::{Module, Param};
 use burn::nn::conv::{Conv2d, Conv2dConfig};
@@ -266,10 +280,18 @@ impl MultiPatchNet {
 
     /// Training-shaped forward: tuples of exactly one window each, [B, n, S, S] → logits
     /// [B, 2], on the same parameters as [`forward`](Self::forward) and equal to
-    /// `forward(..).reshape([B, 2])` up to float rounding (see the module docs for why it is a
-    /// separate path). The patches are data: no gradient flows back to them (a tracked input
-    /// takes the convolutional path instead).
+    /// `forward(..).reshape([B, 2])` up to float rounding, gradients included (see the module
+    /// docs for why it is a separate path). The patches are data: no gradient flows back to
+    /// them (a tracked input takes the convolutional path instead).
+    ///
+    /// On the first training call this also sets glibc's allocator to keep freed memory (see
+    /// `retain_freed_memory`), a process-wide setting.
     pub fn forward_train(&self, patches: Tensor<4>) -> Tensor<2> {
+        self.forward_train_chunked(patches, CHUNK_BYTES)
+    }
+
+    /// [`forward_train`](Self::forward_train) with the branch's chunk budget in bytes.
+    fn forward_train_chunked(&self, patches: Tensor<4>, chunk_bytes: usize) -> Tensor<2> {
         let [b, n, s, _] = patches.dims();
         if patches.is_tracked() {
             return self.forward(patches).reshape([b, 2]); // [B, 2]
@@ -277,21 +299,24 @@ impl MultiPatchNet {
         if self.conv1.weight.val().is_tracked() {
             retain_freed_memory();
         }
-        let f = self.branch_train(patches.reshape([b * n, 1, s, s])); // [B·n, c2·k·k] in (c, y, x) order
+        let f = self.branch_train(patches.reshape([b * n, 1, s, s]), chunk_bytes); // [B·n, c2·k·k] in (c, y, x) order
         let [_, d] = f.dims();
         let x = match self.fusion {
             Fusion::Mean => f.reshape([b, n, d]).mean_dim(1).reshape([b, d]), // [B, c2·k·k]
             Fusion::Concat => f.reshape([b, n * d]),                          // [B, n·c2·k·k]
         };
-        let x = relu(dense(&self.head1, x)); // [B, H]
-        let x = relu(dense(&self.head2, x)); // [B, H]
-        dense(&self.head3, x) // [B, 2]
+        // The head runs on transposed activations (samples in columns): then every weight is a
+        // plain left operand and its gradient comes out in the parameter's own layout, where
+        // [B, C]·Wᵀ would need a strided copy of each (large) weight gradient in the backward.
+        let x = relu(dense_t(&self.head1, x.transpose())); // [H, B]
+        let x = relu(dense_t(&self.head2, x)); // [H, B]
+        dense_t(&self.head3, x).transpose() // [B, 2]
     }
 
     /// The branch for training on untracked patches [N, 1, S, S] → [N, c2·s'·s'] in (c, y, x)
     /// order, in chunks of patches whose largest buffer fits a cache budget (see
     /// [`CHUNK_BYTES`]).
-    fn branch_train(&self, patches: Tensor<4>) -> Tensor<2> {
+    fn branch_train(&self, patches: Tensor<4>, chunk_bytes: usize) -> Tensor<2> {
         let [count, _, s, _] = patches.dims();
         let device = patches.device();
         let [c1, _, k, _] = self.conv1.weight.dims();
@@ -300,7 +325,7 @@ impl MultiPatchNet {
         let o2 = p1 + 1 - k;
         // Per patch: conv 1's columns and output (and conv 2's im2col inside burn's conv).
         let largest = 4 * (o1 * o1 * (k * k).max(c1)).max(o2 * o2 * k * k * c1);
-        let chunk = (std::env::var("CHUNK_KB").ok().and_then(|v| v.parse::<usize>().ok()).map_or(CHUNK_BYTES, |v| v << 10) / largest).clamp(1, count);
+        let chunk = (chunk_bytes / largest).clamp(1, count);
         let data = patches.into_data();
         let x: &[f32] = data.as_slice().expect("patches are f32");
         let parts: Vec<Tensor<2>> = (0..count)
@@ -340,7 +365,13 @@ impl MultiPatchNet {
             let (h1, p1) = pool_tanh_train(y1, b1, [count, o1, c1], Layout::Pool); // [N, c1·p1·p1]
             let o2 = p1 + 1 - k;
             let y2 = self.conv2.forward(h1.reshape([count, c1, p1, p1])); // [N, c2, o2, o2] with bias
-            pool_tanh_train(y2.reshape([count, c2 * o2 * o2]), None, [count, o2, c2], Layout::PoolNchw).0 // [N, c2·p2·p2]
+            pool_tanh_train(
+                y2.reshape([count, c2 * o2 * o2]),
+                None,
+                [count, o2, c2],
+                Layout::PoolNchw,
+            )
+            .0 // [N, c2·p2·p2]
         } else {
             let (h1, _) = pool_tanh_train(y1, b1, [count, o1, c1], Layout::Nhwc); // [N·o1·o1, c1]
             let o2 = o1 + 1 - k;
@@ -349,7 +380,13 @@ impl MultiPatchNet {
                 (device, DType::I64),
             ); // [N·o2·o2·k·k]
             let cols2 = h1.select(0, idx).reshape([count * o2 * o2, k * k * c1]); // [N·o2·o2, k·k·c1]
-            let w2 = self.conv2.weight.val().permute([0, 2, 3, 1]).reshape([c2, k * k * c1]).transpose(); // [k·k·c1, c2]
+            let w2 = self
+                .conv2
+                .weight
+                .val()
+                .permute([0, 2, 3, 1])
+                .reshape([c2, k * k * c1])
+                .transpose(); // [k·k·c1, c2]
             let y2 = cols2.matmul(w2); // [N·o2·o2, c2] channels-last, bias not added
             pool_tanh_train(y2, self.conv2.bias.as_ref(), [count, o2, c2], Layout::NhwcToNchw).0 // [N, c2·o2·o2]
         }
@@ -378,14 +415,13 @@ impl MultiPatchNet {
     }
 }
 
-/// A convolution whose kernel covers its whole input ([B, C·k·k] in (c, y, x) order) as one
-/// matmul with the same parameters: [B, C·k·k] → [B, O].
-fn dense(conv: &Conv2d, x: Tensor<2>) -> Tensor<2> {
+/// A convolution whose kernel covers its whole input as one matmul with the same parameters,
+/// on transposed activations: [C·k·k, B] (rows in (c, y, x) order) → [O, B].
+fn dense_t(conv: &Conv2d, x: Tensor<2>) -> Tensor<2> {
     let [o, c, kh, kw] = conv.weight.dims();
-    let w = conv.weight.val().reshape([o, c * kh * kw]).transpose(); // [C·k·k, O]
-    let y = x.matmul(w); // [B, O]
+    let y = conv.weight.val().reshape([o, c * kh * kw]).matmul(x); // [O, B]
     match &conv.bias {
-        Some(bias) => y + bias.val().reshape([1, o]), // [B, O]
+        Some(bias) => y + bias.val().reshape([o, 1]), // [O, B]
         None => y,
     }
 }
@@ -395,15 +431,17 @@ fn dense(conv: &Conv2d, x: Tensor<2>) -> Tensor<2> {
 /// three times forward and backward); chunks whose buffers stay in the caches run those passes
 /// several times faster than whole-batch buffers of ~100 MB (measured 25–45 GB/s vs 6 GB/s on
 /// the 2-core VM), for a few more graph nodes.
-const CHUNK_BYTES: usize = 8 << 20;
+const CHUNK_BYTES: usize = 4 << 20;
 
 /// Makes glibc keep freed memory for reuse instead of returning it to the system (once per
 /// process, on the first training forward). A training step allocates and frees the same
-/// large buffers (im2col columns of ~100 MB for the paper's batch, their gradients, activation
-/// copies) every step; by default each of them is a fresh `mmap` whose first touch costs one
-/// page fault per 4 KiB, which measured as a third of the step on the 2-core VM. With mmap off
-/// and trimming off, allocations stay in the heap (the trainer runs the step on its own thread,
-/// which uses the main arena; one arena for all threads keeps workers started later there too).
+/// buffers every step; by default glibc serves large ones with fresh `mmap`s and trims the heap
+/// after each step, so every step pays one page fault per 4 KiB it touches again (with the
+/// chunked branch ~8k faults and ~10 % of the dense net's step on the 2-core VM; before
+/// chunking, with ~100 MB buffers, a third of the step). With mmap and trimming off,
+/// allocations stay in the heap. The trainer runs the step on its own thread, whose arena is the
+/// main one (worker arenas unmap whole free heaps regardless of the trim threshold); one arena
+/// for all threads keeps threads started later there too.
 fn retain_freed_memory() {
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
     {
@@ -530,17 +568,25 @@ fn pool_tanh_train(
                     }
                 });
         }
-        Layout::Nhwc => z.par_chunks_mut(c).zip(yv.par_chunks(c)).with_min_len(256).for_each(|(zr, yr)| {
-            for ((zv, &v), &b) in zr.iter_mut().zip(yr).zip(&bias_host) {
-                *zv = v + b;
-            }
-        }),
-        Layout::NhwcToNchw => z.par_chunks_mut(plane).enumerate().with_min_len(16).for_each(|(r, zr)| {
-            let (n, ch) = (r / c, r % c);
-            for (i, zv) in zr.iter_mut().enumerate() {
-                *zv = yv[(n * plane + i) * c + ch] + bias_host[ch];
-            }
-        }),
+        Layout::Nhwc => z
+            .par_chunks_mut(c)
+            .zip(yv.par_chunks(c))
+            .with_min_len(256)
+            .for_each(|(zr, yr)| {
+                for ((zv, &v), &b) in zr.iter_mut().zip(yr).zip(&bias_host) {
+                    *zv = v + b;
+                }
+            }),
+        Layout::NhwcToNchw => z
+            .par_chunks_mut(plane)
+            .enumerate()
+            .with_min_len(16)
+            .for_each(|(r, zr)| {
+                let (n, ch) = (r / c, r % c);
+                for (i, zv) in zr.iter_mut().enumerate() {
+                    *zv = yv[(n * plane + i) * c + ch] + bias_host[ch];
+                }
+            }),
     }
     drop(data);
     let (mut t, mut s, mut cst) = (vec![0f32; total], vec![0f32; total], vec![0f32; total]);
@@ -558,7 +604,7 @@ fn pool_tanh_train(
             let idx = Tensor::<1, Int>::from_data(TensorData::new(idx, [total]), (&device, DType::I64)); // [total]
             y.reshape([count * h * h * c]).select(0, idx).reshape(shape3) // the argmax values
         }
-        Layout::Nhwc => y.reshape(shape3),                                     // [N·h·h, 1, C]
+        Layout::Nhwc => y.reshape(shape3), // [N·h·h, 1, C]
         Layout::NhwcToNchw => y.reshape([count, plane, c]).swap_dims(1, 2), // [N, C, h·h] (a view)
     };
     let z = match bias {
@@ -681,14 +727,18 @@ mod tests {
         }
     }
 
+    fn dense() -> MultiPatchNetConfig {
+        MultiPatchNetConfig::new()
+            .with_branch(BranchConfig::new().with_channels1(4).with_channels2(8).with_pool(false))
+            .with_head_channels(16)
+            .with_head_kernel(3)
+    }
+
     #[test]
     fn matmul_training_forward_equals_the_convolutional_one() {
         let device = Device::flex();
         device.seed(11);
-        let dense_cfg = MultiPatchNetConfig::new()
-            .with_branch(BranchConfig::new().with_channels1(4).with_channels2(8).with_pool(false))
-            .with_head_channels(16)
-            .with_head_kernel(3);
+        let dense_cfg = dense();
         assert_eq!(dense_cfg.patch_size(), 11);
         assert_eq!(dense_cfg.output_size(11), 1);
         assert_eq!(dense_cfg.output_size(40), 30);
@@ -703,6 +753,57 @@ mod tests {
                     a.iter().zip(&b).all(|(p, q)| (p - q).abs() < 1e-4),
                     "{fusion}: {a:?} vs {b:?}"
                 );
+            }
+        }
+    }
+
+    /// Every parameter's gradient, flattened, in a fixed order.
+    fn gradients(net: &MultiPatchNet, grads: &burn::tensor::Gradients) -> Vec<Vec<f32>> {
+        let v = |t: Option<Tensor<1>>| crate::learned::backend::to_vec(t.expect("a gradient")).unwrap();
+        let mut out = Vec::new();
+        for conv in [&net.conv1, &net.conv2, &net.head1, &net.head2, &net.head3] {
+            out.push(v(conv.weight.grad(grads).map(|g| g.flatten(0, 3))));
+            out.push(v(conv.bias.as_ref().and_then(|b| b.grad(grads))));
+        }
+        out
+    }
+
+    #[test]
+    fn training_forward_has_the_convolutional_values_and_gradients() {
+        let device = Device::flex().autodiff();
+        device.seed(13);
+        let normal = burn::tensor::Distribution::Normal(0.0, 1.0);
+        for (cfg, s) in [(tiny(), 32), (dense(), 11)] {
+            for fusion in [Fusion::Mean, Fusion::Concat] {
+                let net = cfg.clone().with_fusion(fusion).init(&device);
+                let x = Tensor::<4>::random([3, 5, s, s], normal, &device);
+                let w = Tensor::<2>::random([3, 2], normal, &device); // a scalar loss of the logits
+                // Whole batch in one chunk, and one patch per chunk.
+                for chunk_bytes in [CHUNK_BYTES, 1] {
+                    let a = net.forward(x.clone()).reshape([3, 2]);
+                    let b = net.forward_train_chunked(x.clone(), chunk_bytes);
+                    let (va, vb) = (
+                        crate::learned::backend::to_vec(a.clone()).unwrap(),
+                        crate::learned::backend::to_vec(b.clone()).unwrap(),
+                    );
+                    assert!(
+                        va.iter().zip(&vb).all(|(p, q)| (p - q).abs() < 1e-4),
+                        "{fusion}: {va:?} vs {vb:?}"
+                    );
+                    let ga = gradients(&net, &(a * w.clone()).sum().backward());
+                    let gb = gradients(&net, &(b * w.clone()).sum().backward());
+                    for (i, (ga, gb)) in ga.iter().zip(&gb).enumerate() {
+                        let worst = ga
+                            .iter()
+                            .zip(gb)
+                            .map(|(p, q)| (p - q).abs() / (1.0 + p.abs()))
+                            .fold(0f32, f32::max);
+                        assert!(
+                            worst < 1e-4,
+                            "{fusion}, chunk {chunk_bytes}: parameter {i} differs by {worst}"
+                        );
+                    }
+                }
             }
         }
     }

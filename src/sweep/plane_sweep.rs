@@ -13,6 +13,7 @@ use crate::sweep::cost::{PlaneCost, SweepViews};
 use crate::sweep::cost_filter::box_filter_plane;
 use crate::sweep::depth_planes::DepthPlanes;
 use crate::sweep::winner::RunningWinner;
+use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 
 #[derive(Clone, Debug)]
@@ -60,11 +61,22 @@ pub struct SweepResult {
 
 pub struct PlaneSweep {
     options: SweepOptions,
+    /// Draw a progress bar over the planes (on a terminal only; see [`Self::quiet`]).
+    progress: bool,
 }
 
 impl PlaneSweep {
     pub fn new(options: SweepOptions) -> Self {
-        PlaneSweep { options }
+        PlaneSweep {
+            options,
+            progress: true,
+        }
+    }
+
+    /// No progress bar (benchmarks, nested sweeps).
+    pub fn quiet(mut self) -> Self {
+        self.progress = false;
+        self
     }
 
     pub fn run(&self, views: &SweepViews, planes: &DepthPlanes, cost: &dyn PlaneCost) -> Result<SweepResult> {
@@ -85,6 +97,15 @@ impl PlaneSweep {
             1
         };
         let chunk_planes = per_call * calls_per_chunk;
+        // indicatif draws to stderr only when it is a terminal (never in logs or tests).
+        let bar = if self.progress {
+            ProgressBar::new(planes.len() as u64).with_style(
+                ProgressStyle::with_template("sweep [{bar:30}] {pos}/{len} planes ({elapsed}, ETA {eta})")
+                    .unwrap_or_else(|_| ProgressStyle::default_bar()),
+            )
+        } else {
+            ProgressBar::hidden()
+        };
         let mut winner = RunningWinner::new(pixels, planes.len());
         let mut chunk = vec![0.0f32; chunk_planes.min(planes.len()) * pixels];
         let mut start = 0;
@@ -112,8 +133,10 @@ impl PlaneSweep {
                 calls.into_iter().try_for_each(run_call)?;
             }
             winner.fold(buf);
+            bar.inc((end - start) as u64);
             start = end;
         }
+        bar.finish_and_clear();
         let maps = winner.finish(self.options.subpixel);
         let depth = maps
             .plane

@@ -25,7 +25,12 @@ pub struct PlaneCandidates {
 impl PlaneCandidates {
     /// Sweeps `cost` over all planes (in parallel where it allows concurrent calls) and keeps
     /// each pixel's `keep` best planes.
-    pub fn from_cost(cost: &dyn PlaneCost, views: &SweepViews, depth_planes: &DepthPlanes, keep: usize) -> Result<Self> {
+    pub fn from_cost(
+        cost: &dyn PlaneCost,
+        views: &SweepViews,
+        depth_planes: &DepthPlanes,
+        keep: usize,
+    ) -> Result<Self> {
         if keep == 0 {
             return Err(Error::config("a cascade must keep at least 1 plane per pixel"));
         }
@@ -99,5 +104,71 @@ impl PlaneCandidates {
             .iter()
             .take_while(|&&p| p != NONE)
             .map(|&p| p as usize)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::camera::Camera;
+    use crate::gray_image::GrayImage;
+    use crate::scene::{DepthRange, View};
+    use crate::sweep::cost::PreparedCost;
+    use nalgebra::{Matrix3, Vector3};
+
+    /// Cost |p − target(x)| (INFINITY in column 0): each pixel's best planes are its target
+    /// and then alternately its neighbours.
+    struct Distance;
+
+    impl PlaneCost for Distance {
+        fn name(&self) -> String {
+            "distance".into()
+        }
+        fn concurrent_calls(&self) -> bool {
+            true
+        }
+        fn prepare<'a>(&'a self, views: &'a SweepViews<'a>, _: &'a DepthPlanes) -> Result<Box<dyn PreparedCost + 'a>> {
+            Ok(Box::new(views.reference.image.width))
+        }
+    }
+
+    impl PreparedCost for usize {
+        fn cost_planes(&self, planes: std::ops::Range<usize>, out: &mut [f32]) -> Result<()> {
+            let w = *self;
+            for (p, plane) in planes.zip(out.chunks_exact_mut(w)) {
+                for (x, c) in plane.iter_mut().enumerate() {
+                    let target = 2 * x + 1;
+                    *c = if x == 0 {
+                        f32::INFINITY
+                    } else {
+                        (p as f32 - target as f32).abs() + 0.01 * p as f32
+                    };
+                }
+            }
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn keeps_the_k_lowest_planes_per_pixel_in_order() {
+        let view = View {
+            name: "r".into(),
+            path: "r".into(),
+            image: GrayImage::new(6, 1),
+            rgb: image::RgbImage::new(6, 1),
+            camera: Camera::new(Matrix3::identity(), Matrix3::identity(), Vector3::zeros(), 6, 1),
+            gt_depth: None,
+            depth_range: None,
+        };
+        let views = SweepViews {
+            reference: &view,
+            sources: vec![&view],
+        };
+        let planes = DepthPlanes::new(DepthRange::new(1.0, 2.0).unwrap(), 16).unwrap();
+        let c = PlaneCandidates::from_cost(&Distance, &views, &planes, 3).unwrap();
+        assert_eq!(c.of_pixel(0, 0).count(), 0, "no finite cost, no candidate");
+        assert_eq!(c.of_pixel(1, 0).collect::<Vec<_>>(), [3, 2, 4]);
+        assert_eq!(c.of_pixel(5, 0).collect::<Vec<_>>(), [11, 10, 12]);
+        assert!(PlaneCandidates::from_cost(&Distance, &views, &planes, 0).is_err());
     }
 }
