@@ -282,7 +282,7 @@ impl MultiPatchNet {
     /// [B, 2], on the same parameters as [`forward`](Self::forward) and equal to
     /// `forward(..).reshape([B, 2])` up to float rounding, gradients included (see the module
     /// docs for why it is a separate path). The patches are data: no gradient flows back to
-    /// them (a tracked input takes the convolutional path instead).
+    /// them (a tracked input, or a device other than burn-flex, takes the convolutional path).
     ///
     /// On the first training call this also sets glibc's allocator to keep freed memory (see
     /// `retain_freed_memory`), a process-wide setting.
@@ -293,7 +293,9 @@ impl MultiPatchNet {
     /// [`forward_train`](Self::forward_train) with the branch's chunk budget in bytes.
     fn forward_train_chunked(&self, patches: Tensor<4>, chunk_bytes: usize) -> Tensor<2> {
         let [b, n, s, _] = patches.dims();
-        if patches.is_tracked() {
+        // The host passes read activations back to the CPU: only for burn-flex. A tracked input
+        // (gradient w.r.t. the patches) also takes the convolutional path.
+        if patches.is_tracked() || patches.device().inner() != Device::flex() {
             return self.forward(patches).reshape([b, 2]); // [B, 2]
         }
         if self.conv1.weight.val().is_tracked() {
@@ -362,7 +364,7 @@ impl MultiPatchNet {
         let y1 = cols1.matmul(w1); // [N·o1·o1, c1] channels-last, bias not added
         let b1 = self.conv1.bias.as_ref();
         if pool {
-            let (h1, p1) = pool_tanh_train(y1, b1, [count, o1, c1], Layout::Pool); // [N, c1·p1·p1]
+            let (h1, p1) = pool_tanh_train(y1, b1, [count, o1, c1], Layout::PoolNhwc); // [N, c1·p1·p1]
             let o2 = p1 + 1 - k;
             let y2 = self.conv2.forward(h1.reshape([count, c1, p1, p1])); // [N, c2, o2, o2] with bias
             pool_tanh_train(
@@ -499,11 +501,12 @@ fn im2col_rows(count: usize, p: usize, k: usize) -> Vec<i64> {
     idx
 }
 
-/// Input and output layouts of [`pool_tanh_train`].
+/// Input and output layouts of [`pool_tanh_train`]: maps flat per sample, channels-last
+/// (`[N·h·w, C]`, a GEMM's output rows) or channel-major (`[N, C·h·w]`, burn's NCHW).
 #[derive(Clone, Copy, PartialEq, Eq)]
 enum Layout {
     /// 2×2 max-pool of channels-last maps → channel-major maps.
-    Pool,
+    PoolNhwc,
     /// 2×2 max-pool of channel-major maps → channel-major maps.
     PoolNchw,
     /// No pooling, channels-last in and out.
@@ -512,9 +515,9 @@ enum Layout {
     NhwcToNchw,
 }
 
-/// `tanh(max-pool(y + bias))` of a convolution output y of `count` maps h×h×C, flat per
-/// sample, channels-last (`nhwc`) or channel-major, for training: → `[count, C·p·p]` in
-/// (c, y, x) order, p = h/2 when `pool`, else h.
+/// `tanh(max-pool(y + bias))` of a convolution output y of `count` maps h×h×C (bias not yet
+/// added), for training, in the [`Layout`] given: → (the maps p×p, p), p = h/2 with pooling
+/// (floor, as max-pool), else h.
 ///
 /// burn 0.22's tanh is scalar libm and its backward evaluates tanh again, and its max-pool
 /// backward is a slow generic path, so both run here in one vectorised host pass that also
@@ -529,7 +532,7 @@ fn pool_tanh_train(
     [count, h, c]: [usize; 3],
     layout: Layout,
 ) -> (Tensor<2>, usize) {
-    let pool = matches!(layout, Layout::Pool | Layout::PoolNchw);
+    let pool = matches!(layout, Layout::PoolNhwc | Layout::PoolNchw);
     let p = if pool { h / 2 } else { h };
     let plane = p * p;
     let total = count * c * plane;
@@ -543,10 +546,10 @@ fn pool_tanh_train(
     let mut idx = vec![0i64; if pool { total } else { 0 }];
     let mut z = vec![0f32; total];
     match layout {
-        Layout::Pool | Layout::PoolNchw => {
+        Layout::PoolNhwc | Layout::PoolNchw => {
             // Input element (n, ch, y, x) sits at n·h·h·c + ch·cs + (y·h + x)·ps; one output row
             // (n, ch, py) of p values at a time.
-            let (cs, ps) = if layout == Layout::Pool { (1, c) } else { (h * h, 1) };
+            let (cs, ps) = if layout == Layout::PoolNhwc { (1, c) } else { (h * h, 1) };
             z.par_chunks_mut(p)
                 .zip(idx.par_chunks_mut(p))
                 .enumerate()
@@ -600,7 +603,7 @@ fn pool_tanh_train(
         return (Tensor::from_data(TensorData::new(t, shape), &device), p); // values only
     }
     let g: Tensor<3> = match layout {
-        Layout::Pool | Layout::PoolNchw => {
+        Layout::PoolNhwc | Layout::PoolNchw => {
             let idx = Tensor::<1, Int>::from_data(TensorData::new(idx, [total]), (&device, DType::I64)); // [total]
             y.reshape([count * h * h * c]).select(0, idx).reshape(shape3) // the argmax values
         }
@@ -623,22 +626,11 @@ fn tanh_parts(z: &[f32], t: &mut [f32], s: &mut [f32], c: &mut [f32]) {
         .zip(t.par_chunks_mut(CHUNK))
         .zip(s.par_chunks_mut(CHUNK))
         .zip(c.par_chunks_mut(CHUNK))
-        .for_each(|(((z, t), s), c)| {
-            #[cfg(target_arch = "x86_64")]
-            if std::arch::is_x86_feature_detected!("avx2") {
-                // SAFETY: the CPU has AVX2 (checked just above).
-                return unsafe { tanh_parts_avx2(z, t, s, c) };
-            }
-            tanh_parts_block(z, t, s, c)
-        });
+        .for_each(|(((z, t), s), c)| tanh_parts_dispatch(z, t, s, c));
 }
 
-/// [`tanh_parts_block`] compiled for AVX2 (8 lanes instead of SSE2's 4).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn tanh_parts_avx2(z: &[f32], t: &mut [f32], s: &mut [f32], c: &mut [f32]) {
-    tanh_parts_block(z, t, s, c)
-}
+// The AVX2 copy runs 8 lanes where the baseline build has SSE2's 4.
+crate::sweep::simd::multiversion!(fn tanh_parts_dispatch / tanh_parts_avx2 = tanh_parts_block(z: &[f32], t: &mut [f32], s: &mut [f32], c: &mut [f32]));
 
 #[inline(always)]
 fn tanh_parts_block(z: &[f32], t: &mut [f32], s: &mut [f32], c: &mut [f32]) {
@@ -771,6 +763,10 @@ mod tests {
     #[test]
     fn training_forward_has_the_convolutional_values_and_gradients() {
         let device = Device::flex().autodiff();
+        assert!(
+            device.clone().inner() == Device::flex(),
+            "forward_train must take its host path here"
+        );
         device.seed(13);
         let normal = burn::tensor::Distribution::Normal(0.0, 1.0);
         for (cfg, s) in [(tiny(), 32), (dense(), 11)] {
