@@ -17,7 +17,7 @@
 
 use crate::error::{Error, Result};
 use crate::learned::inference::ScoreCost;
-use crate::learned::model::{Fusion, MultiPatchNet, MultiPatchNetConfig};
+use crate::learned::model::{Fusion, MultiPatchNet, MultiPatchNetConfig, fast_tanh};
 use burn::module::{Module, ModuleVisitor, Param};
 use burn::prelude::*;
 use std::collections::HashMap;
@@ -752,34 +752,6 @@ fn logits_generic(hidden: &[f32], w0: &[f32], w1: &[f32], b: [f32; 2], cost: Sco
             ScoreCost::OneMinus => 1.0 / (1.0 + (-d).exp()),
         };
     }
-}
-
-/// tanh as a branch-free [13/6] rational function on [−7.905, 7.905] (Eigen's float
-/// coefficients, as the training path uses), saturating outside: absolute error < 4e-7.
-#[inline(always)]
-fn fast_tanh(x: f32) -> f32 {
-    const CLAMP: f32 = 7.905_311;
-    const A: [f32; 7] = [
-        4.893_524_6e-3,
-        6.372_619_3e-4,
-        1.485_722_4e-5,
-        5.122_297e-8,
-        -8.604_672e-11,
-        2.000_188e-13,
-        -2.760_768_5e-16,
-    ];
-    const B: [f32; 4] = [4.893_525e-3, 2.268_434_6e-3, 1.185_347_1e-4, 1.198_258_4e-6];
-    let x = x.clamp(-CLAMP, CLAMP);
-    let x2 = x * x;
-    let mut p = A[6];
-    for &a in A[..6].iter().rev() {
-        p = p * x2 + a;
-    }
-    let mut q = B[3];
-    for &b in B[..3].iter().rev() {
-        q = q * x2 + b;
-    }
-    x * p / q
 }
 
 #[cfg(test)]

@@ -644,9 +644,10 @@ fn tanh_parts_block(z: &[f32], t: &mut [f32], s: &mut [f32], c: &mut [f32]) {
 }
 
 /// tanh as a branch-free [13/6] rational function on [−7.905, 7.905] (Eigen's float
-/// coefficients), saturating outside: absolute error < 4e-7 everywhere; NaN stays NaN.
+/// coefficients), saturating outside: absolute error < 4e-7 everywhere; NaN stays NaN. Shared
+/// by the training path and the sweep's host engine, so both compute the same activations.
 #[inline(always)]
-fn fast_tanh(x: f32) -> f32 {
+pub(crate) fn fast_tanh(x: f32) -> f32 {
     const CLAMP: f32 = 7.905_311;
     const A: [f32; 7] = [
         4.893_524_6e-3,
