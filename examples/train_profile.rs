@@ -4,9 +4,9 @@
 //! The step runs on the calling thread inside `rayon::in_place_scope`, as the trainer runs it.
 //! Prints the median and the best step as samples/s (on a shared machine the best step is the
 //! least disturbed one) and the process CPU time per step.
-use burn::optim::momentum::MomentumConfig;
-use burn::optim::{GradientsParams, SgdConfig};
+use burn::optim::GradientsParams;
 use burn::prelude::*;
+use mpsim::learned::bench::{peer_sgd, random_training_batch};
 use mpsim::learned::model::{BranchConfig, MultiPatchNetConfig};
 use mpsim::learned::training::loss_and_logits;
 use std::time::Instant;
@@ -49,19 +49,8 @@ fn main() {
         .max(1);
     let device = Device::flex().autodiff();
     let mut model = cfg.init(&device);
-    let mut optim = SgdConfig::new()
-        .with_momentum(Some(MomentumConfig {
-            momentum: 0.9,
-            dampening: 0.0,
-            nesterov: false,
-        }))
-        .init();
-    let p = cfg.patch_size();
-    let x = Tensor::<4>::random([batch, 5, p, p], burn::tensor::Distribution::Normal(0.0, 1.0), &device);
-    let onehot: Vec<f32> = (0..batch)
-        .flat_map(|i| if i % 2 == 0 { [0.0, 1.0] } else { [1.0, 0.0] })
-        .collect();
-    let target = Tensor::<2>::from_data(TensorData::new(onehot, [batch, 2]), &device);
+    let mut optim = peer_sgd();
+    let (x, target) = random_training_batch(&cfg, batch, 5, &device);
     let mut times = Vec::with_capacity(steps);
     let mut cpu_start = 0.0;
     for i in 0..=steps {

@@ -175,6 +175,38 @@ impl LearnedBench {
     }
 }
 
+/// SGD with momentum 0.9 and no dampening, as the PyTorch peers step (the momentum update is
+/// part of a training step's cost).
+pub fn peer_sgd() -> burn::optim::ModuleOptimizer {
+    SgdConfig::new()
+        .with_momentum(Some(MomentumConfig {
+            momentum: 0.9,
+            dampening: 0.0,
+            nesterov: false,
+        }))
+        .init()
+}
+
+/// A random training batch for `cfg`: patches [B, views, S, S] ~ N(0, 1) and alternating
+/// one-hot targets [B, 2] (half positives, as prep's pairs), the peers' benchmark input.
+pub fn random_training_batch(
+    cfg: &MultiPatchNetConfig,
+    batch: usize,
+    views: usize,
+    device: &Device,
+) -> (Tensor<4>, Tensor<2>) {
+    let p = cfg.patch_size();
+    let x = Tensor::<4>::random(
+        [batch, views, p, p],
+        burn::tensor::Distribution::Normal(0.0, 1.0),
+        device,
+    );
+    let onehot: Vec<f32> = (0..batch)
+        .flat_map(|i| if i % 2 == 0 { [0.0, 1.0] } else { [1.0, 0.0] })
+        .collect();
+    (x, Tensor::<2>::from_data(TensorData::new(onehot, [batch, 2]), device))
+}
+
 /// The rows: the matmul peak, then training and sweep throughput per model.
 pub fn run_learned_bench(opts: &LearnedBenchOptions) -> Result<LearnedBench> {
     let device = opts.backend.device()?;
@@ -221,23 +253,8 @@ pub fn run_learned_bench(opts: &LearnedBenchOptions) -> Result<LearnedBench> {
         let train_device = device.clone().autodiff();
         let mut model = cfg.init(&train_device);
         // As the peer: SGD with momentum 0.9 (the momentum update is part of the step's cost).
-        let mut optim = SgdConfig::new()
-            .with_momentum(Some(MomentumConfig {
-                momentum: 0.9,
-                dampening: 0.0,
-                nesterov: false,
-            }))
-            .init();
-        let p = cfg.patch_size();
-        let x = Tensor::<4>::random(
-            [batch, views, p, p],
-            burn::tensor::Distribution::Normal(0.0, 1.0),
-            &train_device,
-        );
-        let onehot: Vec<f32> = (0..batch)
-            .flat_map(|i| if i % 2 == 0 { [0.0, 1.0] } else { [1.0, 0.0] })
-            .collect();
-        let target = Tensor::<2>::from_data(TensorData::new(onehot, [batch, 2]), &train_device);
+        let mut optim = peer_sgd();
+        let (x, target) = random_training_batch(&cfg, batch, views, &train_device);
         let secs = median_secs(opts.repetitions, || {
             let (loss, _) = loss_and_logits(&model, x.clone(), target.clone());
             let grads = GradientsParams::from_grads(loss.backward(), &model);
