@@ -14,10 +14,14 @@ fn main() -> anyhow::Result<()> {
     let device = Device::flex();
     let (model, net) = mpsim::learned::checkpoint::load_model(Path::new(&a[2]), &device)?;
     let dir = a.get(3).map(String::as_str).unwrap_or("runs/dense_mix");
-    let set = SampleSet::open(&Path::new(dir).join("val.idx"), &cfg.data.validation)?;
+    let set = SampleSet::open(
+        &Path::new(dir).join("val.idx"),
+        &cfg.data.validation,
+        net.normalization_window,
+    )?;
     let n = set.len().min(12000);
     let ids: Vec<u64> = (0..n).map(|i| i * set.len() / n / 2 * 2).collect();
-    let mut per: BTreeMap<String, (f64, f64, f64)> = BTreeMap::new();
+    let mut per: BTreeMap<String, (f64, f64, f64, f64)> = BTreeMap::new();
     for chunk in ids.chunks(512) {
         // Whole pairs: positive i (even) and its negative i + 1.
         let pairs: Vec<u64> = chunk.iter().flat_map(|&i| [i, i + 1]).collect();
@@ -35,19 +39,50 @@ fn main() -> anyhow::Result<()> {
             // Ranking: does the positive score higher than its negative?
             let rank = ((l[4 * k + 1] - l[4 * k]) > (l[4 * k + 3] - l[4 * k + 2])) as u8 as f64;
             let _ = off;
-            let e = per.entry(scene.clone()).or_insert((0.0, 0.0, 0.0));
+            // ZNCC (mean over sources) on the same windows: the classic score's ranking.
+            let zp = zncc_tuple(&b, chunk_base(k, 0));
+            let zn = zncc_tuple(&b, chunk_base(k, 1));
+            let e = per.entry(scene.clone()).or_insert((0.0, 0.0, 0.0, 0.0));
             e.0 += acc;
             e.1 += rank;
             e.2 += 1.0;
+            e.3 += (zp > zn) as u8 as f64;
         }
     }
     for (k, v) in &per {
         println!(
-            "{k}: accuracy {:.1} %, positive ranked above its negative {:.1} % ({} pairs)",
+            "{k}: accuracy {:.1} %, positive ranked above its negative {:.1} % (ZNCC {:.1} %) ({} pairs)",
             100.0 * v.0 / v.2,
             100.0 * v.1 / v.2,
+            100.0 * v.3 / v.2,
             v.2
         );
     }
     Ok(())
+}
+
+/// Index of tuple `which` (0 positive, 1 negative) of pair `k` in the batch.
+fn chunk_base(k: usize, which: usize) -> usize {
+    2 * k + which
+}
+
+/// Mean ZNCC of the reference window against each source window of tuple `t`.
+fn zncc_tuple(b: &mpsim::learned::data::PatchBatch, t: usize) -> f64 {
+    let a = b.window * b.window;
+    let view = |v: usize| &b.patches[(t * b.views + v) * a..(t * b.views + v + 1) * a];
+    let stats = |x: &[f32]| {
+        let m = x.iter().map(|&v| v as f64).sum::<f64>() / a as f64;
+        let s = x.iter().map(|&v| (v as f64 - m).powi(2)).sum::<f64>().sqrt().max(1e-6);
+        (m, s)
+    };
+    let r = view(0);
+    let (mr, sr) = stats(r);
+    let mut total = 0.0;
+    for v in 1..b.views {
+        let x = view(v);
+        let (mx, sx) = stats(x);
+        let dot: f64 = r.iter().zip(x).map(|(&p, &q)| (p as f64 - mr) * (q as f64 - mx)).sum();
+        total += dot / (sr * sx);
+    }
+    total / (b.views - 1) as f64
 }

@@ -46,6 +46,11 @@ pub struct ModelSection {
     /// `false` scores every pixel with a small window (`window` = 2·(kernel − 1) + the head
     /// kernel, e.g. 11 for kernel 5 and a 3×3 head kernel).
     pub pool: bool,
+    /// Side of the local contrast normalisation applied to every input image before patches
+    /// are cut or warped (0: each image by its global mean and std, the paper's). Odd, e.g. the
+    /// window: each pixel then reads (I − μ)/√(σ² + ε²) over its neighbourhood, ZNCC's
+    /// invariance to local gain and offset given to the network for free.
+    pub normalization_window: usize,
 }
 
 impl Default for ModelSection {
@@ -57,6 +62,7 @@ impl Default for ModelSection {
             head_channels: 2048,
             fusion: crate::learned::model::Fusion::Mean,
             pool: true,
+            normalization_window: 0,
         }
     }
 }
@@ -91,7 +97,8 @@ impl ModelSection {
             .with_head_channels(self.head_channels)
             .with_head_kernel(left)
             .with_fusion(self.fusion)
-            .with_views(views);
+            .with_views(views)
+            .with_normalization_window(self.normalization_window);
         // The window is checked first: with a kernel too large for it nothing is left for the
         // head (head_kernel 0), and that is what the user has to change.
         if left == 0 {
@@ -576,6 +583,14 @@ impl TrainingConfig {
             .model
             .net_config(cfg.data.views, cfg.data.window)
             .map_err(|m| Error::invalid(path, m))?;
+        if net.normalization_window > 0 && cfg.augment.enabled && cfg.augment.gamma_probability > 0.0 {
+            // The gamma op maps patches back to raw grey through the view's global levels,
+            // which locally normalised values are not.
+            return Err(Error::invalid(
+                path,
+                "[augment] gamma_probability must be 0 with [model] normalization_window > 0 (gamma needs globally normalised patches)",
+            ));
+        }
         check_step_memory(&net, cfg.train.batch_size, crate::limits::total_memory_bytes())
             .map_err(|m| Error::invalid(path, m))?;
         if cfg.name.is_empty() || cfg.name.contains(['/', '\\']) {

@@ -22,6 +22,9 @@ pub const MAX_HEAD_CHANNELS: usize = 16384;
 /// Kernel sides of the branch and the first head convolution (paper: 5 and 5).
 pub const MAX_KERNEL: usize = 63;
 
+/// Side of the input's local contrast normalisation (`[model] normalization_window`).
+pub const MAX_NORMALIZATION_WINDOW: usize = 63;
+
 /// Trainable parameters of the whole network (paper: ~5.9 M).
 pub const MAX_PARAMETERS: u64 = 1 << 30;
 

@@ -190,6 +190,16 @@ fn tiny_model_recovers_depth_on_held_out_dolls() {
 /// must equal the network on the 11×11 training tuple cut at that pixel.
 #[test]
 fn dense_model_scores_every_pixel_like_its_training_patches() {
+    dense_scores_equal_training_patches(0);
+}
+
+/// The same with local contrast normalisation: inference must normalise as training does.
+#[test]
+fn locally_normalised_dense_model_scores_like_its_training_patches() {
+    dense_scores_equal_training_patches(11);
+}
+
+fn dense_scores_equal_training_patches(normalization_window: usize) {
     use mpsim::learned::model::{BranchConfig, MultiPatchNetConfig};
     let scene = dolls();
     let r = scene.view_index("1").unwrap();
@@ -204,7 +214,8 @@ fn dense_model_scores_every_pixel_like_its_training_patches() {
                 .with_pool(false),
         )
         .with_head_channels(32)
-        .with_head_kernel(3);
+        .with_head_kernel(3)
+        .with_normalization_window(normalization_window);
     assert_eq!((cfg.patch_size(), cfg.stride()), (11, 1));
     let model = cfg.init(&device);
     let cost = LearnedCost::new(
@@ -223,7 +234,7 @@ fn dense_model_scores_every_pixel_like_its_training_patches() {
     let first = 90usize;
     let mut out = vec![0f32; w * h];
     cost.cost_planes(&views, &planes, first..first + 1, &mut out).unwrap();
-    let source = PatchSource::new(scene.clone());
+    let source = PatchSource::with_normalization(scene.clone(), normalization_window);
     let mut src = [0u16; MAX_SOURCES];
     for (k, &s) in sources.iter().enumerate() {
         src[k] = s as u16;

@@ -155,7 +155,7 @@ fn prep_renders_the_synth_scans_once_mixes_them_by_weight_and_rerenders_on_a_new
     }
     // The trainer reopens it with the same expansion of the config.
     let set =
-        mpsim::learned::training::SampleSet::open(&out.join("train.idx"), &config.data.expanded_scenes().unwrap())
+        mpsim::learned::training::SampleSet::open(&out.join("train.idx"), &config.data.expanded_scenes().unwrap(), 0)
             .unwrap();
     assert_eq!(set.scenes.len(), 3);
 

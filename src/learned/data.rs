@@ -18,9 +18,14 @@ use crate::sweep::homography::{PlaneHomography, apply};
 use data_prep::sample::SampleSpec;
 use rayon::prelude::*;
 
-/// A view's grey image shifted and scaled to zero mean and unit variance. Per-view statistics
-/// (rather than per patch) keep the network fully convolutional at test time, while removing
-/// exposure and contrast differences between datasets.
+/// ε of [`NormalizedImage::local`], in grey levels (0–255): about the sensor noise of the
+/// 8-bit images we hold, so texture below it is not blown up.
+pub const LOCAL_NORM_EPSILON: f64 = 4.0;
+
+/// A view's grey image shifted and scaled to zero mean and unit variance (globally, or per
+/// neighbourhood with [`NormalizedImage::local`]). Per-image rather than per-patch statistics
+/// keep the network fully convolutional at test time, while removing exposure and contrast
+/// differences between datasets.
 #[derive(Clone, Debug)]
 pub struct NormalizedImage {
     pub image: GrayImage,
@@ -44,6 +49,58 @@ impl NormalizedImage {
         }
     }
 
+    /// The input normalisation a network with `normalization_window` reads (its config's
+    /// field): [`Self::new`] for 0, else [`Self::local`]. Training and inference both come here.
+    pub fn for_net(gray: &GrayImage, normalization_window: usize) -> Self {
+        if normalization_window == 0 {
+            Self::new(gray)
+        } else {
+            Self::local(gray, normalization_window)
+        }
+    }
+
+    /// Local contrast normalisation: each pixel becomes (I − μ)/√(σ² + ε²) with μ, σ² over the
+    /// `window`×`window` neighbourhood clipped to the image and ε = [`LOCAL_NORM_EPSILON`]
+    /// grey levels, so a flat, noisy region reads ≈ 0 instead of amplified noise. `mean` and
+    /// `std` keep the global statistics (the augmentation's levels refer to them).
+    pub fn local(gray: &GrayImage, window: usize) -> Self {
+        let global = Self::new(gray);
+        let (w, h) = (gray.width, gray.height);
+        let r = window / 2;
+        // Integral images of I and I² (f64: 255² · 10⁶ pixels stays exact enough).
+        let stride = w + 1;
+        let mut s1 = vec![0f64; stride * (h + 1)];
+        let mut s2 = vec![0f64; stride * (h + 1)];
+        for y in 0..h {
+            let (mut row1, mut row2) = (0f64, 0f64);
+            for x in 0..w {
+                let v = gray.data[y * w + x] as f64;
+                row1 += v;
+                row2 += v * v;
+                s1[(y + 1) * stride + x + 1] = s1[y * stride + x + 1] + row1;
+                s2[(y + 1) * stride + x + 1] = s2[y * stride + x + 1] + row2;
+            }
+        }
+        let eps2 = LOCAL_NORM_EPSILON * LOCAL_NORM_EPSILON;
+        let mut data = vec![0f32; w * h];
+        data.par_chunks_mut(w.max(1)).enumerate().for_each(|(y, row)| {
+            let (y0, y1) = (y.saturating_sub(r), (y + r + 1).min(h));
+            for (x, out) in row.iter_mut().enumerate() {
+                let (x0, x1) = (x.saturating_sub(r), (x + r + 1).min(w));
+                let n = ((y1 - y0) * (x1 - x0)) as f64;
+                let rect =
+                    |s: &[f64]| s[y1 * stride + x1] - s[y0 * stride + x1] - s[y1 * stride + x0] + s[y0 * stride + x0];
+                let mean = rect(&s1) / n;
+                let var = (rect(&s2) / n - mean * mean).max(0.0);
+                *out = ((gray.data[y * w + x] as f64 - mean) / (var + eps2).sqrt()) as f32;
+            }
+        });
+        NormalizedImage {
+            image: GrayImage::from_vec(w, h, data),
+            ..global
+        }
+    }
+
     /// Bilinear sample; 0 (the mean) outside the image, in training and inference alike.
     #[inline]
     pub fn sample(&self, x: f64, y: f64) -> f32 {
@@ -61,7 +118,16 @@ pub struct PatchSource {
 
 impl PatchSource {
     pub fn new(scene: Scene) -> Self {
-        let normalized: Vec<NormalizedImage> = scene.views.par_iter().map(|v| NormalizedImage::new(&v.image)).collect();
+        Self::with_normalization(scene, 0)
+    }
+
+    /// The scene normalised as a network with `normalization_window` reads it.
+    pub fn with_normalization(scene: Scene, normalization_window: usize) -> Self {
+        let normalized: Vec<NormalizedImage> = scene
+            .views
+            .par_iter()
+            .map(|v| NormalizedImage::for_net(&v.image, normalization_window))
+            .collect();
         let levels = scene
             .views
             .par_iter()

@@ -261,13 +261,14 @@ impl LearnedCost {
         self.check_views(if pairs.is_some() { 2 } else { 1 + m })?;
         let r = views.reference;
         let (w, h) = (r.image.width, r.image.height);
+        let nw = self.config.normalization_window;
         let (reference, sources) = rayon::join(
-            || NormalizedImage::new(&r.image),
+            || NormalizedImage::for_net(&r.image, nw),
             || {
                 views
                     .sources
                     .par_iter()
-                    .map(|v| NormalizedImage::new(&v.image))
+                    .map(|v| NormalizedImage::for_net(&v.image, nw))
                     .collect::<Vec<_>>()
             },
         );
@@ -430,8 +431,13 @@ impl LearnedCost {
                 out.len()
             )));
         }
-        let reference = NormalizedImage::new(&r.image);
-        let sources: Vec<NormalizedImage> = views.sources.iter().map(|v| NormalizedImage::new(&v.image)).collect();
+        let nw = self.config.normalization_window;
+        let reference = NormalizedImage::for_net(&r.image, nw);
+        let sources: Vec<NormalizedImage> = views
+            .sources
+            .iter()
+            .map(|v| NormalizedImage::for_net(&v.image, nw))
+            .collect();
         let base: Vec<PlaneHomography> = views
             .sources
             .iter()

@@ -91,6 +91,10 @@ pub struct MultiPatchNetConfig {
     /// Views per tuple the network is trained with (fixed for concat, nominal for mean).
     #[config(default = 5)]
     pub views: usize,
+    /// Local contrast normalisation window of the input images (0: global; see
+    /// [`crate::learned::data::NormalizedImage::for_net`]).
+    #[config(default = 0)]
+    pub normalization_window: usize,
 }
 
 impl MultiPatchNetConfig {
@@ -114,6 +118,13 @@ impl MultiPatchNetConfig {
             return Err(format!(
                 "head_kernel = {} must be in 1..={MAX_KERNEL}",
                 self.head_kernel
+            ));
+        }
+        let nw = self.normalization_window;
+        if nw != 0 && (nw.is_multiple_of(2) || nw > crate::limits::MAX_NORMALIZATION_WINDOW) {
+            return Err(format!(
+                "normalization_window = {nw} must be 0 (global) or odd and in 3..={}",
+                crate::limits::MAX_NORMALIZATION_WINDOW
             ));
         }
         if self.views < 2 || self.views > 1 + data_prep::sample::MAX_SOURCES {

@@ -71,8 +71,9 @@ pub struct SampleSet {
 }
 
 impl SampleSet {
-    /// Opens `path` and loads the scenes of `entries`, checking that the index was made for them.
-    pub fn open(path: &Path, entries: &[crate::config::SceneEntry]) -> Result<SampleSet> {
+    /// Opens `path` and loads the scenes of `entries`, checking that the index was made for them;
+    /// their images are normalised as a network with `normalization_window` reads them.
+    pub fn open(path: &Path, entries: &[crate::config::SceneEntry], normalization_window: usize) -> Result<SampleSet> {
         let reader = IndexReader::open(path).map_err(|e| Error::invalid(path, e.to_string()))?;
         if reader.is_empty() {
             return Err(Error::invalid(path, "sample index is empty"));
@@ -96,7 +97,8 @@ impl SampleSet {
             .scenes
             .iter()
             .map(|s| {
-                crate::readers::load_scene(&s.path, Some(&s.format)).map(|sc| PatchSource::new(sc.scaled(s.scale)))
+                crate::readers::load_scene(&s.path, Some(&s.format))
+                    .map(|sc| PatchSource::with_normalization(sc.scaled(s.scale), normalization_window))
             })
             .collect::<Result<Vec<_>>>()?;
         Ok(SampleSet {
@@ -289,9 +291,13 @@ pub fn train(cfg: &TrainingConfig, opts: &TrainOptions) -> Result<TrainReport> {
     }
     let train_idx = index_dir.join(TRAIN_INDEX);
     let val_idx = (!cfg.data.validation.is_empty()).then(|| index_dir.join(VAL_INDEX));
-    let train_set = SampleSet::open(&train_idx, &cfg.data.expanded_scenes()?)?;
+    let train_set = SampleSet::open(&train_idx, &cfg.data.expanded_scenes()?, cfg.model.normalization_window)?;
     let val_set = match &val_idx {
-        Some(p) => Some(SampleSet::open(p, &cfg.data.validation)?),
+        Some(p) => Some(SampleSet::open(
+            p,
+            &cfg.data.validation,
+            cfg.model.normalization_window,
+        )?),
         None => None,
     };
 
