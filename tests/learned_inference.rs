@@ -13,6 +13,7 @@ use mpsim::gray_image::GrayImage;
 use mpsim::learned::backend::to_vec;
 use mpsim::learned::data::{PatchSource, cut_tuple};
 use mpsim::learned::inference::{LearnedCost, LearnedCostOptions};
+use mpsim::learned::model::Fusion;
 use mpsim::readers::load_scene;
 use mpsim::scene::{Scene, View};
 use mpsim::sweep::cost::{PlaneCost, SweepViews};
@@ -190,16 +191,22 @@ fn tiny_model_recovers_depth_on_held_out_dolls() {
 /// must equal the network on the 11×11 training tuple cut at that pixel.
 #[test]
 fn dense_model_scores_every_pixel_like_its_training_patches() {
-    dense_scores_equal_training_patches(0);
+    dense_scores_equal_training_patches(0, Fusion::Mean);
+}
+
+/// Mean-and-variance fusion, summed in one pass by the host engine.
+#[test]
+fn mean_var_dense_model_scores_like_its_training_patches() {
+    dense_scores_equal_training_patches(11, Fusion::MeanVar);
 }
 
 /// The same with local contrast normalisation: inference must normalise as training does.
 #[test]
 fn locally_normalised_dense_model_scores_like_its_training_patches() {
-    dense_scores_equal_training_patches(11);
+    dense_scores_equal_training_patches(11, Fusion::Mean);
 }
 
-fn dense_scores_equal_training_patches(normalization_window: usize) {
+fn dense_scores_equal_training_patches(normalization_window: usize, fusion: Fusion) {
     use mpsim::learned::model::{BranchConfig, MultiPatchNetConfig};
     let scene = dolls();
     let r = scene.view_index("1").unwrap();
@@ -215,7 +222,8 @@ fn dense_scores_equal_training_patches(normalization_window: usize) {
         )
         .with_head_channels(32)
         .with_head_kernel(3)
-        .with_normalization_window(normalization_window);
+        .with_normalization_window(normalization_window)
+        .with_fusion(fusion);
     assert_eq!((cfg.patch_size(), cfg.stride()), (11, 1));
     let model = cfg.init(&device);
     let cost = LearnedCost::new(
@@ -273,4 +281,41 @@ fn dense_scores_equal_training_patches(normalization_window: usize) {
         }
     }
     assert!(checked >= 4, "only {checked} comparisons had a score");
+
+    // The pairwise path (learned-stereo): reference and one source as a 2-view tuple.
+    let mut pair = vec![0f32; w * h];
+    cost.pair_cost_planes(
+        &scene.views[r],
+        &scene.views[sources[0]],
+        &planes,
+        first..first + 1,
+        &mut pair,
+    )
+    .unwrap();
+    let mut checked = 0;
+    for &(x, y) in &[(117usize, 118usize), (333, 251), (601, 499)] {
+        let spec = SampleSpec {
+            scene: 0,
+            reference: r as u16,
+            source_count: 1,
+            sources: src,
+            x: x as f32,
+            y: y as f32,
+            depth: planes.depth(first) as f32,
+            label: 0,
+        };
+        let mut patches = vec![0f32; 2 * 11 * 11];
+        cut_tuple(&source, &spec, 11, &mut patches);
+        let logits = model.forward(Tensor::from_data(TensorData::new(patches, [1, 2, 11, 11]), &device));
+        let want = -to_vec(log_softmax(logits.reshape([1, 2]), 1)).unwrap()[1];
+        let got = pair[y * w + x];
+        if got.is_finite() {
+            assert!(
+                (got - want).abs() < 1e-4 * want.abs().max(1.0),
+                "pair ({x},{y}): {got} vs {want}"
+            );
+            checked += 1;
+        }
+    }
+    assert!(checked >= 2, "only {checked} pair comparisons had a score");
 }

@@ -782,7 +782,7 @@ mod tests {
             .with_head_kernel(3)
             .with_views(3);
         for (cfg, side) in [(pooled, 44usize), (dense, 23)] {
-            for fusion in [Fusion::Mean, Fusion::Concat] {
+            for fusion in [Fusion::Mean, Fusion::Concat, Fusion::MeanVar] {
                 let cfg = cfg.clone().with_fusion(fusion);
                 let net = cfg.init(&device);
                 let host = HostNet::new(&net, &cfg).unwrap();
@@ -821,6 +821,16 @@ mod tests {
                         .collect(),
                     Fusion::Concat => (0..fw * fh)
                         .flat_map(|p| feats.iter().flat_map(move |f| f[p * c2..(p + 1) * c2].to_vec()))
+                        .collect(),
+                    Fusion::MeanVar => (0..fw * fh)
+                        .flat_map(|p| {
+                            let feats = &feats;
+                            let mean = move |i: usize| feats.iter().map(|f| f[p * c2 + i]).sum::<f32>() / 3.0;
+                            let var = move |i: usize| {
+                                feats.iter().map(|f| (f[p * c2 + i] - mean(i)).powi(2)).sum::<f32>() / 3.0
+                            };
+                            (0..c2).map(mean).chain((0..c2).map(var)).collect::<Vec<_>>()
+                        })
                         .collect(),
                 };
                 let mut got = vec![0f32; s * s];

@@ -777,14 +777,22 @@ fn host_tile_plane(
     };
     let rows = |q: u32, c: usize| (q as usize * c)..(q as usize + 1) * c;
     if pairs {
-        fused.resize(fw * fh * c, 0.0);
+        let mean_var = net.fusion() == Fusion::MeanVar;
+        let cf = if mean_var { 2 * c } else { c };
+        fused.resize(fw * fh * cf, 0.0);
         for k in 0..m {
             branch(k, feat, ns);
-            // Mean fusion of n = 2, in burn's order: (Σ sources + reference) / n.
+            // Mean fusion of n = 2, in burn's order: (Σ sources + reference) / n; mean_var
+            // appends the variance ((a − b)/2)².
             for &q in at {
-                let r = rows(q, c);
-                for ((f, &a), &b) in fused[r.clone()].iter_mut().zip(&feat[r.clone()]).zip(&ref_feat[r]) {
-                    *f = (a + b) / 2.0;
+                let (r, o) = (rows(q, c), rows(q, cf));
+                let f = &mut fused[o];
+                for (i, (&a, &b)) in feat[r.clone()].iter().zip(&ref_feat[r]).enumerate() {
+                    let mean = (a + b) / 2.0;
+                    f[i] = mean;
+                    if mean_var {
+                        f[c + i] = ((a - mean).powi(2) + (b - mean).powi(2)) / 2.0;
+                    }
                 }
             }
             net.head_planned(
@@ -819,6 +827,41 @@ fn host_tile_plane(
                     .iter_mut()
                     .zip(&ref_feat[r])
                     .for_each(|(f, &b)| *f = (*f + b) / n); // [fh·fw, c2]
+            }
+        }
+        Fusion::MeanVar => {
+            // [fh·fw, 2·c2]: Σ f in the first half, Σ f² in the second, then mean and
+            // variance E[f²] − mean² (features are tanh outputs in [−1, 1]: no cancellation
+            // worth a second pass).
+            let cf = 2 * c;
+            fused.resize(fw * fh * cf, 0.0);
+            for &q in at {
+                let (r, o) = (rows(q, c), rows(q, cf));
+                let f = &mut fused[o];
+                for (i, &b) in ref_feat[r].iter().enumerate() {
+                    f[i] = b;
+                    f[c + i] = b * b;
+                }
+            }
+            for k in 0..m {
+                branch(k, feat, ns);
+                for &q in at {
+                    let (r, o) = (rows(q, c), rows(q, cf));
+                    let f = &mut fused[o];
+                    for (i, &a) in feat[r].iter().enumerate() {
+                        f[i] += a;
+                        f[c + i] += a * a;
+                    }
+                }
+            }
+            let inv = 1.0 / (m + 1) as f32;
+            for &q in at {
+                let f = &mut fused[rows(q, cf)];
+                for i in 0..c {
+                    let mean = f[i] * inv;
+                    f[i] = mean;
+                    f[c + i] = (f[c + i] * inv - mean * mean).max(0.0);
+                }
             }
         }
         Fusion::Concat => {

@@ -39,12 +39,23 @@ use serde::{Deserialize, Serialize};
 
 /// How the per-view branch outputs are combined.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
+#[serde(rename_all = "snake_case")]
 pub enum Fusion {
     /// Mean over the views: any number of views at test time without retraining.
     Mean,
     /// Channel concatenation in view order: exactly `views` views.
     Concat,
+    /// Beyond the paper: mean and variance over the views, concatenated ([mean C | var C]),
+    /// any number of views. The variance measures the views' disagreement directly, which the
+    /// mean alone only shows through cancellation (MVSNet's variance cost, with the mean kept).
+    MeanVar,
+}
+
+impl Fusion {
+    /// Whether the fusion takes any number of views (mean and mean_var do; concat does not).
+    pub fn any_views(self) -> bool {
+        matches!(self, Fusion::Mean | Fusion::MeanVar)
+    }
 }
 
 impl std::fmt::Display for Fusion {
@@ -52,6 +63,7 @@ impl std::fmt::Display for Fusion {
         f.write_str(match self {
             Fusion::Mean => "mean",
             Fusion::Concat => "concat",
+            Fusion::MeanVar => "mean_var",
         })
     }
 }
@@ -150,6 +162,7 @@ impl MultiPatchNetConfig {
         let fused = match self.fusion {
             Fusion::Mean => c2,
             Fusion::Concat => c2 * self.views as u64,
+            Fusion::MeanVar => 2 * c2,
         };
         (k + 1) * c1 + (k * c1 + 1) * c2 + (fused * hk + 1) * h + (h + 1) * h + (h + 1) * 2
     }
@@ -184,6 +197,7 @@ impl MultiPatchNetConfig {
         match self.fusion {
             Fusion::Mean => self.branch.channels2,
             Fusion::Concat => self.branch.channels2 * views,
+            Fusion::MeanVar => 2 * self.branch.channels2,
         }
     }
 
@@ -255,12 +269,17 @@ impl MultiPatchNet {
         }
     }
 
-    /// Fuses per-view features [B, n, C, h, w] → [B, C (mean) | n·C (concat), h, w].
+    /// Fuses per-view features [B, n, C, h, w] → [B, C (mean) | n·C (concat) | 2·C (mean_var), h, w].
     pub fn fuse(&self, features: Tensor<5>) -> Tensor<4> {
         let [b, n, c, h, w] = features.dims();
         match self.fusion {
             Fusion::Mean => features.mean_dim(1).reshape([b, c, h, w]),
             Fusion::Concat => features.reshape([b, n * c, h, w]),
+            Fusion::MeanVar => {
+                let mean = features.clone().mean_dim(1); // [B, 1, C, h, w]
+                let var = (features - mean.clone()).powi_scalar(2).mean_dim(1); // [B, 1, C, h, w]
+                Tensor::cat(vec![mean, var], 2).reshape([b, 2 * c, h, w]) // [B, 2C, h, w]
+            }
         }
     }
 
@@ -277,6 +296,10 @@ impl MultiPatchNet {
             Fusion::Concat => {
                 let r = reference.repeat(&[p, 1, 1, 1]); // [P, C, h, w]
                 Tensor::cat(vec![r, sources.reshape([p, m * c, h, w])], 1) // [P, n·C, h, w]
+            }
+            Fusion::MeanVar => {
+                let r = reference.reshape([1, 1, c, h, w]).repeat(&[p, 1, 1, 1, 1]); // [P, 1, C, h, w]
+                self.fuse(Tensor::cat(vec![r, sources], 1)) // [P, 2C, h, w]
             }
         }
     }
@@ -317,6 +340,13 @@ impl MultiPatchNet {
         let x = match self.fusion {
             Fusion::Mean => f.reshape([b, n, d]).mean_dim(1).reshape([b, d]), // [B, c2·k·k]
             Fusion::Concat => f.reshape([b, n * d]),                          // [B, n·c2·k·k]
+            Fusion::MeanVar => {
+                // (c, y, x) order per half: [mean | var] is the conv path's [mean C | var C].
+                let f = f.reshape([b, n, d]); // [B, n, c2·k·k]
+                let mean = f.clone().mean_dim(1); // [B, 1, c2·k·k]
+                let var = (f - mean.clone()).powi_scalar(2).mean_dim(1); // [B, 1, c2·k·k]
+                Tensor::cat(vec![mean, var], 2).reshape([b, 2 * d]) // [B, 2·c2·k·k]
+            }
         };
         // The head runs on transposed activations (samples in columns): then every weight is a
         // plain left operand and its gradient comes out in the parameter's own layout, where
@@ -424,7 +454,7 @@ impl MultiPatchNet {
 
     /// Whether `n` views can be scored (any n ≥ 2 for mean, exactly `views` for concat).
     pub fn accepts_views(&self, n: usize) -> bool {
-        n >= 2 && (self.fusion == Fusion::Mean || n == self.views)
+        n >= 2 && (self.fusion.any_views() || n == self.views)
     }
 }
 
@@ -711,7 +741,7 @@ mod tests {
     fn shared_reference_fusion_equals_stacked_forward() {
         let device = Device::flex();
         device.seed(5);
-        for fusion in [Fusion::Mean, Fusion::Concat] {
+        for fusion in [Fusion::Mean, Fusion::Concat, Fusion::MeanVar] {
             let net = tiny().with_fusion(fusion).with_views(3).init(&device);
             let normal = burn::tensor::Distribution::Normal(0.0, 1.0);
             let r = Tensor::<4>::random([1, 1, 40, 40], normal, &device);
@@ -748,7 +778,7 @@ mod tests {
         assert_eq!(dense_cfg.output_size(40), 30);
         assert_eq!(dense_cfg.stride(), 1);
         for (cfg, s) in [(tiny(), 32), (dense_cfg, 11)] {
-            for fusion in [Fusion::Mean, Fusion::Concat] {
+            for fusion in [Fusion::Mean, Fusion::Concat, Fusion::MeanVar] {
                 let net = cfg.clone().with_fusion(fusion).init(&device);
                 let x = Tensor::<4>::random([3, 5, s, s], burn::tensor::Distribution::Normal(0.0, 1.0), &device);
                 let a = crate::learned::backend::to_vec(net.forward(x.clone()).reshape([3, 2])).unwrap();
@@ -782,7 +812,7 @@ mod tests {
         device.seed(13);
         let normal = burn::tensor::Distribution::Normal(0.0, 1.0);
         for (cfg, s) in [(tiny(), 32), (dense(), 11)] {
-            for fusion in [Fusion::Mean, Fusion::Concat] {
+            for fusion in [Fusion::Mean, Fusion::Concat, Fusion::MeanVar] {
                 let net = cfg.clone().with_fusion(fusion).init(&device);
                 let x = Tensor::<4>::random([3, 5, s, s], normal, &device);
                 let w = Tensor::<2>::random([3, 2], normal, &device); // a scalar loss of the logits

@@ -22,7 +22,7 @@ impl LearnedStereo {
     /// Fails unless the model accepts 2 views (mean fusion, or concat trained on 2).
     pub fn new(pair: LearnedCost, consensus: Consensus) -> Result<Self> {
         let cfg = pair.config();
-        if !(cfg.fusion == crate::learned::model::Fusion::Mean || cfg.views == 2) {
+        if !(cfg.fusion.any_views() || cfg.views == 2) {
             return Err(Error::config(format!(
                 "the 2-view stereo mode needs a mean-fusion model (or one trained on 2 views); this one is {} for {} views",
                 cfg.fusion, cfg.views
