@@ -1,5 +1,5 @@
 //! Validation accuracy of a model per scene and per negative offset (planes): where does a
-//! model fail? usage: val_breakdown CONFIG MODEL.bpk [INDEX_DIR]
+//! model fail? usage: val_breakdown CONFIG MODEL.bpk [INDEX_DIR [train]]
 use burn::prelude::*;
 use mpsim::config::TrainingConfig;
 use mpsim::learned::backend::to_vec;
@@ -14,12 +14,22 @@ fn main() -> anyhow::Result<()> {
     let device = Device::flex();
     let (model, net) = mpsim::learned::checkpoint::load_model(Path::new(&a[2]), &device)?;
     let dir = a.get(3).map(String::as_str).unwrap_or("runs/dense_mix");
-    let set = SampleSet::open(
-        &Path::new(dir).join("val.idx"),
-        &cfg.data.validation,
-        net.normalization_window,
-    )?;
-    let n = set.len().min(12000);
+    // A 4th argument "train" breaks the training index down instead (seen data: overfitting?).
+    let train = a.get(4).map(String::as_str) == Some("train");
+    let set = if train {
+        SampleSet::open(
+            &Path::new(dir).join("train.idx"),
+            &cfg.data.expanded_scenes()?,
+            net.normalization_window,
+        )?
+    } else {
+        SampleSet::open(
+            &Path::new(dir).join("val.idx"),
+            &cfg.data.validation,
+            net.normalization_window,
+        )?
+    };
+    let n = set.len().min(if train { 60000 } else { 12000 });
     let ids: Vec<u64> = (0..n).map(|i| i * set.len() / n / 2 * 2).collect();
     let mut per: BTreeMap<String, (f64, f64, f64, f64)> = BTreeMap::new();
     for chunk in ids.chunks(512) {

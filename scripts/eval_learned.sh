@@ -34,6 +34,7 @@
 #   HOLOLENS_FRAMES "00110 00120 00130 00140 00150", SUN3D_FRAMES "000965 000970 000975 000980"
 #   VIEWS "3 5 9"; SIMS "sad zncc"; WINDOWS "5 9 15 32"; CONSENSUS "mean bestk:2"; BOXES "0 5"
 #   LEARNED    1 (default) runs the learned similarity, 0 the classic grid only
+#   LEARNED_ARGS extra infer arguments of the learned runs, e.g. "--prune 16" (the cascade)
 #   REUSE=1    keep a run whose folder already holds depth.pfm + sweep.json (resume a long run)
 #   TABLE_ONLY=1  print the table from the files in $OUT without running anything
 set -euo pipefail
@@ -108,7 +109,7 @@ unit() { # part scene_tag scene_dir format ref views scale metric: the classic g
     local model_args=()
     [ -n "${MODEL:-}" ] && model_args=(--model "$MODEL")
     one "$part" "$tag" "$dir" "$fmt" "$ref" "$views" "$scale" "$metric" learned learned \
-      --similarity learned "${model_args[@]}"
+      --similarity learned "${model_args[@]}" ${LEARNED_ARGS:-}
   fi
 }
 

@@ -526,6 +526,13 @@ pub struct DataConfig {
     /// exact. 0 disables the check (the paper's HPR-only behaviour).
     #[serde(default = "default_depth_check")]
     pub depth_check: f64,
+    /// Where the reference view has a GT depth map: a source is used only if warping it onto
+    /// the reference through that depth leaves a mean error ≤ this many grey levels (0–255), so
+    /// a video's drifting poses never pair a patch with a wrong one (SUN3D fragment-1: 6 grey
+    /// levels at 5 frames apart, 17 at 17, 26–32 at 25–36; Middlebury 1–10; HoloLens 4–6).
+    /// Candidates are tried in the view selection's order. 0 (the default) disables the check.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub max_source_warp_error: f64,
     /// When the GT cloud is lifted from depth maps, take every `lift_stride`-th pixel in x and y.
     #[serde(default = "default_lift_stride")]
     pub lift_stride: usize,
@@ -560,6 +567,10 @@ fn default_hpr_gamma() -> f64 {
 fn default_max_hull_points() -> usize {
     200_000
 }
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
+}
+
 fn default_depth_check() -> f64 {
     0.02
 }
@@ -736,6 +747,12 @@ impl DataConfig {
                 "views = {} must be in 2..={}",
                 self.views,
                 1 + data_prep::sample::MAX_SOURCES
+            ));
+        }
+        if !(self.max_source_warp_error.is_finite() && (0.0..=255.0).contains(&self.max_source_warp_error)) {
+            return Err(format!(
+                "max_source_warp_error = {} must be in 0..=255 grey levels (0 disables the check)",
+                self.max_source_warp_error
             ));
         }
         // Whether the window suits the network ([model] kernel, pool) is checked with the model.

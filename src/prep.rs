@@ -17,7 +17,7 @@ use crate::config::{DataConfig, SceneEntry, TrainingConfig};
 use crate::error::{Error, Result};
 use crate::readers::load_scene;
 use crate::scene::{DepthRange, Scene};
-use crate::view_selection::{ViewSelectionOptions, select_sources};
+use crate::view_selection::{ViewSelectionOptions, candidate_sources, select_sources};
 use data_prep::camera::PinholeCamera;
 use data_prep::depth::DepthImage;
 use data_prep::hpr::HprOptions;
@@ -530,6 +530,35 @@ pub fn pinhole(c: &Camera) -> PinholeCamera {
     }
 }
 
+/// The first `count` of the view selection's candidates whose GT warp onto `reference` (through
+/// its GT depth map) errs by at most `max_error` grey levels on average (`max_source_warp_error`).
+pub fn gt_consistent_sources(scene: &Scene, reference: usize, count: usize, max_error: f64) -> Result<Vec<usize>> {
+    let mut out = Vec::with_capacity(count);
+    let mut rejected = Vec::new();
+    for c in candidate_sources(scene, reference, &ViewSelectionOptions::default())? {
+        if out.len() == count {
+            break;
+        }
+        match crate::scene_check::gt_warp_agreement(scene, reference, c, None) {
+            Some(a) if a.mae_warped <= max_error => out.push(c),
+            Some(a) => rejected.push(format!("{} ({:.1})", scene.views[c].name, a.mae_warped)),
+            None => rejected.push(format!("{} (no overlap)", scene.views[c].name)),
+        }
+    }
+    if out.len() < count {
+        return Err(Error::invalid(
+            &scene.root,
+            format!(
+                "reference view '{}': only {} of its candidate sources agree with its GT depth within max_source_warp_error = {max_error} grey levels, {count} needed (rejected, mean warp error: {})",
+                scene.views[reference].name,
+                out.len(),
+                rejected.join(", ")
+            ),
+        ));
+    }
+    Ok(out)
+}
+
 /// Salt of the hull-subsample RNG, so it is independent of the sampling RNG of the same seed.
 const HULL_SEED_SALT: u64 = 0x4850_525F_5355_4253; // "HPR_SUBS"
 
@@ -544,7 +573,12 @@ fn sample_one_reference(
     let view = &scene.views[reference];
     let ctx =
         |e: data_prep::error::PrepError| Error::invalid(&scene.root, format!("reference view '{}': {e}", view.name));
-    let sources = select_sources(scene, reference, data.views - 1, &ViewSelectionOptions::default())?;
+    let sources = match &view.gt_depth {
+        Some(_) if data.max_source_warp_error > 0.0 => {
+            gt_consistent_sources(scene, reference, data.views - 1, data.max_source_warp_error)?
+        }
+        _ => select_sources(scene, reference, data.views - 1, &ViewSelectionOptions::default())?,
+    };
     let range = view.depth_range.or(scene.depth_range).ok_or_else(|| {
         Error::invalid(
             &scene.root,

@@ -319,6 +319,26 @@ pub fn select_sources(
     Ok(out)
 }
 
+/// Every candidate source of `reference` in [`select_sources`]'s order (the scene's listed
+/// pairs, then the geometric ranking), for callers that filter further.
+pub fn candidate_sources(scene: &Scene, reference: usize, opts: &ViewSelectionOptions) -> Result<Vec<usize>> {
+    opts.validate()?;
+    if reference >= scene.views.len() {
+        return Err(Error::config(format!(
+            "reference index {reference} is out of range ({} views)",
+            scene.views.len()
+        )));
+    }
+    let mut out: Vec<usize> = Vec::new();
+    let listed = scene.pairs.get(reference).map(Vec::as_slice).unwrap_or(&[]);
+    for &i in listed.iter().chain(&ranked(scene, reference, opts)) {
+        if i != reference && i < scene.views.len() && !out.contains(&i) {
+            out.push(i);
+        }
+    }
+    Ok(out)
+}
+
 /// Every usable candidate, best first (module doc).
 fn ranked(scene: &Scene, reference: usize, opts: &ViewSelectionOptions) -> Vec<usize> {
     let mut geo = source_geometry(scene, reference);
