@@ -527,10 +527,12 @@ pub struct DataConfig {
     #[serde(default = "default_depth_check")]
     pub depth_check: f64,
     /// Where the reference view has a GT depth map: a source is used only if warping it onto
-    /// the reference through that depth leaves a mean error ≤ this many grey levels (0–255), so
-    /// a video's drifting poses never pair a patch with a wrong one (SUN3D fragment-1: 6 grey
-    /// levels at 5 frames apart, 17 at 17, 26–32 at 25–36; Middlebury 1–10; HoloLens 4–6).
-    /// Candidates are tried in the view selection's order. 0 (the default) disables the check.
+    /// the reference through that depth leaves a mean error ≤ this many grey levels (0–255),
+    /// after matching the source's exposure (mean, spread) to the reference's, so a video's
+    /// drifting poses never pair a patch with a wrong one (SUN3D fragment-1: 6 grey levels at 5
+    /// frames apart, 16 at 17, 24–32 at 25–36; Middlebury 1–10; HoloLens mostly 4–9).
+    /// Candidates are tried in the view selection's order; a reference with too few consistent
+    /// sources gives no samples (prep says which). 0 (the default) disables the check.
     #[serde(default, skip_serializing_if = "is_zero")]
     pub max_source_warp_error: f64,
     /// When the GT cloud is lifted from depth maps, take every `lift_stride`-th pixel in x and y.

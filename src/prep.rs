@@ -531,7 +531,8 @@ pub fn pinhole(c: &Camera) -> PinholeCamera {
 }
 
 /// The first `count` of the view selection's candidates whose GT warp onto `reference` (through
-/// its GT depth map) errs by at most `max_error` grey levels on average (`max_source_warp_error`).
+/// its GT depth map) errs by at most `max_error` grey levels on average (`max_source_warp_error`),
+/// after matching the source's exposure (mean and spread) to the reference's.
 pub fn gt_consistent_sources(scene: &Scene, reference: usize, count: usize, max_error: f64) -> Result<Vec<usize>> {
     let mut out = Vec::with_capacity(count);
     let mut rejected = Vec::new();
@@ -540,8 +541,8 @@ pub fn gt_consistent_sources(scene: &Scene, reference: usize, count: usize, max_
             break;
         }
         match crate::scene_check::gt_warp_agreement(scene, reference, c, None) {
-            Some(a) if a.mae_warped <= max_error => out.push(c),
-            Some(a) => rejected.push(format!("{} ({:.1})", scene.views[c].name, a.mae_warped)),
+            Some(a) if a.mae_warped_gain_compensated <= max_error => out.push(c),
+            Some(a) => rejected.push(format!("{} ({:.1})", scene.views[c].name, a.mae_warped_gain_compensated)),
             None => rejected.push(format!("{} (no overlap)", scene.views[c].name)),
         }
     }
@@ -575,7 +576,26 @@ fn sample_one_reference(
         |e: data_prep::error::PrepError| Error::invalid(&scene.root, format!("reference view '{}': {e}", view.name));
     let sources = match &view.gt_depth {
         Some(_) if data.max_source_warp_error > 0.0 => {
-            gt_consistent_sources(scene, reference, data.views - 1, data.max_source_warp_error)?
+            match gt_consistent_sources(scene, reference, data.views - 1, data.max_source_warp_error) {
+                Ok(s) => s,
+                // Too few consistent sources: this reference gives no samples (a drifting
+                // stretch of a video), the others still do.
+                Err(e) => {
+                    eprintln!("prep: skipping a reference: {e}");
+                    let summary = ReferenceSummary {
+                        name: view.name.clone(),
+                        sources: Vec::new(),
+                        in_frustum: 0,
+                        hull_input: 0,
+                        visible: 0,
+                        depth_rejected: 0,
+                        candidates: 0,
+                        pairs: 0,
+                        seconds: start.elapsed().as_secs_f64(),
+                    };
+                    return Ok((summary, Vec::new()));
+                }
+            }
         }
         _ => select_sources(scene, reference, data.views - 1, &ViewSelectionOptions::default())?,
     };

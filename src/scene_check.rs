@@ -11,6 +11,9 @@ pub struct WarpAgreement {
     pub mae_warped: f64,
     /// Mean |I_ref(x) − I_src(x)| over the same pixels (the "no warp" baseline).
     pub mae_identity: f64,
+    /// `mae_warped` after matching the warped source's mean and spread over these pixels to
+    /// the reference's (an exposure change between the frames is not a geometry error).
+    pub mae_warped_gain_compensated: f64,
     /// Pixels that entered both means.
     pub pixels: usize,
 }
@@ -27,6 +30,7 @@ pub fn gt_warp_agreement(
     let s = &scene.views[src];
     let gt = depth.or(r.gt_depth.as_ref())?;
     let (mut warped, mut ident, mut n) = (0.0f64, 0.0f64, 0usize);
+    let mut pairs: Vec<(f32, f32)> = Vec::new();
     for y in 0..gt.height {
         for x in 0..gt.width {
             let z = gt.get(x, y);
@@ -41,14 +45,30 @@ pub fn gt_warp_agreement(
             if let Some(v) = s.image.sample(px.x, px.y) {
                 let i = r.image.get(x, y);
                 warped += (i - v).abs() as f64;
+                pairs.push((i, v));
                 ident += (i - s.image.get(x, y)).abs() as f64;
                 n += 1;
             }
         }
     }
-    (n > 0).then(|| WarpAgreement {
+    if n == 0 {
+        return None;
+    }
+    let stats = |f: &dyn Fn(&(f32, f32)) -> f32| {
+        let m = pairs.iter().map(|p| f(p) as f64).sum::<f64>() / n as f64;
+        let var = pairs.iter().map(|p| (f(p) as f64 - m).powi(2)).sum::<f64>() / n as f64;
+        (m, var.sqrt().max(1e-6))
+    };
+    let ((mr, sr), (ms, ss)) = (stats(&|p| p.0), stats(&|p| p.1));
+    let compensated = pairs
+        .iter()
+        .map(|&(i, v)| (i as f64 - ((v as f64 - ms) * sr / ss + mr)).abs())
+        .sum::<f64>()
+        / n as f64;
+    Some(WarpAgreement {
         mae_warped: warped / n as f64,
         mae_identity: ident / n as f64,
+        mae_warped_gain_compensated: compensated,
         pixels: n,
     })
 }
