@@ -176,13 +176,22 @@ impl IndexReader {
         }
         let count = u64::from_le_bytes(head[16..24].try_into().unwrap_or_default());
         let meta_len = u32::from_le_bytes(head[24..28].try_into().unwrap_or_default()) as usize;
+        let len = file.metadata().map_err(io_err(path))?.len();
+        // The header's sizes are checked against the file before anything is allocated from them.
+        if 28 + meta_len as u64 > len {
+            return Err(fmt(format!(
+                "header promises {meta_len} bytes of metadata, the file has {len} bytes in all (truncated?)"
+            )));
+        }
         let mut meta = vec![0u8; meta_len];
         file.read_exact(&mut meta)
             .map_err(|_| fmt("truncated metadata".into()))?;
         let metadata = String::from_utf8(meta).map_err(|_| fmt("metadata is not UTF-8".into()))?;
         let data_start = 28 + meta_len as u64;
-        let len = file.metadata().map_err(io_err(path))?.len();
-        let expect = data_start + count * RECORD_SIZE as u64;
+        let expect = count
+            .checked_mul(RECORD_SIZE as u64)
+            .and_then(|b| b.checked_add(data_start))
+            .ok_or_else(|| fmt(format!("header promises {count} records, more than any file holds")))?;
         if len != expect {
             return Err(fmt(format!(
                 "file has {len} bytes, header promises {count} records = {expect} bytes (truncated or still being written?)"
@@ -211,12 +220,12 @@ impl IndexReader {
 
     /// Reads `n` consecutive records starting at `start`.
     pub fn read_range(&self, start: u64, n: usize) -> Result<Vec<SampleSpec>, IndexError> {
-        if start + n as u64 > self.count {
+        if start.checked_add(n as u64).is_none_or(|end| end > self.count) {
             return Err(IndexError::Format {
                 path: self.path.clone(),
                 msg: format!(
                     "records {start}..{} out of range (index has {})",
-                    start + n as u64,
+                    start as u128 + n as u128,
                     self.count
                 ),
             });

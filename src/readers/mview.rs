@@ -112,7 +112,8 @@ fn read_par(path: &Path) -> Result<Vec<ParEntry>> {
             format!("expected the image count, found '{}'", count_text.trim()),
         )
     })?;
-    let mut out = Vec::with_capacity(count);
+    // Not `with_capacity(count)`: the count is the file's word, checked against its lines below.
+    let mut out = Vec::new();
     for (line, l) in lines {
         let mut toks = l.split_whitespace();
         let name = toks.next().unwrap_or_default().to_string();

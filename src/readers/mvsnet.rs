@@ -250,13 +250,15 @@ pub fn read_pairs(path: &Path, names: &[String]) -> Result<Vec<Vec<usize>>> {
             .first()
             .and_then(|t| t.parse().ok())
             .ok_or_else(|| Error::parse(path, line, "expected the source count first"))?;
-        if toks.len() != 1 + 2 * n {
+        // Checked: a count near usize::MAX would wrap 1 + 2n to a small number.
+        let want = n.checked_mul(2).and_then(|t| t.checked_add(1));
+        if want != Some(toks.len()) {
             return Err(Error::parse(
                 path,
                 line,
                 format!(
                     "says {n} sources, so {} tokens (id score pairs), found {}",
-                    1 + 2 * n,
+                    want.map_or_else(|| "more than usize::MAX".to_string(), |w| w.to_string()),
                     toks.len()
                 ),
             ));
