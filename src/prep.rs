@@ -542,7 +542,10 @@ pub fn gt_consistent_sources(scene: &Scene, reference: usize, count: usize, max_
         }
         match crate::scene_check::gt_warp_agreement(scene, reference, c, None) {
             Some(a) if a.mae_warped_gain_compensated <= max_error => out.push(c),
-            Some(a) => rejected.push(format!("{} ({:.1})", scene.views[c].name, a.mae_warped_gain_compensated)),
+            Some(a) => rejected.push(format!(
+                "{} ({:.1})",
+                scene.views[c].name, a.mae_warped_gain_compensated
+            )),
             None => rejected.push(format!("{} (no overlap)", scene.views[c].name)),
         }
     }

@@ -12,7 +12,11 @@ use mpsim::view_selection::{ViewSelectionOptions, select_sources};
 fn video_sources_that_disagree_with_the_gt_depth_are_skipped() {
     let scene = load_scene(&common::shared_data().join("sun3d/fragment-1"), None).unwrap();
     let r = scene.view_index("000935").unwrap();
-    let warp = |s: usize| gt_warp_agreement(&scene, r, s, None).unwrap().mae_warped_gain_compensated;
+    let warp = |s: usize| {
+        gt_warp_agreement(&scene, r, s, None)
+            .unwrap()
+            .mae_warped_gain_compensated
+    };
     // The plain selection takes frames 17–36 apart, where the GT warp errs by 17–32 grey levels
     // (as much as pairing unrelated patches: the training tuples were at chance).
     let plain = select_sources(&scene, r, 4, &ViewSelectionOptions::default()).unwrap();
