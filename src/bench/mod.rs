@@ -4,7 +4,9 @@
 use crate::error::Result;
 use crate::sweep::cost::{PlaneCost, SweepViews};
 use crate::sweep::depth_planes::DepthPlanes;
+use crate::sweep::homography::PlaneHomography;
 use crate::sweep::plane_sweep::{PlaneSweep, SweepOptions};
+use crate::sweep::warp::WarpPath;
 use crate::table::Table;
 use std::time::Instant;
 
@@ -19,6 +21,9 @@ pub struct Throughput {
     pub threads: usize,
     /// Fastest of the repetitions (seconds for one depth map).
     pub seconds: f64,
+    /// The most general warp path any source takes at the middle plane (rectified sets:
+    /// translation; posed video, DTU, COLMAP: projective).
+    pub warp: WarpPath,
 }
 
 impl Throughput {
@@ -59,7 +64,20 @@ pub fn measure(
         sources: views.sources.len(),
         threads: rayon::current_num_threads(),
         seconds: best,
+        warp: warp_path(views, planes),
     })
+}
+
+/// The most general [`WarpPath`] of the sources at the middle plane. (For the rigid cameras
+/// here a plane's homography is projective for one plane exactly when it is for all.)
+pub fn warp_path(views: &SweepViews, planes: &DepthPlanes) -> WarpPath {
+    let depth = planes.depth(planes.len() / 2);
+    views
+        .sources
+        .iter()
+        .map(|s| WarpPath::of(&PlaneHomography::new(&views.reference.camera, &s.camera).at_depth(depth)))
+        .max()
+        .unwrap_or(WarpPath::Translation)
 }
 
 /// The Markdown/CSV table of a benchmark run.
@@ -70,6 +88,7 @@ pub fn table(rows: &[Throughput]) -> Table {
         "planes",
         "sources",
         "threads",
+        "warp",
         "seconds",
         "M pixel·plane·view/s",
     ]);
@@ -80,6 +99,7 @@ pub fn table(rows: &[Throughput]) -> Table {
             r.planes.to_string(),
             r.sources.to_string(),
             r.threads.to_string(),
+            r.warp.name().to_string(),
             format!("{:.2}", r.seconds),
             format!("{:.1}", r.mega_evals_per_second()),
         ]);

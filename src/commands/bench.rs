@@ -120,8 +120,12 @@ fn classic_rows(rows: &[Throughput]) -> Vec<BenchRow> {
             suite: "classic".into(),
             model: r.cost.clone(),
             measurement: format!(
-                "sweep, {}×{} × {} planes, {} sources",
-                r.width, r.height, r.planes, r.sources
+                "sweep, {}×{} × {} planes, {} sources, {} warp",
+                r.width,
+                r.height,
+                r.planes,
+                r.sources,
+                r.warp.name()
             ),
             key: None,
             throughput: r.mega_evals_per_second(),

@@ -127,6 +127,42 @@ pub fn warp_row(src: &GrayImage, h: &Matrix3<f64>, y: usize, out: &mut [f32]) {
     }
 }
 
+/// Which of [`warp_row`]'s three paths a plane homography takes (the same for every row).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+pub enum WarpPath {
+    /// Rectified views with equal intrinsics: one set of bilinear weights per row.
+    Translation,
+    /// Parallel image planes: affine along the row, no division.
+    Affine,
+    /// The general case (posed video, DTU, COLMAP): a perspective division per pixel.
+    Projective,
+}
+
+impl WarpPath {
+    /// The path of homography `h` (rows y ≥ 0; `warp_row`'s tests, without its image checks).
+    pub fn of(h: &Matrix3<f64>) -> Self {
+        let (aw, bw) = (h[(2, 0)], h[(2, 2)]);
+        if aw != 0.0 || h[(2, 1)] != 0.0 || bw <= 0.0 {
+            return WarpPath::Projective;
+        }
+        let inv = 1.0 / bw;
+        let (du, dv) = (h[(0, 0)] * inv, h[(1, 0)] * inv);
+        if (du - 1.0).abs() <= TRANSLATION_EPS && dv.abs() <= TRANSLATION_EPS {
+            WarpPath::Translation
+        } else {
+            WarpPath::Affine
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            WarpPath::Translation => "translation",
+            WarpPath::Affine => "affine",
+            WarpPath::Projective => "projective",
+        }
+    }
+}
+
 /// Below this, a row's homography counts as a pure translation (u = u0 + x, v = v0): the
 /// position error over a 10⁵-pixel row stays under 10⁻⁷ px.
 const TRANSLATION_EPS: f64 = 1e-12;
