@@ -20,6 +20,7 @@ use mpsim::eval::ground_plane::GroundPlane;
 use mpsim::eval::obs_mask::ObsMask;
 use mpsim::eval::sweep_record::SweepRecord;
 use mpsim::gray_image::GrayImage;
+use mpsim::io::colmap_array::{read_colmap_array, read_colmap_depth, write_colmap_depth};
 use mpsim::io::mat::parse_mat;
 use mpsim::io::pfm::{read_pfm, write_pfm};
 use mpsim::learned::checkpoint::{
@@ -471,6 +472,83 @@ fn colmap_text_model() {
     );
 }
 
+/// The model of [`colmap_text_model`] in COLMAP's binary format (`reconstruction_io_binary.cc`).
+fn colmap_binary_files() -> [(&'static str, Vec<u8>); 3] {
+    fn f64s(b: &mut Vec<u8>, v: &[f64]) {
+        for x in v {
+            b.extend_from_slice(&x.to_le_bytes());
+        }
+    }
+    let mut cams = 2u64.to_le_bytes().to_vec();
+    for (id, model, params) in [(1u32, 1i32, &[10.0, 10.0, 4.0, 3.0][..]), (2, 2, &[9.0, 4.0, 3.0, 0.0])] {
+        cams.extend_from_slice(&id.to_le_bytes());
+        cams.extend_from_slice(&model.to_le_bytes());
+        cams.extend_from_slice(&8u64.to_le_bytes());
+        cams.extend_from_slice(&6u64.to_le_bytes());
+        f64s(&mut cams, params);
+    }
+    let mut imgs = 2u64.to_le_bytes().to_vec();
+    for (id, pose, camera, name, points) in [
+        (1u32, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], 1u32, "a.png", 1u64),
+        (2, [0.9998, 0.02, 0.0, 0.0, -0.1, 0.0, 0.0], 2, "b.png", 0),
+    ] {
+        imgs.extend_from_slice(&id.to_le_bytes());
+        f64s(&mut imgs, &pose);
+        imgs.extend_from_slice(&camera.to_le_bytes());
+        imgs.extend_from_slice(name.as_bytes());
+        imgs.push(0);
+        imgs.extend_from_slice(&points.to_le_bytes());
+        for _ in 0..points {
+            f64s(&mut imgs, &[1.0, 2.0]);
+            imgs.extend_from_slice(&1u64.to_le_bytes());
+        }
+    }
+    let mut pts = 2u64.to_le_bytes().to_vec();
+    for (id, xyz, track) in [
+        (1u64, [0.1, 0.2, 5.0], &[(1u32, 0u32), (2, 0)][..]),
+        (2, [-0.3, 0.1, 6.0], &[(1, 1)]),
+    ] {
+        pts.extend_from_slice(&id.to_le_bytes());
+        f64s(&mut pts, &xyz);
+        pts.extend_from_slice(&[255, 0, 0]);
+        f64s(&mut pts, &[0.5]);
+        pts.extend_from_slice(&(track.len() as u64).to_le_bytes());
+        for (image, idx) in track {
+            pts.extend_from_slice(&image.to_le_bytes());
+            pts.extend_from_slice(&idx.to_le_bytes());
+        }
+    }
+    [
+        ("sparse/cameras.bin", cams),
+        ("sparse/images.bin", imgs),
+        ("sparse/points3D.bin", pts),
+    ]
+}
+
+#[test]
+fn colmap_binary_model() {
+    let mut files = colmap_binary_files().to_vec();
+    files.push(("images/a.png", tiny_png(8, 6)));
+    files.push(("images/b.png", tiny_png(8, 6)));
+    fuzz_folder(
+        "COLMAP binary",
+        &files,
+        &["sparse/cameras.bin", "sparse/images.bin", "sparse/points3D.bin"],
+        colmap::load,
+    );
+}
+
+#[test]
+fn colmap_dense_array() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("d.photometric.bin");
+    let d = DepthMap::from_vec(3, 2, vec![1.0, 2.0, 3.0, 4.5, 0.0, 7.0]);
+    write_colmap_depth(&p, &d).unwrap();
+    let seed = std::fs::read(&p).unwrap();
+    fuzz_file("COLMAP dense array", &p, seed.clone(), read_colmap_array);
+    fuzz_file("COLMAP depth map", &p, seed, read_colmap_depth);
+}
+
 #[test]
 fn intrinsics_and_poses() {
     let dir = tempfile::tempdir().unwrap();
@@ -747,4 +825,22 @@ fn header_counts_do_not_allocate() {
     std::fs::write(&p, &bad).unwrap();
     let e = IndexReader::open(&p).err().unwrap().to_string();
     assert!(e.contains("train.idx") && e.contains("records"), "{e}");
+    // COLMAP binary model and dense array: counts and sizes are bounded by the file's length.
+    let cdir = tempfile::tempdir().unwrap();
+    let mut files = colmap_binary_files().to_vec();
+    files.push(("images/a.png", tiny_png(8, 6)));
+    files.push(("images/b.png", tiny_png(8, 6)));
+    write_all(cdir.path(), &files);
+    let mut pts = files[2].1.clone();
+    pts[51..59].copy_from_slice(&u64::MAX.to_le_bytes());
+    std::fs::write(cdir.path().join("sparse/points3D.bin"), &pts).unwrap();
+    let e = colmap::load(cdir.path()).err().unwrap().to_string();
+    assert!(e.contains("points3D.bin: record 0 at byte 51: the track length"), "{e}");
+    let p = dir.path().join("x.photometric.bin");
+    std::fs::write(&p, b"4294967295&4294967295&4294967295&").unwrap();
+    let e = read_colmap_array(&p).unwrap_err().to_string();
+    assert!(
+        e.contains("x.photometric.bin") && e.contains("more bytes than any file holds"),
+        "{e}"
+    );
 }

@@ -267,7 +267,8 @@ fn bad_colmap_inputs_name_file_and_line() {
         "{e}"
     );
 
-    // Only the binary model: tell the user how to convert it.
+    // Only a (here broken) binary model: it is read, and its error names the file and offset
+    // (tests/colmap_binary.rs tests the binary reader itself).
     let t = art_as_colmap(&art, "sparse");
     for f in ["cameras", "images", "points3D"] {
         std::fs::remove_file(t.path().join(format!("sparse/{f}.txt"))).unwrap();
@@ -276,7 +277,7 @@ fn bad_colmap_inputs_name_file_and_line() {
     assert_eq!(detect(t.path()).unwrap(), Format::Colmap);
     let e = err(t.path());
     assert!(
-        e.contains("cameras.txt") && e.contains("colmap model_converter") && e.contains("--output_type TXT"),
+        e.contains("cameras.bin: byte 0: truncated: the camera count needs 8 bytes"),
         "{e}"
     );
 }

@@ -16,7 +16,9 @@ use std::path::PathBuf;
 
 #[derive(clap::Args, Debug)]
 pub struct EvalArgs {
-    /// Predicted depth map (PFM) to compare with the reference view's GT depth (needs --scene).
+    /// Predicted depth map (PFM, or a COLMAP dense array `*.bin` such as infer's
+    /// `colmap/stereo/depth_maps/IMAGE.photometric.bin`) to compare with the reference view's GT
+    /// depth (needs --scene).
     #[arg(long, value_name = "FILE")]
     pub depth: Option<PathBuf>,
     /// Reconstructed point cloud (PLY) to compare with a GT cloud by the DTU protocol.

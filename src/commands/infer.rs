@@ -1,9 +1,11 @@
 //! `mpsim infer`: one depth map by plane sweep — reference view, its nearest sources, a
 //! similarity (SAD, ZNCC, learned), winner-take-all — written as PFM depth and confidence,
-//! colourised PNGs, a coloured PLY and `sweep.json` (what the evaluator needs to know).
+//! colourised PNGs, a coloured PLY and `sweep.json` (what the evaluator needs to know); the
+//! depth also as COLMAP reads it, `colmap/stereo/depth_maps/IMAGE.photometric.bin`.
 
 use crate::error::{Error, Result};
 use crate::io::atomic::write_bytes_atomic;
+use crate::io::colmap_array::write_colmap_depth;
 use crate::io::pfm::write_pfm;
 use crate::learned::backend::BackendKind;
 use crate::learned::inference::{Cascade, Engine, LearnedCost, LearnedCostOptions};
@@ -432,7 +434,26 @@ pub const OUTPUT_FILES: &[&str] = &[
     "error.png",
     "points.ply",
     "sweep.json",
+    COLMAP_DEPTH,
 ];
+
+/// The depth map again in COLMAP's dense array format ([`crate::io::colmap_array`]), where
+/// COLMAP's workspace keeps it: `*` is the reference image's name (with its extension, as
+/// COLMAP names depth maps: `view1.png.photometric.bin`).
+pub const COLMAP_DEPTH: &str = "colmap/stereo/depth_maps/*.photometric.bin";
+
+/// The image name COLMAP would use for `view`: its path under the scene's `images/` folder, or
+/// its file name.
+fn colmap_image_name(scene: &Scene, view: &crate::scene::View) -> String {
+    let name = view
+        .path
+        .strip_prefix(scene.root.join("images"))
+        .ok()
+        .filter(|p| !p.as_os_str().is_empty())
+        .or_else(|| view.path.file_name().map(Path::new))
+        .map(|p| p.to_string_lossy().into_owned());
+    name.unwrap_or_else(|| view.name.clone())
+}
 
 /// Writes every output as one transaction ([`crate::io::output_dir`]): into a staging folder
 /// beside OUT, then swapped in, so OUT holds either the previous complete result or the new one,
@@ -463,11 +484,13 @@ fn write_outputs(
         min_confidence,
     );
     let json = serde_json::to_string_pretty(meta).map_err(|e| Error::config(format!("sweep.json: {e}")))?;
+    let colmap_depth = COLMAP_DEPTH.replace('*', &colmap_image_name(&prep.scene, reference));
     let mut files: Vec<(&str, Writer)> = vec![
         ("depth.pfm", Box::new(|p| write_pfm(p, &result.depth))),
         ("confidence.pfm", Box::new(|p| write_pfm(p, &result.confidence))),
         ("depth.png", Box::new(|p| write_bytes_atomic(p, &depth_png))),
     ];
+    files.push((&colmap_depth, Box::new(|p| write_colmap_depth(p, &result.depth))));
     if let Some(bytes) = &error_png {
         files.push(("error.png", Box::new(move |p| write_bytes_atomic(p, bytes))));
     }

@@ -5,7 +5,7 @@ use crate::error::{Error, Result};
 use crate::eval::depth_metrics::{DepthEvalOptions, DepthMetrics, default_thresholds, evaluate_depth};
 use crate::eval::resolution::scale_between;
 use crate::eval::sweep_record::SweepRecord;
-use crate::io::pfm::read_pfm;
+use crate::io::read_depth_file;
 use crate::scene::{DepthRange, Scene};
 use crate::sweep::depth_planes::DepthPlanes;
 use std::path::{Path, PathBuf};
@@ -16,7 +16,7 @@ pub const DEFAULT_PLANES: usize = 256;
 /// What to evaluate; `None` fields fall back to the sweep record, then to defaults.
 #[derive(Clone, Debug, Default)]
 pub struct DepthEvalRequest {
-    /// The predicted depth map (PFM).
+    /// The predicted depth map (PFM, or a COLMAP dense array `*.bin`).
     pub depth: PathBuf,
     pub reference: Option<String>,
     pub planes: Option<usize>,
@@ -48,7 +48,7 @@ pub struct DepthEvaluation {
 }
 
 pub fn evaluate_depth_file(scene: &Scene, req: &DepthEvalRequest) -> Result<DepthEvaluation> {
-    let pred = read_pfm(&req.depth)?;
+    let pred = read_depth_file(&req.depth)?;
     let sweep = req.sweep.as_ref();
     let mut notes = Vec::new();
     if let Some(rec) = sweep {

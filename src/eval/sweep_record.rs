@@ -26,9 +26,17 @@ pub struct SweepRecord {
 }
 
 impl SweepRecord {
-    /// `sweep.json` in the depth map's folder, if there is one.
+    /// `sweep.json` in the depth map's folder, if there is one; for the COLMAP copy `mpsim
+    /// infer` writes (`OUT/colmap/stereo/depth_maps/IMAGE.photometric.bin`), the one in OUT.
     pub fn beside(depth: &Path) -> Result<Option<SweepRecord>> {
-        let path = depth.parent().unwrap_or(Path::new(".")).join("sweep.json");
+        let dir = depth.parent().unwrap_or(Path::new("."));
+        let mut path = dir.join("sweep.json");
+        if !path.is_file()
+            && dir.ends_with("colmap/stereo/depth_maps")
+            && let Some(out) = dir.ancestors().nth(3)
+        {
+            path = out.join("sweep.json");
+        }
         if path.is_file() {
             Self::load(&path).map(Some)
         } else {

@@ -16,7 +16,10 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 static COUNTER: AtomicUsize = AtomicUsize::new(0);
 
 /// Checks that `out` may be replaced by a job whose outputs are `known`: it is missing, or a
-/// folder holding only those names (and `*.tmp` leftovers of interrupted writes).
+/// folder holding only those names (and `*.tmp` leftovers of interrupted writes). A known name
+/// may be a relative path with one `*` in its last component
+/// (`colmap/stereo/depth_maps/*.photometric.bin`): then the folders on its way are the job's
+/// too, and inside them the files the pattern matches.
 pub fn check_replaceable(out: &Path, known: &[&str], option: &str) -> Result<()> {
     let meta = match std::fs::symlink_metadata(out) {
         Ok(m) => m,
@@ -30,14 +33,7 @@ pub fn check_replaceable(out: &Path, known: &[&str], option: &str) -> Result<()>
         ));
     }
     let mut foreign = Vec::new();
-    for entry in std::fs::read_dir(out).map_err(|e| Error::io(out, e))? {
-        let entry = entry.map_err(|e| Error::io(out, e))?;
-        let name = entry.file_name().to_string_lossy().into_owned();
-        let is_file = entry.file_type().map(|t| t.is_file()).unwrap_or(false);
-        if !(is_file && (known.contains(&name.as_str()) || name.ends_with(".tmp"))) {
-            foreign.push(name);
-        }
-    }
+    collect_foreign(out, "", known, &mut foreign)?;
     if !foreign.is_empty() {
         foreign.sort();
         let shown: Vec<&str> = foreign.iter().take(3).map(String::as_str).collect();
@@ -52,6 +48,49 @@ pub fn check_replaceable(out: &Path, known: &[&str], option: &str) -> Result<()>
         ));
     }
     Ok(())
+}
+
+/// Adds to `foreign` the entries of `dir` (at `rel` below the output folder) that no known
+/// name accounts for, descending into the folders that known paths go through.
+fn collect_foreign(dir: &Path, rel: &str, known: &[&str], foreign: &mut Vec<String>) -> Result<()> {
+    for entry in std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))? {
+        let entry = entry.map_err(|e| Error::io(dir, e))?;
+        let name = format!("{rel}{}", entry.file_name().to_string_lossy());
+        let kind = entry.file_type().ok();
+        if kind.is_some_and(|t| t.is_dir()) {
+            let sub = format!("{name}/");
+            let on_the_way = |k: &&str| {
+                k.starts_with(&sub)
+                    || (k.contains('*') && pattern_prefix(k).ends_with('/') && sub.starts_with(pattern_prefix(k)))
+            };
+            if known.iter().any(on_the_way) {
+                collect_foreign(&entry.path(), &sub, known, foreign)?;
+                continue;
+            }
+        } else if kind.is_some_and(|t| t.is_file())
+            && (name.ends_with(".tmp") || known.iter().any(|k| matches_known(k, &name)))
+        {
+            continue;
+        }
+        foreign.push(name);
+    }
+    Ok(())
+}
+
+/// The part of a known name before its `*` (all of it without one).
+fn pattern_prefix(known: &str) -> &str {
+    known.split_once('*').map_or(known, |(p, _)| p)
+}
+
+/// Whether the relative path `name` is the known name, or matches it as a pattern (`*` stands
+/// for one or more characters).
+fn matches_known(known: &str, name: &str) -> bool {
+    match known.split_once('*') {
+        None => known == name,
+        Some((prefix, suffix)) => {
+            name.len() > prefix.len() + suffix.len() && name.starts_with(prefix) && name.ends_with(suffix)
+        }
+    }
 }
 
 /// A staging folder that becomes `out` on [`commit`](Self::commit), and is removed if dropped
@@ -226,5 +265,25 @@ mod tests {
         let e = check_replaceable(&dir, KNOWN, "--out").unwrap_err().to_string();
         assert!(e.contains("notes.md") && e.contains("new or empty folder"), "{e}");
         assert!(dir.join("notes.md").exists());
+    }
+
+    #[test]
+    fn known_paths_with_a_pattern_allow_their_folders_only() {
+        let tmp = tempfile::tempdir().unwrap();
+        let known = &["a.txt", "c/d/*.x.bin"];
+        let dir = tmp.path().join("d");
+        std::fs::create_dir_all(dir.join("c/d/sub")).unwrap();
+        write(&dir.join("c/d"), "img.png.x.bin", "x");
+        write(&dir.join("c/d/sub"), "img.png.x.bin", "x");
+        write(&dir.join("c/d"), "img.png.x.bin.tmp", "x");
+        check_replaceable(&dir, known, "--out").unwrap();
+        write(&dir.join("c/d"), ".x.bin", "x");
+        write(&dir.join("c"), "mine.txt", "x");
+        let e = check_replaceable(&dir, known, "--out").unwrap_err().to_string();
+        assert!(e.contains("c/d/.x.bin") && e.contains("c/mine.txt"), "{e}");
+        let e = check_replaceable(&tmp.path().join("d/c"), known, "--out")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("does not write (d, mine.txt)"), "{e}");
     }
 }

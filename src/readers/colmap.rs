@@ -1,6 +1,9 @@
-//! COLMAP text model of an undistorted workspace (the output of `colmap image_undistorter`):
-//! `sparse/{cameras,images,points3D}.txt` (or `sparse/0/`, or the three files directly in the
-//! folder) with the images in `images/`.
+//! COLMAP sparse model of an undistorted workspace (the output of `colmap image_undistorter`):
+//! `sparse/{cameras,images,points3D}.{bin,txt}` (or `sparse/0/`, or the three files directly in
+//! the folder) with the images in `images/`. When all three `.bin` files are there the binary
+//! model is read ([`super::colmap_bin`]), otherwise the three `.txt` files, as COLMAP's own
+//! `Reconstruction::Read` does; both give the same scene (same rules, same conventions below).
+//! `rigs.*` and `frames.*` of COLMAP ≥ 3.12 are not needed (each image's pose is in `images.*`).
 //!
 //! - cameras.txt: `CAMERA_ID MODEL WIDTH HEIGHT PARAMS...`. PINHOLE and SIMPLE_PINHOLE are
 //!   read as they are; SIMPLE_RADIAL, RADIAL, OPENCV, FULL_OPENCV and FOV only when all their
@@ -10,6 +13,8 @@
 //!   and translation of world→camera) and its 2D points (not needed here).
 //! - points3D.txt: `POINT3D_ID X Y Z R G B ERROR TRACK...` with the track as (IMAGE_ID,
 //!   POINT2D_IDX) pairs.
+//!
+//! Errors name the file and the line (text) or the record and byte offset (binary).
 //!
 //! COLMAP puts the centre of the top-left pixel at (0.5, 0.5); mpsim at (0, 0), so cx and cy
 //! are shifted by −0.5. View names are NAME without its extension ("img_0001", or "sub/img"
@@ -40,52 +45,135 @@ pub fn looks_like(dir: &Path) -> bool {
     model_dir(dir).is_some()
 }
 
-/// A pinhole camera of cameras.txt, in COLMAP's pixel convention.
-#[derive(Clone, Debug)]
-struct Intrinsics {
-    line: usize,
-    width: usize,
-    height: usize,
-    fx: f64,
-    fy: f64,
-    cx: f64,
-    cy: f64,
+/// Where a record of the model is: a line of a text file, or a record of a binary one (its
+/// 0-based index and the byte offset of the field at fault).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Loc {
+    Line(usize),
+    Record { index: usize, offset: usize },
 }
 
-pub fn load(dir: &Path) -> Result<Scene> {
-    let model = model_dir(dir).ok_or_else(|| Error::invalid(dir, "no sparse/cameras.txt (COLMAP text model)"))?;
+impl Loc {
+    /// An error at this place of `path`.
+    pub(crate) fn error(self, path: &Path, msg: impl Into<String>) -> Error {
+        match self {
+            Loc::Line(line) => Error::parse(path, line, msg),
+            Loc::Record { .. } => Error::parse(path, 0, format!("{}: {}", self.describe(), msg.into())),
+        }
+    }
+
+    /// "line 5" or "record 2 at byte 40".
+    pub(crate) fn describe(self) -> String {
+        match self {
+            Loc::Line(line) => format!("line {line}"),
+            Loc::Record { index, offset } => format!("record {index} at byte {offset}"),
+        }
+    }
+}
+
+/// A pinhole camera of the model, in COLMAP's pixel convention.
+#[derive(Clone, Debug, PartialEq)]
+pub(crate) struct Intrinsics {
+    pub(crate) at: Loc,
+    pub(crate) width: usize,
+    pub(crate) height: usize,
+    pub(crate) fx: f64,
+    pub(crate) fy: f64,
+    pub(crate) cx: f64,
+    pub(crate) cy: f64,
+}
+
+/// One image of the model.
+pub(crate) struct ImageEntry {
+    pub(crate) at: Loc,
+    pub(crate) id: u64,
+    pub(crate) r: Matrix3<f64>,
+    pub(crate) t: Vector3<f64>,
+    pub(crate) camera_id: u64,
+    pub(crate) name: String,
+}
+
+/// A model as read from its three files, text or binary.
+pub(crate) struct Model {
+    pub(crate) cameras_path: PathBuf,
+    pub(crate) images_path: PathBuf,
+    pub(crate) cameras: HashMap<u64, Intrinsics>,
+    pub(crate) images: Vec<ImageEntry>,
+    /// The 3D points each image observes, in the order of `images`.
+    pub(crate) samples: Vec<Vec<Point3<f64>>>,
+}
+
+/// Which files of `model` to read: the binary model when its three files exist (COLMAP's own
+/// preference), else the text model, which must then be complete.
+fn pick_files(model: &Path) -> Result<&'static str> {
+    if MODEL_FILES.iter().all(|f| model.join(format!("{f}.bin")).is_file()) {
+        return Ok("bin");
+    }
     for f in MODEL_FILES {
         let txt = model.join(format!("{f}.txt"));
         if !txt.is_file() {
-            let bin = model.join(format!("{f}.bin"));
-            let hint = if bin.is_file() {
+            let missing_bin: Vec<String> = MODEL_FILES
+                .iter()
+                .map(|f| format!("{f}.bin"))
+                .filter(|b| !model.join(b).is_file())
+                .collect();
+            return Err(Error::invalid(
+                &txt,
                 format!(
-                    "only the binary model exists; convert it: colmap model_converter --input_path {0} --output_path {0} --output_type TXT",
-                    model.display()
-                )
-            } else {
-                "missing COLMAP model file".into()
-            };
-            return Err(Error::invalid(&txt, hint));
+                    "missing COLMAP model file (and the binary model is incomplete: no {})",
+                    missing_bin.join(", ")
+                ),
+            ));
         }
     }
+    Ok("txt")
+}
+
+pub fn load(dir: &Path) -> Result<Scene> {
+    let model_path = model_dir(dir)
+        .ok_or_else(|| Error::invalid(dir, "no sparse/cameras.bin or sparse/cameras.txt (COLMAP model)"))?;
+    let model = match pick_files(&model_path)? {
+        "bin" => super::colmap_bin::read_model(&model_path)?,
+        _ => read_text_model(&model_path)?,
+    };
+    build_scene(dir, model)
+}
+
+fn read_text_model(model: &Path) -> Result<Model> {
     let cameras_path = model.join("cameras.txt");
     let images_path = model.join("images.txt");
     let cameras = read_cameras(&cameras_path)?;
-    let image_dir = dir.join("images");
-    let entries = read_images(&images_path)?;
-    if entries.is_empty() {
+    let images = read_images(&images_path)?;
+    if images.is_empty() {
         return Err(Error::invalid(&images_path, "no images in the model"));
     }
-    let index_of: HashMap<u64, usize> = entries.iter().enumerate().map(|(i, e)| (e.id, i)).collect();
-    let mut samples = vec![Vec::new(); entries.len()];
+    let index_of: HashMap<u64, usize> = images.iter().enumerate().map(|(i, e)| (e.id, i)).collect();
+    let mut samples = vec![Vec::new(); images.len()];
     read_points(&model.join("points3D.txt"), &index_of, &mut samples)?;
+    Ok(Model {
+        cameras_path,
+        images_path,
+        cameras,
+        images,
+        samples,
+    })
+}
+
+/// The scene of a model read from either format.
+fn build_scene(dir: &Path, model: Model) -> Result<Scene> {
+    let Model {
+        cameras_path,
+        images_path,
+        cameras,
+        images: entries,
+        samples,
+    } = model;
+    let image_dir = dir.join("images");
     let mut cams = Vec::with_capacity(entries.len());
     for e in &entries {
         let intr = cameras.get(&e.camera_id).ok_or_else(|| {
-            Error::parse(
+            e.at.error(
                 &images_path,
-                e.line,
                 format!("camera {} is not in {}", e.camera_id, cameras_path.display()),
             )
         })?;
@@ -93,17 +181,15 @@ pub fn load(dir: &Path) -> Result<Scene> {
         let camera = Camera::new(k, e.r, e.t, intr.width, intr.height);
         camera
             .validate()
-            .map_err(|m| Error::parse(&images_path, e.line, format!("{m} (camera line {})", intr.line)))?;
+            .map_err(|m| e.at.error(&images_path, format!("{m} (camera {})", intr.at.describe())))?;
         cams.push(camera);
     }
     let paths: Vec<PathBuf> = entries.iter().map(|e| image_dir.join(&e.name)).collect();
     for (p, e) in paths.iter().zip(&entries) {
         if !p.is_file() {
-            return Err(Error::parse(
-                &images_path,
-                e.line,
-                format!("image {} does not exist", p.display()),
-            ));
+            return Err(e
+                .at
+                .error(&images_path, format!("image {} does not exist", p.display())));
         }
     }
     let images = load_images(&paths)?;
@@ -147,6 +233,77 @@ pub fn load(dir: &Path) -> Result<Scene> {
         gt_files: GroundTruthFiles::default(),
         pairs: Vec::new(),
     })
+}
+
+/// How a supported camera model lays out its parameters: (count, index of fx, fy, cx, cy,
+/// first distortion parameter); an error message for the others.
+pub(crate) fn param_layout(model: &str) -> std::result::Result<(usize, usize, usize, usize, usize, usize), String> {
+    Ok(match model {
+        "SIMPLE_PINHOLE" => (3, 0, 0, 1, 2, 3),
+        "PINHOLE" => (4, 0, 1, 2, 3, 4),
+        "SIMPLE_RADIAL" => (4, 0, 0, 1, 2, 3),
+        "RADIAL" => (5, 0, 0, 1, 2, 3),
+        "OPENCV" => (8, 0, 1, 2, 3, 4),
+        "FULL_OPENCV" => (12, 0, 1, 2, 3, 4),
+        "FOV" => (5, 0, 1, 2, 3, 4),
+        m if m.contains("FISHEYE") => {
+            return Err(format!(
+                "fisheye camera model {m}: undistort first: colmap image_undistorter"
+            ));
+        }
+        m => {
+            return Err(format!(
+                "unsupported camera model '{m}' (PINHOLE, SIMPLE_PINHOLE, or a distortion model with zero distortion)"
+            ));
+        }
+    })
+}
+
+/// The pinhole intrinsics of one camera (`p` has the model's parameter count), refusing
+/// non-zero distortion.
+pub(crate) fn intrinsics(
+    path: &Path,
+    at: Loc,
+    model: &str,
+    width: usize,
+    height: usize,
+    p: &[f64],
+) -> Result<Intrinsics> {
+    let (count, fx, fy, cx, cy, dist) = param_layout(model).map_err(|m| at.error(path, m))?;
+    if p.len() != count {
+        return Err(at.error(
+            path,
+            format!("camera model {model} takes {count} parameters, found {}", p.len()),
+        ));
+    }
+    if p[dist..].iter().any(|d| *d != 0.0) {
+        return Err(at.error(
+            path,
+            format!(
+                "camera model {model} has non-zero distortion {:?}; undistort first: colmap image_undistorter",
+                &p[dist..]
+            ),
+        ));
+    }
+    Ok(Intrinsics {
+        at,
+        width,
+        height,
+        fx: p[fx],
+        fy: p[fy],
+        cx: p[cx],
+        cy: p[cy],
+    })
+}
+
+/// The world→camera rotation of a COLMAP quaternion (QW QX QY QZ), which must have norm 1.
+pub(crate) fn rotation(path: &Path, at: Loc, q: [f64; 4]) -> Result<Matrix3<f64>> {
+    let q = Quaternion::new(q[0], q[1], q[2], q[3]);
+    let norm = q.norm();
+    if (norm - 1.0).abs() > 1e-3 {
+        return Err(at.error(path, format!("quaternion QW QX QY QZ has norm {norm}, expected 1")));
+    }
+    Ok(UnitQuaternion::from_quaternion(q).to_rotation_matrix().into_inner())
 }
 
 fn strip_extension(name: &str) -> String {
@@ -193,60 +350,8 @@ fn read_cameras(path: &Path) -> Result<HashMap<u64, Intrinsics>> {
                 .ok_or_else(|| Error::parse(path, line, format!("'{t}' is not a positive image size")))
         };
         let (width, height) = (size(toks[2])?, size(toks[3])?);
-        let model = toks[1];
         let p = numbers(path, line, &toks[4..])?;
-        // (parameter count, index of fx, fy, cx, cy, first distortion parameter)
-        let (count, fx, fy, cx, cy, dist) = match model {
-            "SIMPLE_PINHOLE" => (3, 0, 0, 1, 2, 3),
-            "PINHOLE" => (4, 0, 1, 2, 3, 4),
-            "SIMPLE_RADIAL" => (4, 0, 0, 1, 2, 3),
-            "RADIAL" => (5, 0, 0, 1, 2, 3),
-            "OPENCV" => (8, 0, 1, 2, 3, 4),
-            "FULL_OPENCV" => (12, 0, 1, 2, 3, 4),
-            "FOV" => (5, 0, 1, 2, 3, 4),
-            m if m.contains("FISHEYE") => {
-                return Err(Error::parse(
-                    path,
-                    line,
-                    format!("fisheye camera model {m}: undistort first: colmap image_undistorter"),
-                ));
-            }
-            m => {
-                return Err(Error::parse(
-                    path,
-                    line,
-                    format!(
-                        "unsupported camera model '{m}' (PINHOLE, SIMPLE_PINHOLE, or a distortion model with zero distortion)"
-                    ),
-                ));
-            }
-        };
-        if p.len() != count {
-            return Err(Error::parse(
-                path,
-                line,
-                format!("camera model {model} takes {count} parameters, found {}", p.len()),
-            ));
-        }
-        if p[dist..].iter().any(|d| *d != 0.0) {
-            return Err(Error::parse(
-                path,
-                line,
-                format!(
-                    "camera model {model} has non-zero distortion {:?}; undistort first: colmap image_undistorter",
-                    &p[dist..]
-                ),
-            ));
-        }
-        let intr = Intrinsics {
-            line,
-            width,
-            height,
-            fx: p[fx],
-            fy: p[fy],
-            cx: p[cx],
-            cy: p[cy],
-        };
+        let intr = intrinsics(path, Loc::Line(line), toks[1], width, height, &p)?;
         if out.insert(id, intr).is_some() {
             return Err(Error::parse(path, line, format!("camera id {id} appears twice")));
         }
@@ -255,16 +360,6 @@ fn read_cameras(path: &Path) -> Result<HashMap<u64, Intrinsics>> {
         return Err(Error::invalid(path, "no cameras"));
     }
     Ok(out)
-}
-
-/// One image of images.txt.
-struct ImageEntry {
-    line: usize,
-    id: u64,
-    r: Matrix3<f64>,
-    t: Vector3<f64>,
-    camera_id: u64,
-    name: String,
 }
 
 fn read_images(path: &Path) -> Result<Vec<ImageEntry>> {
@@ -293,21 +388,12 @@ fn read_images(path: &Path) -> Result<Vec<ImageEntry>> {
         let camera_id: u64 = toks[8]
             .parse()
             .map_err(|_| Error::parse(path, line, format!("'{}' is not a camera id", toks[8])))?;
-        let q = Quaternion::new(v[0], v[1], v[2], v[3]);
-        let norm = q.norm();
-        if (norm - 1.0).abs() > 1e-3 {
-            return Err(Error::parse(
-                path,
-                line,
-                format!("quaternion QW QX QY QZ has norm {norm}, expected 1"),
-            ));
-        }
-        let r = UnitQuaternion::from_quaternion(q).to_rotation_matrix().into_inner();
+        let r = rotation(path, Loc::Line(line), [v[0], v[1], v[2], v[3]])?;
         if out.iter().any(|e| e.id == id) {
             return Err(Error::parse(path, line, format!("image id {id} appears twice")));
         }
         out.push(ImageEntry {
-            line,
+            at: Loc::Line(line),
             id,
             r,
             t: Vector3::new(v[4], v[5], v[6]),

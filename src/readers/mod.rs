@@ -8,6 +8,7 @@
 //! two layouts, or the data not settle it, [`detect`] refuses to guess and asks for `--format`.
 
 pub mod colmap;
+pub mod colmap_bin;
 pub mod depth_stats;
 pub mod dtu;
 pub mod middlebury2003;
@@ -45,7 +46,7 @@ pub enum Format {
     Mview,
     /// MVSNet / BlendedMVS (`cams/*_cam.txt`, `images/`, `pair.txt`).
     Mvsnet,
-    /// COLMAP text model of an undistorted workspace (`sparse/*.txt`, `images/`).
+    /// COLMAP sparse model of an undistorted workspace (`sparse/*.bin` or `sparse/*.txt`, `images/`).
     Colmap,
 }
 
