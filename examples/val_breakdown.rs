@@ -20,14 +20,10 @@ fn main() -> anyhow::Result<()> {
         SampleSet::open(
             &Path::new(dir).join("train.idx"),
             &cfg.data.expanded_scenes()?,
-            net.normalization_window,
+            net.input_norm(),
         )?
     } else {
-        SampleSet::open(
-            &Path::new(dir).join("val.idx"),
-            &cfg.data.validation,
-            net.normalization_window,
-        )?
+        SampleSet::open(&Path::new(dir).join("val.idx"), &cfg.data.validation, net.input_norm())?
     };
     let n = set.len().min(if train { 60000 } else { 12000 });
     let ids: Vec<u64> = (0..n).map(|i| i * set.len() / n / 2 * 2).collect();

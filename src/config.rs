@@ -51,6 +51,9 @@ pub struct ModelSection {
     /// window: each pixel then reads (I − μ)/√(σ² + ε²) over its neighbourhood, ZNCC's
     /// invariance to local gain and offset given to the network for free.
     pub normalization_window: usize,
+    /// ε of that normalisation in grey levels (default 4): smaller normalises low-contrast
+    /// texture more fully (ZNCC's ε is 0), larger keeps flat regions quieter.
+    pub normalization_epsilon: f64,
 }
 
 impl Default for ModelSection {
@@ -63,11 +66,17 @@ impl Default for ModelSection {
             fusion: crate::learned::model::Fusion::Mean,
             pool: true,
             normalization_window: 0,
+            normalization_epsilon: crate::learned::data::LOCAL_NORM_EPSILON,
         }
     }
 }
 
 impl ModelSection {
+    /// The input normalisation of the network this section builds.
+    pub fn input_norm(&self) -> crate::learned::data::InputNorm {
+        crate::learned::data::InputNorm::local(self.normalization_window, self.normalization_epsilon)
+    }
+
     /// The network for tuples of `views` patches of side `window`; errors if the widths are
     /// unusable or the window does not give exactly one score per tuple.
     pub fn net_config(
@@ -98,7 +107,8 @@ impl ModelSection {
             .with_head_kernel(left)
             .with_fusion(self.fusion)
             .with_views(views)
-            .with_normalization_window(self.normalization_window);
+            .with_normalization_window(self.normalization_window)
+            .with_normalization_epsilon(self.normalization_epsilon);
         // The window is checked first: with a kernel too large for it nothing is left for the
         // head (head_kernel 0), and that is what the user has to change.
         if left == 0 {

@@ -242,7 +242,7 @@ fn dense_scores_equal_training_patches(normalization_window: usize, fusion: Fusi
     let first = 90usize;
     let mut out = vec![0f32; w * h];
     cost.cost_planes(&views, &planes, first..first + 1, &mut out).unwrap();
-    let source = PatchSource::with_normalization(scene.clone(), normalization_window);
+    let source = PatchSource::with_normalization(scene.clone(), cfg.input_norm());
     let mut src = [0u16; MAX_SOURCES];
     for (k, &s) in sources.iter().enumerate() {
         src[k] = s as u16;

@@ -79,7 +79,12 @@ fn tiny_config_learns_on_real_data() {
         serde_json::to_string(&net).unwrap(),
         serde_json::to_string(&want).unwrap()
     );
-    let set = SampleSet::open(&dir.path().join("val.idx"), &cfg.data.validation, 0).unwrap();
+    let set = SampleSet::open(
+        &dir.path().join("val.idx"),
+        &cfg.data.validation,
+        mpsim::learned::data::InputNorm::GLOBAL,
+    )
+    .unwrap();
     let (loss, acc) = evaluate(&model, &set, cfg.train.validation_samples, 256, cfg.data.window).unwrap();
     assert!(
         (loss - last.1).abs() < 1e-4 && (acc - last.2).abs() < 1e-9,

@@ -4,7 +4,7 @@ mod common;
 
 use mpsim::config::TrainingConfig;
 use mpsim::gray_image::GrayImage;
-use mpsim::learned::data::NormalizedImage;
+use mpsim::learned::data::{InputNorm, LOCAL_NORM_EPSILON, NormalizedImage};
 use mpsim::readers::load_scene;
 
 fn art_view() -> GrayImage {
@@ -30,8 +30,8 @@ fn local_normalisation_removes_a_local_gain_and_offset() {
     }
     let window = 11;
     let (a, b) = (
-        NormalizedImage::local(&g, window),
-        NormalizedImage::local(&changed, window),
+        NormalizedImage::local(&g, window, LOCAL_NORM_EPSILON),
+        NormalizedImage::local(&changed, window, LOCAL_NORM_EPSILON),
     );
     let (ga, gb) = (NormalizedImage::new(&g), NormalizedImage::new(&changed));
     let (mut local, mut global, mut n) = (0f64, 0f64, 0usize);
@@ -54,14 +54,20 @@ fn local_normalisation_removes_a_local_gain_and_offset() {
 #[test]
 fn a_flat_image_normalises_to_zero_and_window_zero_is_the_global_normalisation() {
     let flat = GrayImage::from_vec(40, 30, vec![93.0; 1200]);
-    assert!(NormalizedImage::local(&flat, 11).image.data.iter().all(|v| *v == 0.0));
+    assert!(
+        NormalizedImage::local(&flat, 11, LOCAL_NORM_EPSILON)
+            .image
+            .data
+            .iter()
+            .all(|v| *v == 0.0)
+    );
     let g = art_view();
     assert_eq!(
-        NormalizedImage::for_net(&g, 0).image.data,
+        NormalizedImage::for_net(&g, InputNorm::GLOBAL).image.data,
         NormalizedImage::new(&g).image.data
     );
-    let l = NormalizedImage::for_net(&g, 7);
-    assert_eq!(l.image.data, NormalizedImage::local(&g, 7).image.data);
+    let l = NormalizedImage::for_net(&g, InputNorm::local(7, 1.5));
+    assert_eq!(l.image.data, NormalizedImage::local(&g, 7, 1.5).image.data);
     assert!(l.image.data.iter().all(|v| v.is_finite()));
 }
 

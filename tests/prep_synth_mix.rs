@@ -154,9 +154,12 @@ fn prep_renders_the_synth_scans_once_mixes_them_by_weight_and_rerenders_on_a_new
         assert_eq!(refs.len(), 2, "scan{scene}: references_per_scan = 2");
     }
     // The trainer reopens it with the same expansion of the config.
-    let set =
-        mpsim::learned::training::SampleSet::open(&out.join("train.idx"), &config.data.expanded_scenes().unwrap(), 0)
-            .unwrap();
+    let set = mpsim::learned::training::SampleSet::open(
+        &out.join("train.idx"),
+        &config.data.expanded_scenes().unwrap(),
+        mpsim::learned::data::InputNorm::GLOBAL,
+    )
+    .unwrap();
     assert_eq!(set.scenes.len(), 3);
 
     // Second prep: nothing re-rendered, the cached files untouched, the index identical.

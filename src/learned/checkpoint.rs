@@ -209,6 +209,8 @@ fn parse_model_config(cpath: &Path, text: &str) -> Result<(MultiPatchNetConfig, 
     let architecture = value.clone();
     if let Some(top) = value.as_object_mut() {
         top.entry("normalization_window").or_insert(serde_json::Value::from(0));
+        top.entry("normalization_epsilon")
+            .or_insert(serde_json::Value::from(crate::learned::data::LOCAL_NORM_EPSILON));
     }
     if let Some(branch) = value.get_mut("branch").and_then(|b| b.as_object_mut()) {
         branch.entry("pool").or_insert(serde_json::Value::Bool(true));

@@ -18,9 +18,30 @@ use crate::sweep::homography::{PlaneHomography, apply};
 use data_prep::sample::SampleSpec;
 use rayon::prelude::*;
 
-/// ε of [`NormalizedImage::local`], in grey levels (0–255): about the sensor noise of the
-/// 8-bit images we hold, so texture below it is not blown up.
+/// Default ε of [`NormalizedImage::local`], in grey levels (0–255): about the sensor noise of
+/// the 8-bit images we hold, so texture below it is not blown up.
 pub const LOCAL_NORM_EPSILON: f64 = 4.0;
+
+/// How a network's input images are normalised (its config's `normalization_window` and
+/// `normalization_epsilon`): window 0 is the global normalisation.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct InputNorm {
+    pub window: usize,
+    /// ε of the local normalisation, grey levels.
+    pub epsilon: f64,
+}
+
+impl InputNorm {
+    /// Each image by its global mean and std (the paper's).
+    pub const GLOBAL: InputNorm = InputNorm {
+        window: 0,
+        epsilon: LOCAL_NORM_EPSILON,
+    };
+
+    pub fn local(window: usize, epsilon: f64) -> Self {
+        InputNorm { window, epsilon }
+    }
+}
 
 /// A view's grey image shifted and scaled to zero mean and unit variance (globally, or per
 /// neighbourhood with [`NormalizedImage::local`]). Per-image rather than per-patch statistics
@@ -49,21 +70,21 @@ impl NormalizedImage {
         }
     }
 
-    /// The input normalisation a network with `normalization_window` reads (its config's
-    /// field): [`Self::new`] for 0, else [`Self::local`]. Training and inference both come here.
-    pub fn for_net(gray: &GrayImage, normalization_window: usize) -> Self {
-        if normalization_window == 0 {
+    /// The input normalisation `norm` (a network config's): [`Self::new`] for window 0, else
+    /// [`Self::local`]. Training and inference both come here.
+    pub fn for_net(gray: &GrayImage, norm: InputNorm) -> Self {
+        if norm.window == 0 {
             Self::new(gray)
         } else {
-            Self::local(gray, normalization_window)
+            Self::local(gray, norm.window, norm.epsilon)
         }
     }
 
     /// Local contrast normalisation: each pixel becomes (I − μ)/√(σ² + ε²) with μ, σ² over the
-    /// `window`×`window` neighbourhood clipped to the image and ε = [`LOCAL_NORM_EPSILON`]
-    /// grey levels, so a flat, noisy region reads ≈ 0 instead of amplified noise. `mean` and
-    /// `std` keep the global statistics (the augmentation's levels refer to them).
-    pub fn local(gray: &GrayImage, window: usize) -> Self {
+    /// `window`×`window` neighbourhood clipped to the image and ε = `epsilon` grey levels
+    /// (default [`LOCAL_NORM_EPSILON`]), so a flat, noisy region reads ≈ 0 instead of amplified
+    /// noise. `mean` and `std` keep the global statistics (the augmentation's levels refer to them).
+    pub fn local(gray: &GrayImage, window: usize, epsilon: f64) -> Self {
         let global = Self::new(gray);
         let (w, h) = (gray.width, gray.height);
         let r = window / 2;
@@ -81,7 +102,7 @@ impl NormalizedImage {
                 s2[(y + 1) * stride + x + 1] = s2[y * stride + x + 1] + row2;
             }
         }
-        let eps2 = LOCAL_NORM_EPSILON * LOCAL_NORM_EPSILON;
+        let eps2 = epsilon * epsilon;
         let mut data = vec![0f32; w * h];
         data.par_chunks_mut(w.max(1)).enumerate().for_each(|(y, row)| {
             let (y0, y1) = (y.saturating_sub(r), (y + r + 1).min(h));
@@ -118,15 +139,15 @@ pub struct PatchSource {
 
 impl PatchSource {
     pub fn new(scene: Scene) -> Self {
-        Self::with_normalization(scene, 0)
+        Self::with_normalization(scene, InputNorm::GLOBAL)
     }
 
-    /// The scene normalised as a network with `normalization_window` reads it.
-    pub fn with_normalization(scene: Scene, normalization_window: usize) -> Self {
+    /// The scene normalised as a network with input normalisation `norm` reads it.
+    pub fn with_normalization(scene: Scene, norm: InputNorm) -> Self {
         let normalized: Vec<NormalizedImage> = scene
             .views
             .par_iter()
-            .map(|v| NormalizedImage::for_net(&v.image, normalization_window))
+            .map(|v| NormalizedImage::for_net(&v.image, norm))
             .collect();
         let levels = scene
             .views

@@ -261,7 +261,7 @@ impl LearnedCost {
         self.check_views(if pairs.is_some() { 2 } else { 1 + m })?;
         let r = views.reference;
         let (w, h) = (r.image.width, r.image.height);
-        let nw = self.config.normalization_window;
+        let nw = self.config.input_norm();
         let (reference, sources) = rayon::join(
             || NormalizedImage::for_net(&r.image, nw),
             || {
@@ -431,7 +431,7 @@ impl LearnedCost {
                 out.len()
             )));
         }
-        let nw = self.config.normalization_window;
+        let nw = self.config.input_norm();
         let reference = NormalizedImage::for_net(&r.image, nw);
         let sources: Vec<NormalizedImage> = views
             .sources

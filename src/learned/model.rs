@@ -107,6 +107,9 @@ pub struct MultiPatchNetConfig {
     /// [`crate::learned::data::NormalizedImage::for_net`]).
     #[config(default = 0)]
     pub normalization_window: usize,
+    /// ε of the local normalisation, grey levels (0–255).
+    #[config(default = 4.0)]
+    pub normalization_epsilon: f64,
 }
 
 impl MultiPatchNetConfig {
@@ -131,6 +134,10 @@ impl MultiPatchNetConfig {
                 "head_kernel = {} must be in 1..={MAX_KERNEL}",
                 self.head_kernel
             ));
+        }
+        let eps = self.normalization_epsilon;
+        if !(eps.is_finite() && eps > 0.0 && eps <= 255.0) {
+            return Err(format!("normalization_epsilon = {eps} must be in (0, 255] grey levels"));
         }
         let nw = self.normalization_window;
         if nw != 0 && (nw.is_multiple_of(2) || nw > crate::limits::MAX_NORMALIZATION_WINDOW) {
@@ -165,6 +172,11 @@ impl MultiPatchNetConfig {
             Fusion::MeanVar => 2 * c2,
         };
         (k + 1) * c1 + (k * c1 + 1) * c2 + (fused * hk + 1) * h + (h + 1) * h + (h + 1) * 2
+    }
+
+    /// The input normalisation this network reads.
+    pub fn input_norm(&self) -> crate::learned::data::InputNorm {
+        crate::learned::data::InputNorm::local(self.normalization_window, self.normalization_epsilon)
     }
 
     /// Side of the square input that yields exactly one score (32 for the paper's model).

@@ -14,7 +14,7 @@ use crate::learned::augment::Augmenter;
 use crate::learned::backend::to_vec;
 use crate::learned::checkpoint::{self, LogRow, TrainState};
 use crate::learned::curves::{write_curves, write_log_csv};
-use crate::learned::data::{PatchBatch, PatchSource, check_sample, cut_batch, cut_training_batch};
+use crate::learned::data::{InputNorm, PatchBatch, PatchSource, check_sample, cut_batch, cut_training_batch};
 use crate::learned::model::{MultiPatchNet, MultiPatchNetConfig};
 use crate::prep::{IndexMetadata, TRAIN_INDEX, VAL_INDEX, ensure_index};
 use burn::module::Module;
@@ -72,8 +72,8 @@ pub struct SampleSet {
 
 impl SampleSet {
     /// Opens `path` and loads the scenes of `entries`, checking that the index was made for them;
-    /// their images are normalised as a network with `normalization_window` reads them.
-    pub fn open(path: &Path, entries: &[crate::config::SceneEntry], normalization_window: usize) -> Result<SampleSet> {
+    /// their images are normalised as a network with input normalisation `norm` reads them.
+    pub fn open(path: &Path, entries: &[crate::config::SceneEntry], norm: InputNorm) -> Result<SampleSet> {
         let reader = IndexReader::open(path).map_err(|e| Error::invalid(path, e.to_string()))?;
         if reader.is_empty() {
             return Err(Error::invalid(path, "sample index is empty"));
@@ -98,7 +98,7 @@ impl SampleSet {
             .iter()
             .map(|s| {
                 crate::readers::load_scene(&s.path, Some(&s.format))
-                    .map(|sc| PatchSource::with_normalization(sc.scaled(s.scale), normalization_window))
+                    .map(|sc| PatchSource::with_normalization(sc.scaled(s.scale), norm))
             })
             .collect::<Result<Vec<_>>>()?;
         Ok(SampleSet {
@@ -291,13 +291,9 @@ pub fn train(cfg: &TrainingConfig, opts: &TrainOptions) -> Result<TrainReport> {
     }
     let train_idx = index_dir.join(TRAIN_INDEX);
     let val_idx = (!cfg.data.validation.is_empty()).then(|| index_dir.join(VAL_INDEX));
-    let train_set = SampleSet::open(&train_idx, &cfg.data.expanded_scenes()?, cfg.model.normalization_window)?;
+    let train_set = SampleSet::open(&train_idx, &cfg.data.expanded_scenes()?, cfg.model.input_norm())?;
     let val_set = match &val_idx {
-        Some(p) => Some(SampleSet::open(
-            p,
-            &cfg.data.validation,
-            cfg.model.normalization_window,
-        )?),
+        Some(p) => Some(SampleSet::open(p, &cfg.data.validation, cfg.model.input_norm())?),
         None => None,
     };
 
