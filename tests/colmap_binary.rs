@@ -433,7 +433,7 @@ fn infer_writes_colmap_depth_and_eval_reads_it() {
         .collect();
     args.push(ws.path().as_os_str());
     args.extend(["--out".as_ref(), out.as_os_str()]);
-    args.extend(sweep.iter().map(|s| std::ffi::OsStr::new(s)));
+    args.extend(sweep.iter().map(std::ffi::OsStr::new));
     run(&args);
     let bin = out.join("colmap/stereo/depth_maps/00009.png.photometric.bin");
     let pfm = read_pfm(&out.join("depth.pfm")).unwrap();
@@ -457,7 +457,7 @@ fn infer_writes_colmap_depth_and_eval_reads_it() {
     let mut args: Vec<&std::ffi::OsStr> = vec!["infer".as_ref(), "--ref".as_ref(), "1".as_ref(), "--scene".as_ref()];
     args.push(art.as_os_str());
     args.extend(["--out".as_ref(), out.as_os_str()]);
-    args.extend(sweep.iter().map(|s| std::ffi::OsStr::new(s)));
+    args.extend(sweep.iter().map(std::ffi::OsStr::new));
     run(&args);
     let bin = out.join("colmap/stereo/depth_maps/view1.png.photometric.bin");
     let eval = |depth: &Path| {

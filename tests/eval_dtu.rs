@@ -145,6 +145,7 @@ fn write_ply(path: &Path, points: &[Point3<f64>]) {
         &PointCloud {
             points: points.to_vec(),
             colors: Vec::new(),
+            normals: Vec::new(),
         },
     )
     .unwrap();

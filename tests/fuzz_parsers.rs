@@ -308,6 +308,7 @@ fn ply_reader() {
     let cloud = PointCloud {
         points: vec![Point3::new(1.0, 2.5, -3.0), Point3::new(0.0, 0.25, 1e3)],
         colors: vec![[1, 2, 3], [250, 128, 0]],
+        normals: Vec::new(),
     };
     write_point_cloud(&p, &cloud).unwrap();
     let binary = std::fs::read(&p).unwrap();

@@ -206,6 +206,7 @@ fn a_ply_cloud_makes_any_view_a_reference_and_positives_lie_on_it() {
     let cloud = data_prep::ply::PointCloud {
         points,
         colors: Vec::new(),
+        normals: Vec::new(),
     };
     data_prep::ply::write_point_cloud(&ply, &cloud).unwrap();
     let art = common::shared_data().join("middlebury2005/Art");

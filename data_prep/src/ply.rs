@@ -22,11 +22,15 @@ pub enum PlyError {
 pub struct PointCloud {
     pub points: Vec<Point3<f64>>,
     pub colors: Vec<[u8; 3]>,
+    /// Unit normals (nx ny nz), one per point, or empty. Written when present; the reader
+    /// does not keep them.
+    pub normals: Vec<[f32; 3]>,
 }
 
 #[derive(Clone, Copy, Debug, Default)]
 struct Vertex {
     p: [f64; 3],
+    n: [f32; 3],
     rgb: [u8; 3],
     has_rgb: bool,
 }
@@ -63,6 +67,9 @@ impl PropertyAccess for Vertex {
             "x" => Some(self.p[0] as f32),
             "y" => Some(self.p[1] as f32),
             "z" => Some(self.p[2] as f32),
+            "nx" => Some(self.n[0]),
+            "ny" => Some(self.n[1]),
+            "nz" => Some(self.n[2]),
             _ => None,
         }
     }
@@ -137,13 +144,22 @@ pub fn read_point_cloud(path: &Path) -> Result<PointCloud, PlyError> {
         } else {
             Vec::new()
         },
+        normals: Vec::new(),
     })
 }
 
-/// Writes a binary little-endian PLY (float x y z, and uchar red green blue when `cloud.colors`
-/// is non-empty), atomically.
+/// Writes a binary little-endian PLY (float x y z; float nx ny nz when `cloud.normals` is
+/// non-empty; uchar red green blue when `cloud.colors` is), atomically — the vertex layout
+/// Open3D and MeshLab read.
 pub fn write_point_cloud(path: &Path, cloud: &PointCloud) -> Result<(), PlyError> {
     let colored = !cloud.colors.is_empty();
+    let with_normals = !cloud.normals.is_empty();
+    if with_normals && cloud.normals.len() != cloud.points.len() {
+        return Err(PlyError::Format {
+            path: path.to_path_buf(),
+            msg: format!("{} normals for {} points", cloud.normals.len(), cloud.points.len()),
+        });
+    }
     if colored && cloud.colors.len() != cloud.points.len() {
         return Err(PlyError::Format {
             path: path.to_path_buf(),
@@ -159,6 +175,13 @@ pub fn write_point_cloud(path: &Path, cloud: &PointCloud) -> Result<(), PlyError
             .properties
             .add(PropertyDef::new(name.into(), PropertyType::Scalar(ScalarType::Float)));
     }
+    if with_normals {
+        for name in ["nx", "ny", "nz"] {
+            element
+                .properties
+                .add(PropertyDef::new(name.into(), PropertyType::Scalar(ScalarType::Float)));
+        }
+    }
     if colored {
         for name in ["red", "green", "blue"] {
             element
@@ -173,6 +196,7 @@ pub fn write_point_cloud(path: &Path, cloud: &PointCloud) -> Result<(), PlyError
         .enumerate()
         .map(|(i, p)| Vertex {
             p: [p.x, p.y, p.z],
+            n: cloud.normals.get(i).copied().unwrap_or_default(),
             rgb: cloud.colors.get(i).copied().unwrap_or_default(),
             has_rgb: colored,
         })
@@ -196,6 +220,7 @@ mod tests {
         let cloud = PointCloud {
             points: vec![Point3::new(1.0, 2.5, -3.0), Point3::new(0.0, 0.25, 1e3)],
             colors: vec![[1, 2, 3], [250, 128, 0]],
+            normals: Vec::new(),
         };
         write_point_cloud(&path, &cloud).unwrap();
         assert_eq!(read_point_cloud(&path).unwrap(), cloud);

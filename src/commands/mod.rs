@@ -6,6 +6,7 @@ pub mod eval;
 pub mod infer;
 pub mod plot;
 pub mod prep;
+pub mod reconstruct;
 pub mod synth;
 pub mod train;
 
@@ -36,6 +37,8 @@ pub enum Command {
     Bench(bench::BenchArgs),
     /// Re-render a run's curves.png (loss and accuracy) from its log.csv.
     Plot(plot::PlotArgs),
+    /// Every view's depth map of a scene, fused into one point cloud (restartable, shardable).
+    Reconstruct(reconstruct::ReconstructArgs),
     /// Render synthetic DTU-layout scans with exact ground-truth depth and point clouds.
     Synth(synth::SynthArgs),
 }
@@ -49,6 +52,7 @@ impl Cli {
             Command::Infer(args) => infer::run(args),
             Command::Bench(args) => bench::run(args),
             Command::Synth(args) => synth::run(args),
+            Command::Reconstruct(args) => reconstruct::run(args),
             Command::Plot(args) => plot::run(args),
         }
     }

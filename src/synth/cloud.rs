@@ -62,7 +62,11 @@ pub fn visible_surface_cloud(world: &SynthWorld, cameras: &[Camera], spacing: f6
             colors.push(rgb);
         }
     }
-    PointCloud { points, colors }
+    PointCloud {
+        points,
+        colors,
+        normals: Vec::new(),
+    }
 }
 
 #[cfg(test)]
