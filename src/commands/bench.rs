@@ -229,7 +229,7 @@ fn bench(args: &BenchArgs) -> Result<Vec<Throughput>> {
         similarity,
         views: args.views,
         planes: args.planes,
-        window,
+        window: Some(window),
         scale: args.scale,
         out: PathBuf::new(),
         consensus: args.consensus.clone(),

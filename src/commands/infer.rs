@@ -22,6 +22,7 @@ use crate::sweep::gt_check::gt_summary;
 use crate::sweep::pairwise::{check_window, check_window_fits};
 use crate::sweep::plane_sweep::{PlaneSweep, SweepOptions, SweepResult};
 use crate::sweep::sad::Sad;
+use crate::sweep::sift::Sift;
 use crate::sweep::zncc::Zncc;
 use crate::view_selection::{ViewSelectionOptions, select_sources, sources_by_name};
 use std::path::{Path, PathBuf};
@@ -33,6 +34,8 @@ pub enum Similarity {
     Sad,
     /// 1 − zero-mean normalised cross-correlation per pair.
     Zncc,
+    /// Euclidean distance between dense SIFT descriptors of the pair (paper Table 1).
+    Sift,
     /// The learned n-view similarity network (--model, default: the shipped model).
     Learned,
     /// The learned network on (reference, source) pairs, combined by --consensus (paper Table 1).
@@ -44,6 +47,7 @@ impl Similarity {
         match self {
             Similarity::Sad => "sad",
             Similarity::Zncc => "zncc",
+            Similarity::Sift => "sift",
             Similarity::Learned => "learned",
             Similarity::LearnedStereo => "learned-stereo",
         }
@@ -70,9 +74,10 @@ pub struct InferArgs {
     /// Depth planes, uniform in inverse depth over the depth range.
     #[arg(long, default_value_t = 256)]
     pub planes: usize,
-    /// Matching window side in pixels (even sizes: the pixel is right-below the centre).
-    #[arg(long, default_value_t = 32)]
-    pub window: usize,
+    /// Matching window side in pixels (even sizes: the pixel is right-below the centre);
+    /// default 32, for sift 64 (the SIFT patch, as in the paper).
+    #[arg(long)]
+    pub window: Option<usize>,
     /// Image scale (0.5 = half resolution); depth.pfm is at this resolution.
     #[arg(long, default_value_t = 1.0)]
     pub scale: f64,
@@ -129,6 +134,14 @@ pub struct InferArgs {
     pub min_confidence: f32,
 }
 
+impl InferArgs {
+    /// `--window`, or the similarity's default (64 for sift, 32 otherwise).
+    pub fn window(&self) -> usize {
+        self.window
+            .unwrap_or(if self.similarity == Similarity::Sift { 64 } else { 32 })
+    }
+}
+
 /// Builds the similarity the sweep runs. The one place that maps `--similarity` to a cost.
 pub fn build_cost(args: &InferArgs, sources: usize) -> Result<Box<dyn PlaneCost>> {
     let consensus: Consensus = args.consensus.parse()?;
@@ -139,15 +152,16 @@ pub fn build_cost(args: &InferArgs, sources: usize) -> Result<Box<dyn PlaneCost>
             "consensus bestk:{k} needs at least {k} source views, the sweep has {sources}"
         )));
     }
-    if args.prune.is_some() && matches!(args.similarity, Similarity::Sad | Similarity::Zncc) {
+    if args.prune.is_some() && matches!(args.similarity, Similarity::Sad | Similarity::Zncc | Similarity::Sift) {
         return Err(Error::config(format!(
             "--prune is a cascade for the learned similarities; --similarity {} scores every plane anyway",
             args.similarity.name()
         )));
     }
     Ok(match args.similarity {
-        Similarity::Sad => Box::new(PairwiseConsensus::new(Sad::new(args.window)?, consensus)),
-        Similarity::Zncc => Box::new(PairwiseConsensus::new(Zncc::new(args.window)?, consensus)),
+        Similarity::Sad => Box::new(PairwiseConsensus::new(Sad::new(args.window())?, consensus)),
+        Similarity::Zncc => Box::new(PairwiseConsensus::new(Zncc::new(args.window())?, consensus)),
+        Similarity::Sift => Box::new(PairwiseConsensus::new(Sift::new(args.window())?, consensus)),
         Similarity::Learned | Similarity::LearnedStereo => {
             let opts = LearnedCostOptions {
                 tile: args.tile,
@@ -238,7 +252,7 @@ fn check_args(args: &InferArgs) -> Result<()> {
     if !args.out.as_os_str().is_empty() {
         crate::io::output_dir::check_replaceable(&args.out, OUTPUT_FILES, "--out")?;
     }
-    check_window(args.window)?;
+    check_window(args.window())?;
     if !(args.scale.is_finite() && args.scale > 0.0 && args.scale <= 4.0) {
         return Err(Error::config(format!("--scale must be in (0, 4], got {}", args.scale)));
     }
@@ -329,7 +343,7 @@ pub fn prepare_scene(args: &InferArgs, full: Scene) -> Result<PreparedSweep> {
         scene.scaled(args.scale)
     };
     let reference = &scene.views[0].image;
-    check_window_fits(args.window, reference.width, reference.height)?;
+    check_window_fits(args.window(), reference.width, reference.height)?;
     SweepOptions {
         box_filter: args.box_filter,
         subpixel: !args.no_subpixel,
@@ -400,7 +414,7 @@ fn infer(args: &InferArgs) -> Result<()> {
         "depth_max": prep.range.max,
         "similarity": args.similarity.name(),
         "cost": cost.name(),
-        "window": args.window,
+        "window": args.window(),
         "consensus": args.consensus.parse::<Consensus>()?.to_string(),
         "box_filter": args.box_filter,
         "subpixel": !args.no_subpixel,
@@ -632,5 +646,13 @@ mod tests {
             build_cost(&args(&["--similarity", "sad"]), 4).unwrap().name(),
             "sad-3-mean"
         );
+        let sift = |extra: &[&str]| {
+            let mut v = vec!["mpsim", "--scene", "/s", "--ref", "a", "--out", "/o"];
+            v.extend_from_slice(&["--similarity", "sift"]);
+            v.extend_from_slice(extra);
+            build_cost(&Wrap::parse_from(v).args, 4).unwrap().name()
+        };
+        assert_eq!(sift(&[]), "sift-64-mean");
+        assert_eq!(sift(&["--window", "32", "--consensus", "bestk:2"]), "sift-32-bestk:2");
     }
 }
