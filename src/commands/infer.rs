@@ -4,6 +4,7 @@
 //! depth also as COLMAP reads it, `colmap/stereo/depth_maps/IMAGE.photometric.bin`.
 
 use crate::error::{Error, Result};
+use crate::eval::sweep_record::SweepRecord;
 use crate::io::atomic::write_bytes_atomic;
 use crate::io::colmap_array::write_colmap_depth;
 use crate::io::pfm::write_pfm;
@@ -402,26 +403,27 @@ fn infer(args: &InferArgs) -> Result<()> {
             100.0 * s.missing
         );
     }
-    let meta = serde_json::json!({
-        "scene": args.scene.display().to_string(),
-        "format": prep.scene.format,
-        "unit": prep.scene.unit,
-        "reference": views.reference.name,
-        "sources": source_names,
-        "scale": args.scale,
-        "planes": prep.planes.len(),
-        "depth_min": prep.range.min,
-        "depth_max": prep.range.max,
-        "similarity": args.similarity.name(),
-        "cost": cost.name(),
-        "window": args.window(),
-        "consensus": args.consensus.parse::<Consensus>()?.to_string(),
-        "box_filter": args.box_filter,
-        "subpixel": !args.no_subpixel,
-        "seconds": seconds,
-        "width": w,
-        "height": h,
-    });
+    let meta = SweepRecord {
+        path: args.out.join("sweep.json"),
+        scene: Some(args.scene.display().to_string()),
+        format: Some(prep.scene.format.clone()),
+        unit: Some(prep.scene.unit.clone()),
+        reference: Some(serde_json::Value::String(views.reference.name.clone())),
+        sources: Some(source_names),
+        scale: Some(args.scale),
+        planes: Some(prep.planes.len()),
+        depth_min: Some(prep.range.min),
+        depth_max: Some(prep.range.max),
+        similarity: Some(args.similarity.name().into()),
+        cost: Some(cost.name()),
+        window: Some(args.window()),
+        consensus: Some(args.consensus.parse::<Consensus>()?.to_string()),
+        box_filter: Some(args.box_filter),
+        subpixel: Some(!args.no_subpixel),
+        seconds: Some(seconds),
+        width: Some(w),
+        height: Some(h),
+    };
     let threshold = args
         .error_threshold
         .unwrap_or_else(|| default_error_threshold(&prep.scene.unit, prep.range));
@@ -476,7 +478,7 @@ fn write_outputs(
     out: &Path,
     prep: &PreparedSweep,
     result: &SweepResult,
-    meta: &serde_json::Value,
+    meta: &SweepRecord,
     error_threshold: f64,
     min_confidence: f32,
 ) -> Result<()> {
@@ -497,7 +499,7 @@ fn write_outputs(
         Some(&result.confidence),
         min_confidence,
     );
-    let json = serde_json::to_string_pretty(meta).map_err(|e| Error::config(format!("sweep.json: {e}")))?;
+    let json = meta.to_json()?;
     let colmap_depth = COLMAP_DEPTH.replace('*', &colmap_image_name(&prep.scene, reference));
     let mut files: Vec<(&str, Writer)> = vec![
         ("depth.pfm", Box::new(|p| write_pfm(p, &result.depth))),

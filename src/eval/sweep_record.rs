@@ -1,27 +1,59 @@
 //! `sweep.json`, the record `mpsim infer` writes beside its depth map: which scene, reference,
-//! scale and depth planes produced it. The evaluator reads it so that plane steps are measured
-//! on the planes the sweep actually used.
+//! scale and depth planes produced it. One type for the writer (`mpsim infer` fills every field)
+//! and the reader (`mpsim eval`, which also accepts hand-written records, so every field is
+//! optional there): the evaluator measures plane steps on the planes the sweep actually used.
 
 use crate::error::{Error, Result};
 use crate::scene::DepthRange;
 use crate::sweep::depth_planes::DepthPlanes;
 use std::path::{Path, PathBuf};
 
-/// The fields the evaluator uses; unknown fields are ignored, every field is optional.
-#[derive(Clone, Debug, Default, serde::Deserialize)]
+/// The sweep's record. Unknown fields are ignored when reading; absent ones are `None` (and
+/// are not written).
+#[derive(Clone, Debug, Default, PartialEq, serde::Deserialize, serde::Serialize)]
 pub struct SweepRecord {
     #[serde(skip)]
     pub path: PathBuf,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub scene: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub format: Option<String>,
+    /// The scene's length unit ("mm", "m", "arbitrary").
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub unit: Option<String>,
     /// View name (a string, or a number in hand-written records).
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub reference: Option<serde_json::Value>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub sources: Option<Vec<String>>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub scale: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub planes: Option<usize>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub depth_min: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub depth_max: Option<f64>,
+    /// `--similarity` (sad, zncc, sift, learned, learned-stereo).
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub similarity: Option<String>,
+    /// The cost's full name, e.g. "zncc-9-bestk:2".
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub cost: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub window: Option<usize>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub consensus: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub box_filter: Option<usize>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub subpixel: Option<bool>,
+    /// Sweep time.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub seconds: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub width: Option<usize>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub height: Option<usize>,
 }
 
@@ -84,6 +116,11 @@ impl SweepRecord {
         Ok(())
     }
 
+    /// The record as `sweep.json` text (pretty JSON).
+    pub fn to_json(&self) -> Result<String> {
+        serde_json::to_string_pretty(self).map_err(|e| Error::config(format!("sweep.json: {e}")))
+    }
+
     /// The reference view's name.
     pub fn reference_name(&self) -> Option<String> {
         match self.reference.as_ref()? {
@@ -132,6 +169,23 @@ mod tests {
         assert_eq!(rec.reference_name().as_deref(), Some("3"));
         let e = rec.depth_planes().unwrap_err().to_string();
         assert!(e.contains("sweep.json") && e.contains("0 < min < max"), "{e}");
+        // What the writer writes, the reader reads back unchanged.
+        let full = SweepRecord {
+            scene: Some("Art".into()),
+            unit: Some("mm".into()),
+            reference: Some(serde_json::Value::String("1".into())),
+            sources: Some(vec!["0".into(), "2".into()]),
+            planes: Some(256),
+            depth_min: Some(1.5),
+            depth_max: Some(9.0),
+            cost: Some("zncc-9-mean".into()),
+            subpixel: Some(true),
+            ..SweepRecord::default()
+        };
+        std::fs::write(&p, full.to_json().unwrap()).unwrap();
+        let mut back = SweepRecord::load(&p).unwrap();
+        back.path = PathBuf::new();
+        assert_eq!(back, full);
         std::fs::write(&p, "{ not json").unwrap();
         let e = SweepRecord::load(&p).unwrap_err().to_string();
         assert!(e.contains("sweep.json:1") && e.contains("not a sweep record"), "{e}");
