@@ -162,6 +162,11 @@ pub struct TrainSection {
     pub seed: u64,
     /// burn backend: `flex` (CPU, default), `wgpu` (feature `wgpu`), `ndarray` (feature `ndarray`).
     pub backend: crate::learned::backend::BackendKind,
+    /// Start from this model's weights (a `model.bpk` with its `model.json`, or a run folder)
+    /// instead of random ones — fine-tuning a trained model on other data. The architecture
+    /// must be the config's `[model]`; the optimiser and the iteration count start fresh.
+    /// `--resume` from a checkpoint of this run takes precedence.
+    pub init_from: Option<std::path::PathBuf>,
 }
 
 impl Default for TrainSection {
@@ -182,6 +187,7 @@ impl Default for TrainSection {
             log_every: 50,
             seed: 0,
             backend: crate::learned::backend::BackendKind::Flex,
+            init_from: None,
         }
     }
 }

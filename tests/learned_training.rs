@@ -187,3 +187,28 @@ fn bad_configs_name_the_file_and_the_problem() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("missing.toml"), "{err}");
 }
+
+/// `[train] init_from`: the run starts from a trained model's weights (its first validation is
+/// that model's, not chance); another architecture is refused, naming the file.
+#[test]
+fn init_from_starts_at_the_given_model_and_refuses_another_architecture() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut cfg = tiny_config();
+    cfg.train.init_from = Some(root.join("runs/tiny/model.bpk"));
+    let dir = tempfile::tempdir().unwrap();
+    let mut opts = options(dir.path());
+    opts.stop_after = Some(1);
+    let report = train(&cfg, &opts).unwrap();
+    let first = report.validations()[0];
+    assert_eq!(first.0, 0);
+    assert!(
+        first.2 > 0.7,
+        "initialised run starts at accuracy {} (chance 0.5)",
+        first.2
+    );
+
+    cfg.train.init_from = Some(root.join("runs/dense_mv1/model.bpk"));
+    let dir = tempfile::tempdir().unwrap();
+    let e = train(&cfg, &options(dir.path())).unwrap_err().to_string();
+    assert!(e.contains("dense_mv1/model.bpk") && e.contains("init_from"), "{e}");
+}

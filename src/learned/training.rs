@@ -300,6 +300,22 @@ pub fn train(cfg: &TrainingConfig, opts: &TrainOptions) -> Result<TrainReport> {
     let device = t.backend.training_device()?;
     device.seed(t.seed);
     let mut model = net_cfg.init(&device);
+    if let Some(from) = &t.init_from {
+        let (init, from_cfg) = checkpoint::load_model(from, &device)?;
+        let same = |c: &MultiPatchNetConfig| serde_json::to_value(c).ok();
+        if same(&from_cfg) != same(&net_cfg) {
+            return Err(Error::invalid(
+                from,
+                format!(
+                    "[train] init_from: this model's architecture differs from the config's [model] ({} vs {} parameters; model.json beside it says which)",
+                    from_cfg.parameter_count(),
+                    net_cfg.parameter_count()
+                ),
+            ));
+        }
+        model = init;
+        eprintln!("weights initialised from {}", from.display());
+    }
     let mut optim = optimizer(cfg);
     let mut state = TrainState {
         step: 0,
