@@ -14,7 +14,7 @@
 //! (0 ≤ i < n) and does not fuse, so a batch scheduler can split the views over machines that
 //! share the output folder; a final `fuse_only` call fuses what the shards wrote.
 
-use crate::commands::infer::{InferArgs, build_cost, prepare_scene};
+use crate::depth_job::{DepthJobSpec, build_cost, prepare_scene};
 use crate::error::{Error, Result};
 use crate::fusion::{DepthView, FusionOptions, FusionSummary, fuse};
 use crate::io::atomic::write_bytes_atomic;
@@ -82,7 +82,7 @@ impl std::str::FromStr for Shard {
 /// Everything one reconstruction needs. `sweep` carries the per-view sweep settings
 /// (`reference` and `out` are filled in per view).
 pub struct ReconstructJob {
-    pub sweep: InferArgs,
+    pub sweep: DepthJobSpec,
     pub refs: ViewList,
     pub out: PathBuf,
     pub shard: Option<Shard>,
@@ -97,7 +97,7 @@ fn stem(view: &str) -> String {
 }
 
 /// The sweep settings a view's record must match for the view to be skipped.
-fn settings(args: &InferArgs) -> serde_json::Value {
+fn settings(args: &DepthJobSpec) -> serde_json::Value {
     json!({
         "scene": args.scene.display().to_string(),
         "format": args.format,
@@ -106,12 +106,12 @@ fn settings(args: &InferArgs) -> serde_json::Value {
         "planes": args.planes,
         "window": args.window,
         "scale": args.scale,
-        "consensus": args.consensus,
+        "consensus": args.consensus.to_string(),
         "box_filter": args.box_filter,
-        "depth_range": args.depth_range,
+        "depth_range": args.depth_range.map(|r| [r.min, r.max]),
         "model": args.model.as_ref().map(|m| m.display().to_string()),
         "prune": args.prune,
-        "subpixel": !args.no_subpixel,
+        "subpixel": args.subpixel,
         "version": env!("CARGO_PKG_VERSION"),
     })
 }
@@ -275,7 +275,7 @@ impl ReconstructJob {
         let t = Instant::now();
         let result = PlaneSweep::new(SweepOptions {
             box_filter: args.box_filter,
-            subpixel: !args.no_subpixel,
+            subpixel: args.subpixel,
         })
         .run(&prep.views(), &prep.planes, cost)?;
         let seconds = t.elapsed().as_secs_f64();

@@ -5,7 +5,7 @@
 //! measured row of both suites (and the learned rows by `torch_bench.py` key) to one file.
 
 use crate::bench::{Throughput, measure, table};
-use crate::commands::infer::{InferArgs, Similarity, build_cost, prepare, thread_pool};
+use crate::depth_job::{DepthJobSpec, Similarity, build_cost, prepare, thread_pool};
 use crate::error::{Error, Result};
 use crate::learned::backend::BackendKind;
 use crate::learned::bench::{DepthMapBench, LearnedBench, LearnedBenchOptions, run_learned_bench};
@@ -222,30 +222,21 @@ fn bench(args: &BenchArgs) -> Result<Vec<Throughput>> {
     if args.windows.is_empty() || args.similarities.is_empty() {
         return Err(Error::config("--windows and --similarities need at least one value"));
     }
-    let infer = |similarity: Similarity, window: usize| InferArgs {
-        scene: args.scene.clone().unwrap_or_else(default_scene),
+    let consensus = args.consensus.parse()?;
+    let infer = |similarity: Similarity, window: usize| DepthJobSpec {
         format: args.format.clone(),
-        reference: args.reference.clone(),
-        similarity,
         views: args.views,
         planes: args.planes,
         window: Some(window),
         scale: args.scale,
-        out: PathBuf::new(),
-        consensus: args.consensus.clone(),
-        box_filter: 0,
-        depth_range: None,
+        consensus,
         sources: args.sources.clone(),
-        model: None,
-        backend: Default::default(),
         tile: 128,
-        planes_per_call: 8,
-        prune: None,
-        engine: Default::default(),
-        no_subpixel: false,
-        threads: args.threads,
-        error_threshold: None,
-        min_confidence: 0.0,
+        ..DepthJobSpec::new(
+            args.scene.clone().unwrap_or_else(default_scene),
+            args.reference.clone(),
+            similarity,
+        )
     };
     let max_window = args.windows.iter().copied().max().unwrap_or(1);
     let prep = prepare(&infer(args.similarities[0], max_window))?;

@@ -1,11 +1,12 @@
 //! `mpsim reconstruct`: every listed view's depth map, then one fused point cloud (the job is
 //! [`crate::reconstruct`]; this file is its arguments).
 
-use crate::commands::infer::{InferArgs, Similarity, thread_pool};
+use crate::depth_job::{DepthJobSpec, Similarity, thread_pool};
 use crate::fusion::FusionOptions;
 use crate::learned::backend::BackendKind;
 use crate::learned::inference::Engine;
 use crate::reconstruct::{ReconstructJob, Shard, ViewList};
+use crate::scene::DepthRange;
 use std::path::PathBuf;
 
 #[derive(clap::Args, Debug)]
@@ -84,32 +85,29 @@ pub struct ReconstructArgs {
 }
 
 pub fn run(args: ReconstructArgs) -> anyhow::Result<()> {
-    let sweep = InferArgs {
-        scene: args.scene.clone(),
+    let depth_range = match args.depth_range.as_deref() {
+        None => None,
+        Some([min, max]) => Some(DepthRange::new(*min, *max).map_err(|m| anyhow::anyhow!("--depth-range: {m}"))?),
+        Some(v) => anyhow::bail!("--depth-range takes MIN MAX, got {} values", v.len()),
+    };
+    let sweep = DepthJobSpec {
         format: args.format.clone(),
-        reference: String::new(),
-        similarity: args.similarity,
         views: args.views,
         planes: args.planes,
         window: args.window,
         scale: args.scale,
-        // The per-view outputs are the job's (depth/); infer's own --out check does not apply.
-        out: PathBuf::new(),
-        consensus: args.consensus.clone(),
+        consensus: args.consensus.parse()?,
         box_filter: args.box_filter,
-        depth_range: args.depth_range.clone(),
-        sources: None,
+        depth_range,
         model: args.model.clone(),
         backend: args.backend,
         tile: args.tile,
-        planes_per_call: 8,
         prune: args.prune,
         engine: args.engine,
-        no_subpixel: args.no_subpixel,
-        threads: args.threads,
-        error_threshold: None,
-        min_confidence: 0.0,
+        subpixel: !args.no_subpixel,
+        ..DepthJobSpec::new(args.scene.clone(), String::new(), args.similarity)
     };
+    sweep.validate()?;
     let job = ReconstructJob {
         sweep,
         refs: args.refs.parse::<ViewList>()?,

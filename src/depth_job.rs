@@ -1,0 +1,628 @@
+//! The depth-map job (reference view, its sources, a similarity, the plane sweep, its outputs)
+//! as a library: a validated [`DepthJobSpec`], [`prepare`], [`build_cost`], [`sweep`] and
+//! [`write_outputs`]. `mpsim infer`, `bench` and `reconstruct` are thin callers (their clap
+//! arguments live in `commands/`).
+
+use crate::error::{Error, Result};
+use crate::eval::sweep_record::SweepRecord;
+use crate::io::atomic::write_bytes_atomic;
+use crate::io::colmap_array::write_colmap_depth;
+use crate::io::pfm::write_pfm;
+use crate::learned::backend::BackendKind;
+use crate::learned::inference::{Cascade, Engine, LearnedCost, LearnedCostOptions};
+use crate::learned::stereo::LearnedStereo;
+use crate::output::depth_png::{colorize_depth, encode_png};
+use crate::output::error_png::error_image;
+use crate::output::point_cloud::{depth_to_cloud, write_cloud};
+use crate::readers::load_scene;
+use crate::scene::{DepthRange, Scene};
+use crate::sweep::consensus::{Consensus, PairwiseConsensus};
+use crate::sweep::cost::{PlaneCost, SweepViews};
+use crate::sweep::depth_planes::DepthPlanes;
+use crate::sweep::gt_check::gt_summary;
+use crate::sweep::pairwise::{check_window, check_window_fits};
+use crate::sweep::plane_sweep::{PlaneSweep, SweepOptions, SweepResult};
+use crate::sweep::sad::Sad;
+use crate::sweep::sift::Sift;
+use crate::sweep::zncc::Zncc;
+use crate::view_selection::{ViewSelectionOptions, select_sources, sources_by_name};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Similarity {
+    /// Mean absolute difference per (reference, source) pair.
+    Sad,
+    /// 1 − zero-mean normalised cross-correlation per pair.
+    Zncc,
+    /// Euclidean distance between dense SIFT descriptors of the pair (paper Table 1).
+    Sift,
+    /// The learned n-view similarity network (--model, default: the shipped model).
+    Learned,
+    /// The learned network on (reference, source) pairs, combined by --consensus (paper Table 1).
+    LearnedStereo,
+}
+
+impl Similarity {
+    pub fn name(self) -> &'static str {
+        match self {
+            Similarity::Sad => "sad",
+            Similarity::Zncc => "zncc",
+            Similarity::Sift => "sift",
+            Similarity::Learned => "learned",
+            Similarity::LearnedStereo => "learned-stereo",
+        }
+    }
+}
+
+/// What one depth map is made of, typed and validated ([`DepthJobSpec::validate`]);
+/// [`DepthJobSpec::new`] gives `mpsim infer`'s defaults (the paper's: 5 views, 256 planes,
+/// mean consensus, sub-pixel refinement).
+#[derive(Clone, Debug)]
+pub struct DepthJobSpec {
+    pub scene: PathBuf,
+    /// Scene layout (None: detected).
+    pub format: Option<String>,
+    /// Reference view by name.
+    pub reference: String,
+    pub similarity: Similarity,
+    /// Views per depth map, reference included (ignored when `sources` is given).
+    pub views: usize,
+    /// Source views by name instead of the automatic selection.
+    pub sources: Option<Vec<String>>,
+    pub planes: usize,
+    /// Depth range to sweep (None: the scene's).
+    pub depth_range: Option<DepthRange>,
+    /// Matching window (None: the similarity's default, see [`DepthJobSpec::window`]).
+    pub window: Option<usize>,
+    pub scale: f64,
+    pub consensus: Consensus,
+    pub box_filter: usize,
+    pub subpixel: bool,
+    /// Learned model (None: the shipped one).
+    pub model: Option<PathBuf>,
+    pub backend: BackendKind,
+    pub tile: usize,
+    pub planes_per_call: usize,
+    /// Learned cascade: each pixel's K best ZNCC planes.
+    pub prune: Option<usize>,
+    pub engine: Engine,
+    /// error.png saturation (None: [`default_error_threshold`]).
+    pub error_threshold: Option<f64>,
+    /// points.ply leaves out pixels below this confidence.
+    pub min_confidence: f32,
+}
+
+impl DepthJobSpec {
+    pub fn new(scene: impl Into<PathBuf>, reference: impl Into<String>, similarity: Similarity) -> Self {
+        DepthJobSpec {
+            scene: scene.into(),
+            format: None,
+            reference: reference.into(),
+            similarity,
+            views: 5,
+            sources: None,
+            planes: 256,
+            depth_range: None,
+            window: None,
+            scale: 1.0,
+            consensus: Consensus::Mean,
+            box_filter: 0,
+            subpixel: true,
+            model: None,
+            backend: BackendKind::Flex,
+            tile: 192,
+            planes_per_call: 8,
+            prune: None,
+            engine: Engine::Auto,
+            error_threshold: None,
+            min_confidence: 0.0,
+        }
+    }
+
+    /// The window, or the similarity's default (64 for sift, as in the paper; 32 otherwise).
+    pub fn window(&self) -> usize {
+        self.window
+            .unwrap_or(if self.similarity == Similarity::Sift { 64 } else { 32 })
+    }
+
+    /// Checks what does not need the scene, so a typo fails before loading (messages name the
+    /// command-line flags).
+    pub fn validate(&self) -> Result<()> {
+        if self.planes < 2 {
+            return Err(Error::config(format!(
+                "--planes must be at least 2, got {}",
+                self.planes
+            )));
+        }
+        if self.planes > crate::limits::MAX_PLANES {
+            return Err(Error::config(format!(
+                "--planes {} exceeds the limit of {} planes",
+                self.planes,
+                crate::limits::MAX_PLANES
+            )));
+        }
+        if !(self.min_confidence.is_finite() && (0.0..=1.0).contains(&self.min_confidence)) {
+            return Err(Error::config(format!(
+                "--min-confidence must be in [0, 1] (the confidence's range), got {}",
+                self.min_confidence
+            )));
+        }
+        check_window(self.window())?;
+        if !(self.scale.is_finite() && self.scale > 0.0 && self.scale <= 4.0) {
+            return Err(Error::config(format!("--scale must be in (0, 4], got {}", self.scale)));
+        }
+        if self.sources.is_none() && self.views < 2 {
+            return Err(Error::config(format!(
+                "--views counts the reference too and must be at least 2, got {}",
+                self.views
+            )));
+        }
+        if let Some(t) = self.error_threshold
+            && !(t.is_finite() && t > 0.0)
+        {
+            return Err(Error::config(format!("--error-threshold must be > 0, got {t}")));
+        }
+        Ok(())
+    }
+}
+
+/// A swept depth map and its record, not yet written.
+pub struct DepthJob {
+    pub prep: PreparedSweep,
+    pub result: SweepResult,
+    pub record: SweepRecord,
+}
+
+/// Builds the similarity the sweep runs. The one place that maps `--similarity` to a cost.
+pub fn build_cost(spec: &DepthJobSpec, sources: usize) -> Result<Box<dyn PlaneCost>> {
+    let consensus = spec.consensus;
+    if let Consensus::BestK(k) = consensus
+        && k > sources
+    {
+        return Err(Error::config(format!(
+            "consensus bestk:{k} needs at least {k} source views, the sweep has {sources}"
+        )));
+    }
+    if spec.prune.is_some() && matches!(spec.similarity, Similarity::Sad | Similarity::Zncc | Similarity::Sift) {
+        return Err(Error::config(format!(
+            "--prune is a cascade for the learned similarities; --similarity {} scores every plane anyway",
+            spec.similarity.name()
+        )));
+    }
+    Ok(match spec.similarity {
+        Similarity::Sad => Box::new(PairwiseConsensus::new(Sad::new(spec.window())?, consensus)),
+        Similarity::Zncc => Box::new(PairwiseConsensus::new(Zncc::new(spec.window())?, consensus)),
+        Similarity::Sift => Box::new(PairwiseConsensus::new(Sift::new(spec.window())?, consensus)),
+        Similarity::Learned | Similarity::LearnedStereo => {
+            let opts = LearnedCostOptions {
+                tile: spec.tile,
+                planes_per_call: spec.planes_per_call,
+                backend: spec.backend,
+                engine: spec.engine,
+                cascade: spec.prune.map(Cascade::new),
+                ..LearnedCostOptions::default()
+            };
+            let cost = match &spec.model {
+                Some(model) => LearnedCost::load(model, opts)?,
+                None => LearnedCost::load_shipped(opts)?,
+            };
+            if spec.similarity == Similarity::LearnedStereo {
+                Box::new(LearnedStereo::new(cost, consensus)?)
+            } else {
+                Box::new(cost)
+            }
+        }
+    })
+}
+
+/// A rayon pool with `threads` workers (all cores when None or 0).
+pub fn thread_pool(threads: Option<usize>) -> Result<rayon::ThreadPool> {
+    if let Some(n) = threads
+        && n > crate::limits::MAX_THREADS
+    {
+        return Err(Error::config(format!(
+            "--threads {n} exceeds the limit of {} (this machine has {} cores; leave --threads out to use them all)",
+            crate::limits::MAX_THREADS,
+            std::thread::available_parallelism().map_or(1, |n| n.get())
+        )));
+    }
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads.unwrap_or(0))
+        .build()
+        .map_err(|e| Error::config(format!("cannot start worker threads: {e}")))
+}
+
+/// The scene cut down to the reference and its sources (scaled), with everything the sweep needs.
+pub struct PreparedSweep {
+    pub scene: Scene,
+    /// Index of the reference in `scene.views`; the sources are all the others, in order.
+    pub reference: usize,
+    pub sources: Vec<usize>,
+    pub range: DepthRange,
+    pub planes: DepthPlanes,
+}
+
+impl PreparedSweep {
+    pub fn views(&self) -> SweepViews<'_> {
+        SweepViews {
+            reference: &self.scene.views[self.reference],
+            sources: self.sources.iter().map(|&i| &self.scene.views[i]).collect(),
+        }
+    }
+}
+
+/// Loads the scene, picks the sources, scales the views that take part and fixes the planes.
+pub fn prepare(spec: &DepthJobSpec) -> Result<PreparedSweep> {
+    spec.validate()?;
+    prepare_scene(spec, load_scene(&spec.scene, spec.format.as_deref())?)
+}
+
+/// [`prepare`] for a scene already in memory.
+pub fn prepare_scene(spec: &DepthJobSpec, full: Scene) -> Result<PreparedSweep> {
+    spec.validate()?;
+    let r = full.view_index(&spec.reference).ok_or_else(|| {
+        Error::config(format!(
+            "--ref: no view named '{}' in {}; views are {}",
+            spec.reference,
+            spec.scene.display(),
+            full.view_names()
+        ))
+    })?;
+    let sources = match &spec.sources {
+        Some(names) => {
+            let s = sources_by_name(&full, r, names)?;
+            if s.is_empty() {
+                return Err(Error::config("--sources names no view"));
+            }
+            if let Some((i, _)) = s.iter().enumerate().find(|(i, v)| s[..*i].contains(v)) {
+                return Err(Error::config(format!("--sources names view '{}' twice", names[i])));
+            }
+            s
+        }
+        None => select_sources(&full, r, spec.views - 1, &ViewSelectionOptions::default())?,
+    };
+    let range = match spec.depth_range {
+        Some(range) => range,
+        None => full.views[r].depth_range.or(full.depth_range).ok_or_else(|| {
+            Error::config(format!(
+                "scene {} ({}) defines no depth range; pass --depth-range MIN MAX (in {})",
+                spec.scene.display(),
+                full.format,
+                full.unit
+            ))
+        })?,
+    };
+    let planes = DepthPlanes::new(range, spec.planes).map_err(Error::config)?;
+    // Only the views that take part are scaled (a DTU scan has 49).
+    let mut full = full;
+    let mut all: Vec<Option<crate::scene::View>> = std::mem::take(&mut full.views).into_iter().map(Some).collect();
+    let views: Vec<crate::scene::View> = std::iter::once(r)
+        .chain(sources.iter().copied())
+        .filter_map(|i| all[i].take())
+        .collect();
+    drop(all);
+    let n = views.len();
+    let scene = Scene { views, ..full };
+    let scene = if (spec.scale - 1.0).abs() < 1e-12 {
+        scene
+    } else {
+        scene.scaled(spec.scale)
+    };
+    let reference = &scene.views[0].image;
+    check_window_fits(spec.window(), reference.width, reference.height)?;
+    SweepOptions {
+        box_filter: spec.box_filter,
+        subpixel: spec.subpixel,
+    }
+    .validate_for(reference.width, reference.height)?;
+    Ok(PreparedSweep {
+        scene,
+        reference: 0,
+        sources: (1..n).collect(),
+        range,
+        planes,
+    })
+}
+
+/// One depth map: prepares the views, builds the cost, sweeps (printing the workload, the time
+/// and, with GT, bad-1/2/4) and fills the record `sweep.json` holds; writes nothing.
+pub fn sweep(spec: &DepthJobSpec) -> Result<DepthJob> {
+    let prep = prepare(spec)?;
+    let cost = build_cost(spec, prep.sources.len())?;
+    let options = SweepOptions {
+        box_filter: spec.box_filter,
+        subpixel: spec.subpixel,
+    };
+    let views = prep.views();
+    let (w, h) = (views.reference.image.width, views.reference.image.height);
+    let source_names: Vec<String> = views.sources.iter().map(|v| v.name.clone()).collect();
+    // The workload up front (planes are limited to MAX_PLANES), so a long sweep says so.
+    let workload = (w * h) as f64 * prep.planes.len() as f64 * views.sources.len() as f64;
+    eprintln!(
+        "sweep: {} ref {} sources [{}], {w}×{h}, {} planes {:.4}..{:.4} {}, {}: {:.3} G pixel·plane·view evaluations",
+        prep.scene.name,
+        views.reference.name,
+        source_names.join(", "),
+        prep.planes.len(),
+        prep.range.min,
+        prep.range.max,
+        prep.scene.unit,
+        cost.name(),
+        workload / 1e9
+    );
+    let t = Instant::now();
+    let result = PlaneSweep::new(options).run(&views, &prep.planes, cost.as_ref())?;
+    let seconds = t.elapsed().as_secs_f64();
+    let evals = (w * h * prep.planes.len() * views.sources.len()) as f64;
+    eprintln!(
+        "sweep: {seconds:.2} s ({:.1} M pixel·plane·view/s, {} threads)",
+        evals / seconds / 1e6,
+        rayon::current_num_threads()
+    );
+    if let Some(gt) = &views.reference.gt_depth {
+        let s = gt_summary(&result.depth, gt, &prep.planes);
+        eprintln!(
+            "ground truth: {} px, bad-1 {:.2} %, bad-2 {:.2} %, bad-4 {:.2} % (planes), no estimate {:.2} %",
+            s.pixels,
+            100.0 * s.bad1,
+            100.0 * s.bad2,
+            100.0 * s.bad4,
+            100.0 * s.missing
+        );
+    }
+    let meta = SweepRecord {
+        path: PathBuf::new(),
+        scene: Some(spec.scene.display().to_string()),
+        format: Some(prep.scene.format.clone()),
+        unit: Some(prep.scene.unit.clone()),
+        reference: Some(serde_json::Value::String(views.reference.name.clone())),
+        sources: Some(source_names),
+        scale: Some(spec.scale),
+        planes: Some(prep.planes.len()),
+        depth_min: Some(prep.range.min),
+        depth_max: Some(prep.range.max),
+        similarity: Some(spec.similarity.name().into()),
+        cost: Some(cost.name()),
+        window: Some(spec.window()),
+        consensus: Some(spec.consensus.to_string()),
+        box_filter: Some(spec.box_filter),
+        subpixel: Some(spec.subpixel),
+        seconds: Some(seconds),
+        width: Some(w),
+        height: Some(h),
+    };
+    Ok(DepthJob {
+        prep,
+        result,
+        record: meta,
+    })
+}
+
+/// The paper's 20 mm in the scene's unit, or 1 % of the depth range when the unit is unknown.
+pub fn default_error_threshold(unit: &str, range: DepthRange) -> f64 {
+    match unit {
+        "mm" => 20.0,
+        "cm" => 2.0,
+        "m" => 0.02,
+        _ => (range.max - range.min) / 100.0,
+    }
+}
+
+/// Every file `mpsim infer` writes into `--out` (error.png only with GT).
+pub const OUTPUT_FILES: &[&str] = &[
+    "depth.pfm",
+    "confidence.pfm",
+    "depth.png",
+    "error.png",
+    "points.ply",
+    "sweep.json",
+    COLMAP_DEPTH,
+];
+
+/// The depth map again in COLMAP's dense array format ([`crate::io::colmap_array`]), where
+/// COLMAP's workspace keeps it: `*` is the reference image's name (with its extension, as
+/// COLMAP names depth maps: `view1.png.photometric.bin`).
+pub const COLMAP_DEPTH: &str = "colmap/stereo/depth_maps/*.photometric.bin";
+
+/// The image name COLMAP would use for `view`: its path under the scene's `images/` folder, or
+/// its file name.
+pub fn colmap_image_name(scene: &Scene, view: &crate::scene::View) -> String {
+    let name = view
+        .path
+        .strip_prefix(scene.root.join("images"))
+        .ok()
+        .filter(|p| !p.as_os_str().is_empty())
+        .or_else(|| view.path.file_name().map(Path::new))
+        .map(|p| p.to_string_lossy().into_owned());
+    name.unwrap_or_else(|| view.name.clone())
+}
+
+/// Writes every output as one transaction ([`crate::io::output_dir`]): into a staging folder
+/// beside OUT, then swapped in, so OUT holds either the previous complete result or the new one,
+/// never a mix, and never loses the previous one on failure.
+pub fn write_outputs(
+    out: &Path,
+    prep: &PreparedSweep,
+    result: &SweepResult,
+    meta: &SweepRecord,
+    error_threshold: f64,
+    min_confidence: f32,
+) -> Result<()> {
+    let reference = &prep.scene.views[prep.reference];
+    // Everything that can fail without touching the disk happens first.
+    let depth_png = encode_png(&out.join("depth.png"), &colorize_depth(&result.depth, prep.range))?;
+    let error_png = match &reference.gt_depth {
+        Some(gt) => Some(encode_png(
+            &out.join("error.png"),
+            &error_image(&result.depth, gt, error_threshold),
+        )?),
+        None => None,
+    };
+    let cloud = depth_to_cloud(
+        &result.depth,
+        &reference.camera,
+        &reference.rgb,
+        Some(&result.confidence),
+        min_confidence,
+    );
+    let json = meta.to_json()?;
+    let colmap_depth = COLMAP_DEPTH.replace('*', &colmap_image_name(&prep.scene, reference));
+    let mut files: Vec<(&str, Writer)> = vec![
+        ("depth.pfm", Box::new(|p| write_pfm(p, &result.depth))),
+        ("confidence.pfm", Box::new(|p| write_pfm(p, &result.confidence))),
+        ("depth.png", Box::new(|p| write_bytes_atomic(p, &depth_png))),
+    ];
+    files.push((&colmap_depth, Box::new(|p| write_colmap_depth(p, &result.depth))));
+    if let Some(bytes) = &error_png {
+        files.push(("error.png", Box::new(move |p| write_bytes_atomic(p, bytes))));
+    }
+    files.push(("points.ply", Box::new(|p| write_cloud(p, &cloud))));
+    // Last: its presence says the rest is complete.
+    files.push(("sweep.json", Box::new(|p| write_bytes_atomic(p, json.as_bytes()))));
+    write_all_or_nothing(out, &files)
+}
+
+/// Writes one output file at the path it is given.
+type Writer<'a> = Box<dyn Fn(&Path) -> Result<()> + 'a>;
+
+/// Writes each (name, writer) into a staging folder and swaps it in as `out`; on the first
+/// failure the staging folder is dropped and `out` keeps what it held.
+fn write_all_or_nothing(out: &Path, files: &[(&str, Writer)]) -> Result<()> {
+    let staged = crate::io::output_dir::StagedDir::begin(out, OUTPUT_FILES, "--out")?;
+    for (name, write) in files {
+        write(&staged.path().join(name))?;
+    }
+    staged.commit()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::camera::Camera;
+    use crate::commands::infer::InferArgs;
+    use crate::gray_image::GrayImage;
+    use crate::scene::{GroundTruthFiles, View};
+    use clap::Parser;
+    use nalgebra::{Matrix3, Vector3};
+
+    #[derive(Parser)]
+    struct Wrap {
+        #[command(flatten)]
+        args: InferArgs,
+    }
+
+    fn args(extra: &[&str]) -> DepthJobSpec {
+        let mut v = vec!["mpsim", "--scene", "/s", "--ref", "a", "--out", "/o", "--window", "3"];
+        v.extend_from_slice(extra);
+        Wrap::parse_from(v).args.spec().unwrap()
+    }
+
+    /// Two 16×12 views 1 unit apart, without a depth range (like Strecha's fountain).
+    fn rangeless_scene() -> Scene {
+        let k = Matrix3::new(20.0, 0.0, 7.5, 0.0, 20.0, 5.5, 0.0, 0.0, 1.0);
+        let view = |name: &str, x: f64| View {
+            name: name.into(),
+            path: name.into(),
+            image: GrayImage::new(16, 12),
+            rgb: image::RgbImage::new(16, 12),
+            camera: Camera::new(k, Matrix3::identity(), Vector3::new(-x, 0.0, 0.0), 16, 12),
+            gt_depth: None,
+            depth_range: None,
+        };
+        Scene {
+            name: "fountain".into(),
+            root: "/s".into(),
+            format: "strecha".into(),
+            unit: "m".into(),
+            views: vec![view("a", 0.0), view("b", 1.0)],
+            depth_range: None,
+            gt_files: GroundTruthFiles::default(),
+            pairs: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn a_failing_write_keeps_the_previous_result_whole() {
+        let tmp = tempfile::tempdir().unwrap();
+        let out = tmp.path().join("o");
+        let ok: Writer = Box::new(|p: &Path| write_bytes_atomic(p, b"old"));
+        write_all_or_nothing(
+            &out,
+            &[
+                ("depth.pfm", ok),
+                ("sweep.json", Box::new(|p: &Path| write_bytes_atomic(p, b"{}"))),
+            ],
+        )
+        .unwrap();
+        let new: Writer = Box::new(|p: &Path| write_bytes_atomic(p, b"new"));
+        let fail: Writer = Box::new(|p: &Path| Err(Error::io(p, std::io::Error::other("no space left on device"))));
+        let e = write_all_or_nothing(&out, &[("depth.pfm", new), ("points.ply", fail)]).unwrap_err();
+        assert!(e.to_string().contains("no space left"), "{e}");
+        assert_eq!(std::fs::read(out.join("depth.pfm")).unwrap(), b"old");
+        assert!(out.join("sweep.json").is_file() && !out.join("points.ply").exists());
+        assert_eq!(
+            std::fs::read_dir(tmp.path()).unwrap().count(),
+            1,
+            "staging folder left behind"
+        );
+    }
+
+    #[test]
+    fn missing_depth_range_asks_for_the_flag() {
+        let e = prepare_scene(&args(&["--views", "2"]), rangeless_scene())
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(
+            e.contains("defines no depth range") && e.contains("--depth-range MIN MAX"),
+            "{e}"
+        );
+        let p = prepare_scene(&args(&["--views", "2", "--depth-range", "2", "9"]), rangeless_scene()).unwrap();
+        assert_eq!(p.range, DepthRange::new(2.0, 9.0).unwrap());
+        assert_eq!(p.planes.len(), 256);
+        assert_eq!(p.scene.views.len(), 2);
+    }
+
+    #[test]
+    fn learned_defaults_to_the_shipped_model_and_names_a_missing_one() {
+        let cost = build_cost(&args(&["--similarity", "learned"]), 4).unwrap();
+        assert!(cost.name().starts_with("learned"), "{}", cost.name());
+        let e = build_cost(
+            &args(&["--similarity", "learned-stereo", "--model", "missing/m.bpk"]),
+            4,
+        )
+        .err()
+        .unwrap()
+        .to_string();
+        assert!(e.contains("missing/m"), "{e}");
+        let model = concat!(env!("CARGO_MANIFEST_DIR"), "/runs/tiny/model.bpk");
+        let cost = build_cost(&args(&["--similarity", "learned", "--model", model]), 4).unwrap();
+        assert!(cost.name().starts_with("learned"), "{}", cost.name());
+        let cost = build_cost(
+            &args(&[
+                "--similarity",
+                "learned-stereo",
+                "--model",
+                model,
+                "--consensus",
+                "bestk:2",
+            ]),
+            4,
+        )
+        .unwrap();
+        assert_eq!(cost.name(), "learned-stereo-bestk:2");
+        assert_eq!(
+            build_cost(&args(&["--similarity", "sad"]), 4).unwrap().name(),
+            "sad-3-mean"
+        );
+        let sift = |extra: &[&str]| {
+            let mut v = vec!["mpsim", "--scene", "/s", "--ref", "a", "--out", "/o"];
+            v.extend_from_slice(&["--similarity", "sift"]);
+            v.extend_from_slice(extra);
+            build_cost(&Wrap::parse_from(v).args.spec().unwrap(), 4).unwrap().name()
+        };
+        assert_eq!(sift(&[]), "sift-64-mean");
+        assert_eq!(sift(&["--window", "32", "--consensus", "bestk:2"]), "sift-32-bestk:2");
+    }
+}
