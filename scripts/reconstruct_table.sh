@@ -7,15 +7,15 @@
 #
 #   scripts/reconstruct_table.sh [OUT_DIR]       (default out/reconstruct_table)
 #
-# Environment: SCANS (default 5), SIMS (default "sad zncc learned"), REFS (views that get a
+# Environment: SCANS (default 5), SIMS (default "sad zncc learned-stereo learned"), REFS (views that get a
 #   depth map, default "all"), PLANES (default 192), WINDOW (classic window, default 9),
-#   LEARNED_ARGS (default "--prune 16 --box-filter 5"), SINGLE_VIEW (default 25), MPSIM.
+#   LEARNED_ARGS (default "--prune 16 --box-filter 5"; for learned and learned-stereo), SINGLE_VIEW (default 25), MPSIM.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 MPSIM=${MPSIM:-target/release/mpsim}
 OUT=${1:-${OUT:-out/reconstruct_table}}
 SCANS=${SCANS:-5}
-SIMS=${SIMS:-sad zncc learned}
+SIMS=${SIMS:-sad zncc learned-stereo learned}
 REFS=${REFS:-all}
 PLANES=${PLANES:-192}
 WINDOW=${WINDOW:-9}
@@ -31,7 +31,7 @@ for s in $(seq 101 $((100 + SCANS))); do
   sdir="$OUT/scans/Rectified/scan$s" # a DTU scan folder: the reader finds its root
   for sim in $SIMS; do
     args=(--similarity "$sim" --planes "$PLANES")
-    if [ "$sim" = learned ]; then
+    if [ "$sim" = learned ] || [ "$sim" = learned-stereo ]; then
       # shellcheck disable=SC2206
       args+=($LEARNED_ARGS)
     else
@@ -64,6 +64,12 @@ print("|---|---|---|---|---|---|---|---|---|---|")
 for (sim, kind), rs in sorted(acc.items()):
     m = [sum(c) / len(rs) for c in zip(*rs)]
     print(f"| {sim} | {kind} | {len(rs)} | {m[0]:.2f} | {m[1]:.2f} | {m[2]:.2f} | {m[3]:.2f} | {m[4]:.1f} | {m[5]:.1f} | {m[6]:.0f} |")
+print("\nThe paper's Table 1 (DTU, 20 objects, real scans: different data; printed for the ordering only):\n")
+print("| similarity | #views | acc. mean | acc. median | comp. mean | comp. median |")
+print("|---|---|---|---|---|---|")
+for row in [("SAD", "4×2", 1.868, 0.617, 2.534, 1.148), ("ZNCC", "4×2", 1.237, 0.577, 2.260, 1.025),
+            ("OUR stereo", "4×2", 1.339, 0.453, 2.964, 1.391), ("OUR 5-view", "5", 1.356, 0.472, 2.126, 0.868)]:
+    print("| %s | %s | %.3f | %.3f | %.3f | %.3f |" % row)
 print("\nmm; means over the scans; DTU protocol with a 20 mm cut-off (no ObsMask, no ground plane: synthetic scans).")
 print("'single' = one view's own cloud (view %s); 'fused' = mpsim reconstruct's fused.ply. s / scan: the reconstruction's time." % "25")
 PY
