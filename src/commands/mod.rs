@@ -3,6 +3,7 @@
 
 pub mod bench;
 pub mod eval;
+pub mod figure;
 pub mod infer;
 pub mod plot;
 pub mod prep;
@@ -37,6 +38,8 @@ pub enum Command {
     Bench(bench::BenchArgs),
     /// Re-render a run's curves.png (loss and accuracy) from its log.csv.
     Plot(plot::PlotArgs),
+    /// One PNG like the paper's Fig. 4–6: reference, GT, and each run's depth and error maps.
+    Figure(figure::FigureArgs),
     /// Every view's depth map of a scene, fused into one point cloud (restartable, shardable).
     Reconstruct(reconstruct::ReconstructArgs),
     /// Render synthetic DTU-layout scans with exact ground-truth depth and point clouds.
@@ -53,6 +56,7 @@ impl Cli {
             Command::Bench(args) => bench::run(args),
             Command::Synth(args) => synth::run(args),
             Command::Reconstruct(args) => reconstruct::run(args),
+            Command::Figure(args) => figure::run(args),
             Command::Plot(args) => plot::run(args),
         }
     }

@@ -20,7 +20,7 @@ pub const WIDTH: u32 = 1000;
 pub const HEIGHT: u32 = 800;
 /// Height of the title band above the two panels.
 const TITLE_H: u32 = 44;
-const FONT_NAME: &str = "sans-serif";
+pub(crate) const FONT_NAME: &str = "sans-serif";
 const FONT: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
 
 const TRAIN: RGBColor = RGBColor(40, 90, 200);
@@ -62,7 +62,7 @@ fn draw_legend<DB: DrawingBackend>(area: &DrawingArea<DB, plotters::coord::Shift
 }
 
 /// Registers the bundled font under plotters' "sans-serif" once per process.
-fn ensure_font() -> std::result::Result<(), String> {
+pub(crate) fn ensure_font() -> std::result::Result<(), String> {
     static DONE: OnceLock<std::result::Result<(), String>> = OnceLock::new();
     DONE.get_or_init(|| {
         plotters::style::register_font(FONT_NAME, FontStyle::Normal, FONT)

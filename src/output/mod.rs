@@ -4,4 +4,5 @@
 pub mod colormap;
 pub mod depth_png;
 pub mod error_png;
+pub mod figure;
 pub mod point_cloud;

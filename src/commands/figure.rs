@@ -1,0 +1,103 @@
+//! `mpsim figure`: one PNG per scene like the paper's Fig. 4–6 — the reference image and its GT
+//! depth, then each run's depth and error maps (`mpsim infer` output folders) side by side, with
+//! the error colour legend. The drawing is [`crate::output::figure`].
+
+use crate::depth_job::default_error_threshold;
+use crate::error::Error;
+use crate::output::depth_png::{colorize_depth, write_png};
+use crate::output::figure::{ErrorLegend, Panel, compose};
+use crate::readers::load_scene;
+use std::path::PathBuf;
+
+#[derive(clap::Args, Debug)]
+pub struct FigureArgs {
+    /// Scene folder (for the reference image and its GT depth).
+    #[arg(long)]
+    pub scene: PathBuf,
+    #[arg(long)]
+    pub format: Option<String>,
+    /// Reference view.
+    #[arg(long = "ref")]
+    pub reference: String,
+    /// Scale the runs were made at (the panels are shown at it).
+    #[arg(long, default_value_t = 1.0)]
+    pub scale: f64,
+    /// Runs to show, as LABEL=DIR (an `mpsim infer` output folder), in order.
+    #[arg(required = true)]
+    pub runs: Vec<String>,
+    /// Output PNG.
+    #[arg(long)]
+    pub out: PathBuf,
+    #[arg(long, default_value = "")]
+    pub title: String,
+    /// The error maps' saturation (default: infer's, 20 mm / 0.02 m / 1 % of the range).
+    #[arg(long)]
+    pub error_threshold: Option<f64>,
+}
+
+pub fn run(args: FigureArgs) -> anyhow::Result<()> {
+    let scene = load_scene(&args.scene, args.format.as_deref())?;
+    let scene = if (args.scale - 1.0).abs() < 1e-12 {
+        scene
+    } else {
+        scene.scaled(args.scale)
+    };
+    let r = scene.view_index(&args.reference).ok_or_else(|| {
+        Error::config(format!(
+            "--ref: no view named '{}'; views are {}",
+            args.reference,
+            scene.view_names()
+        ))
+    })?;
+    let view = &scene.views[r];
+    let range = view
+        .depth_range
+        .or(scene.depth_range)
+        .ok_or_else(|| Error::config("the scene defines no depth range for the GT panel"))?;
+    let mut panels = vec![Panel {
+        image: view.rgb.clone(),
+        label: format!("reference {}", view.name),
+    }];
+    panels.push(Panel {
+        image: match &view.gt_depth {
+            Some(gt) => colorize_depth(gt, range),
+            None => image::RgbImage::from_pixel(view.rgb.width(), view.rgb.height(), image::Rgb([255, 255, 255])),
+        },
+        label: "ground truth".into(),
+    });
+    let open = |p: &PathBuf| -> anyhow::Result<image::RgbImage> {
+        Ok(image::open(p)
+            .map_err(|e| Error::invalid(p, format!("not an image: {e}")))?
+            .to_rgb8())
+    };
+    for run in &args.runs {
+        let (label, dir) = run
+            .split_once('=')
+            .ok_or_else(|| Error::config(format!("'{run}': expected LABEL=DIR")))?;
+        let dir = PathBuf::from(dir);
+        panels.push(Panel {
+            image: open(&dir.join("depth.png"))?,
+            label: format!("{label}: depth"),
+        });
+        let error = dir.join("error.png");
+        panels.push(Panel {
+            image: if error.is_file() {
+                open(&error)?
+            } else {
+                image::RgbImage::new(1, 1)
+            },
+            label: format!("{label}: error"),
+        });
+    }
+    let threshold = args
+        .error_threshold
+        .unwrap_or_else(|| default_error_threshold(&scene.unit, range));
+    let legend = ErrorLegend {
+        threshold,
+        unit: scene.unit.clone(),
+    };
+    let img = compose(&panels, 2, &args.title, view.gt_depth.as_ref().map(|_| &legend))?;
+    write_png(&args.out, &img)?;
+    eprintln!("wrote {}", args.out.display());
+    Ok(())
+}
