@@ -23,6 +23,27 @@ pub struct InferArgs {
     /// Reference view, by its name in the reader's order (Middlebury 2005: 0..6).
     #[arg(long = "ref")]
     pub reference: String,
+    /// Output folder (created if missing; an existing one is replaced as a whole once the new
+    /// result is complete, so it may hold only infer's own files).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Source views by name, overriding the automatic selection (and --views).
+    #[arg(long, value_delimiter = ',')]
+    pub sources: Option<Vec<String>>,
+    /// Error at which error.png saturates (dark red), in the scene's unit
+    /// (default: 20 mm as in the paper, i.e. 20 for mm scenes, 0.02 for m; 1 % of the range otherwise).
+    #[arg(long)]
+    pub error_threshold: Option<f64>,
+    /// Leave pixels with confidence below this out of points.ply.
+    #[arg(long, default_value_t = 0.0)]
+    pub min_confidence: f32,
+    #[command(flatten)]
+    pub sweep: SweepArgs,
+}
+
+/// The sweep's options, shared by `infer` and `reconstruct`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct SweepArgs {
     #[arg(long, value_enum, default_value_t = Similarity::Zncc)]
     pub similarity: Similarity,
     /// Views per depth map, reference included (the reference's nearest views are the sources).
@@ -38,10 +59,6 @@ pub struct InferArgs {
     /// Image scale (0.5 = half resolution); depth.pfm is at this resolution.
     #[arg(long, default_value_t = 1.0)]
     pub scale: f64,
-    /// Output folder (created if missing; an existing one is replaced as a whole once the new
-    /// result is complete, so it may hold only infer's own files).
-    #[arg(long)]
-    pub out: PathBuf,
     /// Pairwise consensus: "mean" or "bestk:K" (mean of the K best pairs).
     #[arg(long, default_value = "mean")]
     pub consensus: String,
@@ -51,9 +68,6 @@ pub struct InferArgs {
     /// Depth range to sweep, in the scene's unit (default: the scene's own range).
     #[arg(long, num_args = 2, value_names = ["MIN", "MAX"], allow_negative_numbers = true)]
     pub depth_range: Option<Vec<f64>>,
-    /// Source views by name, overriding the automatic selection (and --views).
-    #[arg(long, value_delimiter = ',')]
-    pub sources: Option<Vec<String>>,
     /// Trained model for --similarity learned / learned-stereo: a model.bpk (model.json beside
     /// it) or a run folder holding one; default: the shipped model compiled into mpsim (see the
     /// README).
@@ -82,18 +96,27 @@ pub struct InferArgs {
     /// Worker threads (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,
-    /// Error at which error.png saturates (dark red), in the scene's unit
-    /// (default: 20 mm as in the paper, i.e. 20 for mm scenes, 0.02 for m; 1 % of the range otherwise).
-    #[arg(long)]
-    pub error_threshold: Option<f64>,
-    /// Leave pixels with confidence below this out of points.ply.
-    #[arg(long, default_value_t = 0.0)]
-    pub min_confidence: f32,
 }
 
 impl InferArgs {
     /// The typed, validated job these arguments describe.
     pub fn spec(&self) -> Result<DepthJobSpec> {
+        let spec = DepthJobSpec {
+            format: self.format.clone(),
+            sources: self.sources.clone(),
+            error_threshold: self.error_threshold,
+            min_confidence: self.min_confidence,
+            ..self.sweep.spec(self.scene.clone(), self.reference.clone())?
+        };
+        spec.validate()?;
+        Ok(spec)
+    }
+}
+
+impl SweepArgs {
+    /// A job on `scene`'s view `reference` with these options (consensus and depth range
+    /// parsed; not yet validated).
+    pub fn spec(&self, scene: PathBuf, reference: String) -> Result<DepthJobSpec> {
         let depth_range = match self.depth_range.as_deref() {
             None => None,
             Some([min, max]) => {
@@ -106,13 +129,8 @@ impl InferArgs {
                 )));
             }
         };
-        let spec = DepthJobSpec {
-            scene: self.scene.clone(),
-            format: self.format.clone(),
-            reference: self.reference.clone(),
-            similarity: self.similarity,
+        Ok(DepthJobSpec {
             views: self.views,
-            sources: self.sources.clone(),
             planes: self.planes,
             depth_range,
             window: self.window,
@@ -126,11 +144,8 @@ impl InferArgs {
             planes_per_call: self.planes_per_call,
             prune: self.prune,
             engine: self.engine,
-            error_threshold: self.error_threshold,
-            min_confidence: self.min_confidence,
-        };
-        spec.validate()?;
-        Ok(spec)
+            ..DepthJobSpec::new(scene, reference, self.similarity)
+        })
     }
 }
 
@@ -139,7 +154,7 @@ pub fn run(args: InferArgs) -> anyhow::Result<()> {
     // The outputs replace --out as a whole at the end; refuse a target that cannot be replaced
     // now, not after the sweep.
     crate::io::output_dir::check_replaceable(&args.out, OUTPUT_FILES, "--out")?;
-    let pool = thread_pool(args.threads)?;
+    let pool = thread_pool(args.sweep.threads)?;
     pool.install(|| -> Result<()> {
         let job = sweep(&spec)?;
         let threshold = spec

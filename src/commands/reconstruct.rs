@@ -1,12 +1,10 @@
 //! `mpsim reconstruct`: every listed view's depth map, then one fused point cloud (the job is
 //! [`crate::reconstruct`]; this file is its arguments).
 
-use crate::depth_job::{DepthJobSpec, Similarity, thread_pool};
+use crate::commands::infer::SweepArgs;
+use crate::depth_job::{DepthJobSpec, thread_pool};
 use crate::fusion::FusionOptions;
-use crate::learned::backend::BackendKind;
-use crate::learned::inference::Engine;
 use crate::reconstruct::{ReconstructJob, Shard, ViewList};
-use crate::scene::DepthRange;
 use std::path::PathBuf;
 
 #[derive(clap::Args, Debug)]
@@ -45,67 +43,15 @@ pub struct ReconstructArgs {
     /// Fusion: pixels with a lower sweep confidence take no part.
     #[arg(long, default_value_t = 0.0)]
     pub min_confidence: f32,
-    #[arg(long, value_enum, default_value_t = Similarity::Zncc)]
-    pub similarity: Similarity,
-    /// Views per depth map, reference included.
-    #[arg(long, default_value_t = 5)]
-    pub views: usize,
-    #[arg(long, default_value_t = 256)]
-    pub planes: usize,
-    /// Matching window side (default: the similarity's own, as in `mpsim infer`).
-    #[arg(long)]
-    pub window: Option<usize>,
-    /// Image scale of the depth maps (0.5 = half resolution).
-    #[arg(long, default_value_t = 1.0)]
-    pub scale: f64,
-    #[arg(long, default_value = "mean")]
-    pub consensus: String,
-    #[arg(long, default_value_t = 0)]
-    pub box_filter: usize,
-    /// Depth range to sweep in the scene's unit (default: each view's own range).
-    #[arg(long, num_args = 2, value_names = ["MIN", "MAX"], allow_negative_numbers = true)]
-    pub depth_range: Option<Vec<f64>>,
-    /// Model for the learned similarities (default: the shipped one).
-    #[arg(long)]
-    pub model: Option<PathBuf>,
-    #[arg(long, value_enum, default_value_t = BackendKind::Flex)]
-    pub backend: BackendKind,
-    #[arg(long, default_value_t = 192)]
-    pub tile: usize,
-    /// Learned cascade: score only each pixel's K best ZNCC planes (see `mpsim infer --help`).
-    #[arg(long, value_name = "K")]
-    pub prune: Option<usize>,
-    #[arg(long, value_enum, default_value_t = Engine::Auto)]
-    pub engine: Engine,
-    #[arg(long)]
-    pub no_subpixel: bool,
-    /// Worker threads (default: all cores).
-    #[arg(long)]
-    pub threads: Option<usize>,
+    #[command(flatten)]
+    pub sweep: SweepArgs,
 }
 
 pub fn run(args: ReconstructArgs) -> anyhow::Result<()> {
-    let depth_range = match args.depth_range.as_deref() {
-        None => None,
-        Some([min, max]) => Some(DepthRange::new(*min, *max).map_err(|m| anyhow::anyhow!("--depth-range: {m}"))?),
-        Some(v) => anyhow::bail!("--depth-range takes MIN MAX, got {} values", v.len()),
-    };
+    let sweep = args.sweep.spec(args.scene.clone(), String::new())?;
     let sweep = DepthJobSpec {
         format: args.format.clone(),
-        views: args.views,
-        planes: args.planes,
-        window: args.window,
-        scale: args.scale,
-        consensus: args.consensus.parse()?,
-        box_filter: args.box_filter,
-        depth_range,
-        model: args.model.clone(),
-        backend: args.backend,
-        tile: args.tile,
-        prune: args.prune,
-        engine: args.engine,
-        subpixel: !args.no_subpixel,
-        ..DepthJobSpec::new(args.scene.clone(), String::new(), args.similarity)
+        ..sweep
     };
     sweep.validate()?;
     let job = ReconstructJob {
@@ -122,7 +68,7 @@ pub fn run(args: ReconstructArgs) -> anyhow::Result<()> {
             min_confidence: args.min_confidence,
         },
     };
-    let pool = thread_pool(args.threads)?;
+    let pool = thread_pool(args.sweep.threads)?;
     let summary = pool.install(|| job.run())?;
     let computed = summary.views.iter().filter(|v| v.get("seconds").is_some()).count();
     eprintln!(
