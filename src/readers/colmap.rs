@@ -133,23 +133,47 @@ pub fn load(dir: &Path) -> Result<Scene> {
     let model_path = model_dir(dir)
         .ok_or_else(|| Error::invalid(dir, "no sparse/cameras.bin or sparse/cameras.txt (COLMAP model)"))?;
     let model = match pick_files(&model_path)? {
-        "bin" => super::colmap_bin::read_model(&model_path)?,
-        _ => read_text_model(&model_path)?,
+        "bin" => read_model(&model_path, &super::colmap_bin::BINARY)?,
+        _ => read_model(&model_path, &TEXT)?,
     };
     build_scene(dir, model)
 }
 
-fn read_text_model(model: &Path) -> Result<Model> {
-    let cameras_path = model.join("cameras.txt");
-    let images_path = model.join("images.txt");
-    let cameras = read_cameras(&cameras_path)?;
-    let images = read_images(&images_path)?;
+/// Appends each 3D point of a points3D file to the samples of every image observing it.
+pub(crate) type PointsReader = fn(&Path, &HashMap<u64, usize>, &mut [Vec<Point3<f64>>]) -> Result<()>;
+
+/// The three files' readers of one encoding (text here, binary in `colmap_bin`).
+pub(crate) struct ModelReaders {
+    pub ext: &'static str,
+    pub cameras: fn(&Path) -> Result<HashMap<u64, Intrinsics>>,
+    pub images: fn(&Path) -> Result<Vec<ImageEntry>>,
+    pub points: PointsReader,
+}
+
+const TEXT: ModelReaders = ModelReaders {
+    ext: "txt",
+    cameras: read_cameras,
+    images: read_images,
+    points: read_points,
+};
+
+/// Reads `cameras`, `images` and `points3D` of the model folder with `readers`, and hands each
+/// image the 3D points it observes.
+fn read_model(model: &Path, readers: &ModelReaders) -> Result<Model> {
+    let cameras_path = model.join(format!("cameras.{}", readers.ext));
+    let images_path = model.join(format!("images.{}", readers.ext));
+    let cameras = (readers.cameras)(&cameras_path)?;
+    let images = (readers.images)(&images_path)?;
     if images.is_empty() {
         return Err(Error::invalid(&images_path, "no images in the model"));
     }
     let index_of: HashMap<u64, usize> = images.iter().enumerate().map(|(i, e)| (e.id, i)).collect();
     let mut samples = vec![Vec::new(); images.len()];
-    read_points(&model.join("points3D.txt"), &index_of, &mut samples)?;
+    (readers.points)(
+        &model.join(format!("points3D.{}", readers.ext)),
+        &index_of,
+        &mut samples,
+    )?;
     Ok(Model {
         cameras_path,
         images_path,

@@ -16,7 +16,7 @@
 //! field at fault. No count is trusted: each is bounded by the bytes left in the file before
 //! anything is reserved or read, and bytes after the last record are refused.
 
-use super::colmap::{ImageEntry, Intrinsics, Loc, Model, intrinsics, rotation};
+use super::colmap::{ImageEntry, Intrinsics, Loc, ModelReaders, intrinsics, rotation};
 use crate::error::{Error, Result};
 use nalgebra::{Point3, Vector3};
 use std::collections::{HashMap, HashSet};
@@ -50,26 +50,13 @@ const MIN_CAMERA: usize = 4 + 4 + 8 + 8;
 const MIN_IMAGE: usize = 4 + 7 * 8 + 4 + 1 + 8;
 const MIN_POINT: usize = 8 + 3 * 8 + 3 + 8 + 8;
 
-/// Reads the binary model in `model` (the folder of the three files).
-pub(crate) fn read_model(model: &Path) -> Result<Model> {
-    let cameras_path = model.join("cameras.bin");
-    let images_path = model.join("images.bin");
-    let cameras = read_cameras(&cameras_path)?;
-    let images = read_images(&images_path)?;
-    if images.is_empty() {
-        return Err(Error::invalid(&images_path, "no images in the model"));
-    }
-    let index_of: HashMap<u64, usize> = images.iter().enumerate().map(|(i, e)| (e.id, i)).collect();
-    let mut samples = vec![Vec::new(); images.len()];
-    read_points(&model.join("points3D.bin"), &index_of, &mut samples)?;
-    Ok(Model {
-        cameras_path,
-        images_path,
-        cameras,
-        images,
-        samples,
-    })
-}
+/// The binary files' readers, for `colmap::read_model`.
+pub(crate) const BINARY: ModelReaders = ModelReaders {
+    ext: "bin",
+    cameras: read_cameras,
+    images: read_images,
+    points: read_points,
+};
 
 /// A little-endian reader over one file's bytes that names the file, the record and the offset
 /// of whatever it fails to read.
