@@ -4,6 +4,7 @@
 //! arguments live in `commands/`).
 
 use crate::error::{Error, Result};
+use crate::eval::gt_check::gt_summary;
 use crate::eval::sweep_record::SweepRecord;
 use crate::io::atomic::write_bytes_atomic;
 use crate::io::colmap_array::write_colmap_depth;
@@ -19,7 +20,6 @@ use crate::scene::{DepthRange, Scene};
 use crate::sweep::consensus::{Consensus, PairwiseConsensus};
 use crate::sweep::cost::{PlaneCost, SweepViews};
 use crate::sweep::depth_planes::DepthPlanes;
-use crate::sweep::gt_check::gt_summary;
 use crate::sweep::pairwise::{check_window, check_window_fits};
 use crate::sweep::plane_sweep::{PlaneSweep, SweepOptions, SweepResult};
 use crate::sweep::sad::Sad;

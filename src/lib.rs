@@ -7,7 +7,6 @@
 pub mod bench;
 pub mod camera;
 pub mod commands;
-pub mod config;
 pub mod depth_job;
 pub mod depth_map;
 pub mod error;

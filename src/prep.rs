@@ -13,8 +13,8 @@
 //! index is detected by [`ensure_index`].
 
 use crate::camera::Camera;
-use crate::config::{DataConfig, SceneEntry, TrainingConfig};
 use crate::error::{Error, Result};
+use crate::learned::config::{DataConfig, SceneEntry, TrainingConfig};
 use crate::readers::load_scene;
 use crate::scene::{DepthRange, Scene};
 use crate::view_selection::{ViewSelectionOptions, candidate_sources, select_sources};

@@ -1,6 +1,6 @@
 //! `mpsim prep CONFIG [--out DIR]`: sample the training and validation indices of a config.
 
-use crate::config::TrainingConfig;
+use crate::learned::config::TrainingConfig;
 use crate::prep::{default_index_dir, prepare};
 use std::path::PathBuf;
 

@@ -1,8 +1,8 @@
 //! `mpsim train CONFIG [--run-dir DIR] [--resume]`: trains the multi-patch similarity network
 //! of a training config; samples the index first when it is missing.
 
-use crate::config::TrainingConfig;
 use crate::learned::backend::BackendKind;
+use crate::learned::config::TrainingConfig;
 use crate::learned::training::{TrainOptions, train};
 use std::path::PathBuf;
 

@@ -6,6 +6,7 @@ pub mod density;
 pub mod depth_eval;
 pub mod depth_metrics;
 pub mod ground_plane;
+pub mod gt_check;
 pub mod gt_cloud_files;
 pub mod nearest;
 pub mod obs_mask;

@@ -31,8 +31,8 @@
 //! ChaCha8 RNG seeded by (train seed, k, i) only ([`tuple_seed`]), so a batch's augmentation
 //! does not depend on the thread count, and `--resume` replays it exactly.
 
-use crate::config::AugmentSection;
 use crate::gray_image::GrayImage;
+use crate::learned::config::AugmentSection;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 

@@ -1,5 +1,7 @@
 //! The learned multi-patch similarity (Hartmann et al., ICCV 2017).
 //!
+//! - [`config`]: the training config (`configs/*.toml`: `[data]`, `[model]`, `[augment]`,
+//!   `[train]`), validated before any work starts.
 //! - [`model`]: the network (shared tanh branch, mean/concat fusion, fully convolutional head).
 //! - [`data`]: per-view normalisation and patch cutting through the sweep's plane homography;
 //!   [`augment`]: photometric augmentation of training patches (`[augment]`, off by default).
@@ -22,6 +24,7 @@ pub mod augment;
 pub mod backend;
 pub mod bench;
 pub mod checkpoint;
+pub mod config;
 pub mod curves;
 pub mod data;
 pub mod host_net;

@@ -8,11 +8,11 @@
 //! therefore fixes the data position exactly, and a resumed run sees the same batches the
 //! uninterrupted run would have.
 
-use crate::config::{Optimizer, TrainingConfig};
 use crate::error::{Error, Result};
 use crate::learned::augment::Augmenter;
 use crate::learned::backend::to_vec;
 use crate::learned::checkpoint::{self, LogRow, TrainState};
+use crate::learned::config::{Optimizer, TrainingConfig};
 use crate::learned::curves::{write_curves, write_log_csv};
 use crate::learned::data::{InputNorm, PatchBatch, PatchSource, check_sample, cut_batch, cut_training_batch};
 use crate::learned::model::{MultiPatchNet, MultiPatchNetConfig};
@@ -73,7 +73,7 @@ pub struct SampleSet {
 impl SampleSet {
     /// Opens `path` and loads the scenes of `entries`, checking that the index was made for them;
     /// their images are normalised as a network with input normalisation `norm` reads them.
-    pub fn open(path: &Path, entries: &[crate::config::SceneEntry], norm: InputNorm) -> Result<SampleSet> {
+    pub fn open(path: &Path, entries: &[crate::learned::config::SceneEntry], norm: InputNorm) -> Result<SampleSet> {
         let reader = IndexReader::open(path).map_err(|e| Error::invalid(path, e.to_string()))?;
         if reader.is_empty() {
             return Err(Error::invalid(path, "sample index is empty"));

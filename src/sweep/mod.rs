@@ -12,7 +12,6 @@ pub mod consensus;
 pub mod cost;
 pub mod cost_filter;
 pub mod depth_planes;
-pub mod gt_check;
 pub mod homography;
 pub mod pairwise;
 pub mod plane_sweep;

@@ -1,4 +1,4 @@
-//! The scan cache behind `[data] synth` (see [`crate::config::SynthEntry`]): synthetic scans
+//! The scan cache behind `[data] synth` (see [`crate::learned::config::SynthEntry`]): synthetic scans
 //! rendered on demand for training and kept for the next prep.
 //!
 //! Scan N lives in `CACHE/scanN`, a DTU root holding just that scan — byte for byte what
