@@ -1,7 +1,7 @@
 //! Prints, for a scene of a training index, positives' depth against the reference's GT depth
 //! map and the sources used. usage: sample_check CONFIG INDEX SCENE_NAME
 //! | sample_check SCENE REF SRC… (GT warp agreement) | sample_check --contrast IMAGE… (local std)
-use mpsim::config::TrainingConfig;
+use mpsim::learned::config::TrainingConfig;
 use mpsim::learned::training::SampleSet;
 use std::path::Path;
 

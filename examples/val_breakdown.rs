@@ -1,8 +1,8 @@
 //! Validation accuracy of a model per scene and per negative offset (planes): where does a
 //! model fail? usage: val_breakdown CONFIG MODEL.bpk [INDEX_DIR [train]]
 use burn::prelude::*;
-use mpsim::config::TrainingConfig;
 use mpsim::learned::backend::to_vec;
+use mpsim::learned::config::TrainingConfig;
 use mpsim::learned::data::cut_batch;
 use mpsim::learned::training::{SampleSet, accuracy, batch_tensors, loss_and_logits};
 use std::collections::BTreeMap;

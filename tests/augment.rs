@@ -5,9 +5,9 @@
 mod common;
 
 use data_prep::sample::{MAX_SOURCES, SampleSpec};
-use mpsim::config::{AugmentSection, TrainingConfig};
 use mpsim::gray_image::GrayImage;
 use mpsim::learned::augment::{Augmenter, ViewLevels, add_noise, apply_gamma, augment_patch, gaussian_blur};
+use mpsim::learned::config::{AugmentSection, TrainingConfig};
 use mpsim::learned::data::{NormalizedImage, PatchSource, cut_batch, cut_training_batch};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;

@@ -14,7 +14,6 @@ mod common;
 use data_prep::index::{IndexReader, IndexWriter};
 use data_prep::ply::{PointCloud, read_point_cloud, write_point_cloud};
 use data_prep::sample::{MAX_SOURCES, SampleSpec};
-use mpsim::config::TrainingConfig;
 use mpsim::depth_map::DepthMap;
 use mpsim::eval::ground_plane::GroundPlane;
 use mpsim::eval::obs_mask::ObsMask;
@@ -27,6 +26,7 @@ use mpsim::learned::checkpoint::{
     TrainState, list_checkpoints, load_model_config, load_model_from_bytes, load_newest_valid, model_bytes,
     save_checkpoint, save_model,
 };
+use mpsim::learned::config::TrainingConfig;
 use mpsim::readers::{colmap, dtu, middlebury2005, mview, mvsnet, strecha, video};
 use mpsim::synth::SynthConfig;
 use nalgebra::Point3;

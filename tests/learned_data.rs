@@ -4,7 +4,7 @@
 mod common;
 
 use data_prep::index::IndexReader;
-use mpsim::config::TrainingConfig;
+use mpsim::learned::config::TrainingConfig;
 use mpsim::learned::data::{PatchSource, cut_batch};
 use mpsim::prep::{TRAIN_INDEX, prepare};
 use mpsim::readers::load_scene;

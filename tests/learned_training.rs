@@ -3,8 +3,8 @@
 
 mod common;
 
-use mpsim::config::TrainingConfig;
 use mpsim::learned::checkpoint::{list_checkpoints, load_model};
+use mpsim::learned::config::TrainingConfig;
 use mpsim::learned::training::{SampleSet, TrainOptions, evaluate, train};
 use std::path::Path;
 
@@ -143,7 +143,7 @@ fn resume_after_interruption_continues_exactly() {
 #[test]
 fn divergence_stops_with_a_clear_message() {
     let mut cfg = tiny_config();
-    cfg.train.optimizer = mpsim::config::Optimizer::Sgd;
+    cfg.train.optimizer = mpsim::learned::config::Optimizer::Sgd;
     cfg.train.learning_rate = 1e12;
     cfg.train.iterations = 50;
     cfg.train.batch_size = 16;

@@ -2,8 +2,8 @@
 
 mod common;
 
-use mpsim::config::TrainingConfig;
 use mpsim::gray_image::GrayImage;
+use mpsim::learned::config::TrainingConfig;
 use mpsim::learned::data::{InputNorm, LOCAL_NORM_EPSILON, NormalizedImage};
 use mpsim::readers::load_scene;
 

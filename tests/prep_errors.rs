@@ -6,7 +6,7 @@ mod common;
 use data_prep::camera::PinholeCamera;
 use data_prep::hpr::HprOptions;
 use data_prep::visibility::visible_from;
-use mpsim::config::TrainingConfig;
+use mpsim::learned::config::TrainingConfig;
 use mpsim::prep::prepare;
 use nalgebra::{Matrix3, Point3, Vector3};
 use std::path::PathBuf;

@@ -6,7 +6,7 @@
 mod common;
 
 use data_prep::index::IndexReader;
-use mpsim::config::TrainingConfig;
+use mpsim::learned::config::TrainingConfig;
 use mpsim::prep::{IndexStatus, TRAIN_INDEX, ensure_index, prepare};
 use mpsim::sweep::depth_planes::DepthPlanes;
 use std::path::{Path, PathBuf};

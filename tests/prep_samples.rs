@@ -5,7 +5,7 @@ mod common;
 
 use data_prep::index::IndexReader;
 use data_prep::sample::SampleSpec;
-use mpsim::config::TrainingConfig;
+use mpsim::learned::config::TrainingConfig;
 use mpsim::prep::{IndexMetadata, IndexStatus, ensure_index, prepare};
 use mpsim::sweep::depth_planes::DepthPlanes;
 use mpsim::sweep::homography::{PlaneHomography, apply};

@@ -6,7 +6,7 @@ mod common;
 
 use data_prep::index::IndexReader;
 use data_prep::sample::SampleSpec;
-use mpsim::config::TrainingConfig;
+use mpsim::learned::config::TrainingConfig;
 use mpsim::prep::{IndexMetadata, IndexStatus, ensure_index, prepare};
 use std::path::{Path, PathBuf};
 use std::time::SystemTime;

@@ -4,10 +4,10 @@
 
 mod common;
 
-use mpsim::config::TrainingConfig;
 use mpsim::learned::checkpoint::{
     TrainState, list_checkpoints, load_model, load_newest_valid, save_checkpoint, save_model,
 };
+use mpsim::learned::config::TrainingConfig;
 use mpsim::learned::model::{BranchConfig, MultiPatchNetConfig};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};

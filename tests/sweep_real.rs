@@ -3,12 +3,12 @@
 //! pixel). The bar is a plain numpy/OpenCV implementation of the same settings.
 mod common;
 
+use mpsim::eval::gt_check::gt_summary;
 use mpsim::readers::load_scene;
 use mpsim::scene::Scene;
 use mpsim::sweep::consensus::{Consensus, PairwiseConsensus};
 use mpsim::sweep::cost::{PlaneCost, SweepViews};
 use mpsim::sweep::depth_planes::DepthPlanes;
-use mpsim::sweep::gt_check::gt_summary;
 use mpsim::sweep::plane_sweep::{PlaneSweep, SweepOptions};
 use mpsim::sweep::sad::Sad;
 use mpsim::sweep::zncc::Zncc;

@@ -4,12 +4,12 @@
 //! and a whole depth map beside SAD and ZNCC.
 mod common;
 
+use mpsim::eval::gt_check::gt_summary;
 use mpsim::readers::load_scene;
 use mpsim::scene::Scene;
 use mpsim::sweep::consensus::{Consensus, PairwiseConsensus};
 use mpsim::sweep::cost::{PlaneCost, SweepViews};
 use mpsim::sweep::depth_planes::DepthPlanes;
-use mpsim::sweep::gt_check::gt_summary;
 use mpsim::sweep::homography::PlaneHomography;
 use mpsim::sweep::pairwise::PairwiseCost;
 use mpsim::sweep::plane_sweep::{PlaneSweep, SweepOptions};
