@@ -35,6 +35,10 @@
 #   VIEWS "3 5 9"; SIMS "sad zncc"; WINDOWS "5 9 15 32"; CONSENSUS "mean bestk:2"; BOXES "0 5"
 #   LEARNED    1 (default) runs the learned similarity, 0 the classic grid only
 #   LEARNED_ARGS extra infer arguments of the learned runs, e.g. "--prune 16" (the cascade)
+#   LEARNED_SIMILARITY  learned (default) or learned-stereo (the network on pairs + --consensus)
+#   LEARNED_TAG  names the learned runs "learned-TAG" (default "learned"), so several learned
+#              settings can share one $OUT and its classic runs (REUSE=1): the table of each
+#              invocation compares its own learned setting with the best classic one
 #   REUSE=1    keep a run whose folder already holds depth.pfm + sweep.json (resume a long run)
 #   TABLE_ONLY=1  print the table from the files in $OUT without running anything
 set -euo pipefail
@@ -108,8 +112,8 @@ unit() { # part scene_tag scene_dir format ref views scale metric: the classic g
   if [ "$LEARNED" = 1 ]; then
     local model_args=()
     [ -n "${MODEL:-}" ] && model_args=(--model "$MODEL")
-    one "$part" "$tag" "$dir" "$fmt" "$ref" "$views" "$scale" "$metric" learned learned \
-      --similarity learned "${model_args[@]}" ${LEARNED_ARGS:-}
+    one "$part" "$tag" "$dir" "$fmt" "$ref" "$views" "$scale" "$metric" learned "learned${LEARNED_TAG:+-$LEARNED_TAG}" \
+      --similarity "${LEARNED_SIMILARITY:-learned}" "${model_args[@]}" ${LEARNED_ARGS:-}
   fi
 }
 
