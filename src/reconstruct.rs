@@ -8,16 +8,22 @@
 //!   presence says the view is complete. A rerun with the same settings skips the view (`force`
 //!   redoes it), which makes an interrupted reconstruction restartable;
 //! - `fused.ply` (binary little-endian: x y z, nx ny nz, red green blue) and
-//!   `reconstruct.json` (settings, per-view seconds, the fusion summary).
+//!   `reconstruct.json` (settings, per-view seconds, the fusion summary), written last;
+//! - `colmap/`: the same depth maps as a COLMAP dense workspace (images and cameras at the depth
+//!   maps' size, sparse points, depth and normal maps, `stereo/fusion.cfg`;
+//!   [`crate::io::colmap_workspace`]), which COLMAP's `stereo_fusion` fuses as it is. Pixels
+//!   below `--min-confidence` have no depth there, as in mpsim's fusion.
 //!
 //! `shard = (i, n)` computes only the views at positions i, i + n, i + 2n, … of the view list
 //! (0 ≤ i < n) and does not fuse, so a batch scheduler can split the views over machines that
 //! share the output folder; a final `fuse_only` call fuses what the shards wrote.
 
-use crate::depth_job::{DepthJobSpec, build_cost, prepare_scene};
+use crate::depth_job::{DepthJobSpec, build_cost, colmap_image_name, prepare_scene};
+use crate::depth_map::DepthMap;
 use crate::error::{Error, Result};
 use crate::fusion::{DepthView, FusionOptions, FusionSummary, fuse};
 use crate::io::atomic::write_bytes_atomic;
+use crate::io::colmap_workspace::{WorkspaceSummary, WorkspaceView, workspace_image_name, write_workspace};
 use crate::io::pfm::{read_pfm, write_pfm};
 use crate::output::depth_png::{colorize_depth, encode_png};
 use crate::output::point_cloud::write_cloud;
@@ -27,6 +33,9 @@ use crate::sweep::plane_sweep::{PlaneSweep, SweepOptions};
 use serde_json::json;
 use std::path::PathBuf;
 use std::time::Instant;
+
+/// The COLMAP dense workspace of the depth maps, in OUT ([`crate::io::colmap_workspace`]).
+pub const COLMAP_WORKSPACE: &str = "colmap";
 
 /// Which views get a depth map.
 #[derive(Clone, Debug, PartialEq)]
@@ -199,6 +208,7 @@ impl ReconstructJob {
             return Ok(ReconstructSummary {
                 views: per_view,
                 fusion: None,
+                workspace: None,
             });
         }
         let missing: Vec<&String> = names.iter().filter(|n| !self.is_done(n)).collect();
@@ -216,9 +226,13 @@ impl ReconstructJob {
                     .join(", ")
             )));
         }
+        let loaded = self.load_depth_maps(&scene, &names)?;
         let t = Instant::now();
-        let summary = self.fuse_views(&scene, &names)?;
+        let summary = self.fuse_views(&loaded)?;
         let fusion_seconds = t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        let workspace = self.write_colmap_workspace(&loaded)?;
+        let workspace_seconds = t.elapsed().as_secs_f64();
         let record = json!({
             "settings": settings(&self.sweep),
             "views": names,
@@ -231,12 +245,20 @@ impl ReconstructJob {
                 "summary": summary,
                 "seconds": fusion_seconds,
             },
+            "colmap_workspace": {
+                "path": COLMAP_WORKSPACE,
+                "images": workspace.images,
+                "points3D": workspace.points3d,
+                "observations": workspace.observations,
+                "seconds": workspace_seconds,
+            },
         });
         let text = serde_json::to_string_pretty(&record).map_err(|e| Error::config(e.to_string()))?;
         write_bytes_atomic(&self.out.join("reconstruct.json"), text.as_bytes())?;
         Ok(ReconstructSummary {
             views: per_view,
             fusion: Some((summary, fusion_seconds)),
+            workspace: Some(workspace),
         })
     }
 
@@ -303,8 +325,61 @@ impl ReconstructJob {
         Ok(seconds)
     }
 
-    /// Reads every view's depth map and fuses them into `fused.ply`.
-    fn fuse_views(&self, scene: &Scene, names: &[String]) -> Result<FusionSummary> {
+    /// Fuses the depth maps into `fused.ply`.
+    fn fuse_views(&self, loaded: &[LoadedView]) -> Result<FusionSummary> {
+        let views: Vec<DepthView> = loaded
+            .iter()
+            .map(|l| DepthView {
+                name: &l.name,
+                camera: &l.camera,
+                depth: &l.depth,
+                confidence: Some(&l.confidence),
+                rgb: &l.rgb,
+            })
+            .collect();
+        let (cloud, summary) = fuse(&views, &self.fusion)?;
+        if cloud.points.is_empty() {
+            return Err(Error::config(format!(
+                "fusion kept no point of {} candidate pixels (every pixel had fewer than --min-views {} agreeing views); loosen --max-depth-diff / --max-reprojection or lower --min-views",
+                summary.candidate_pixels, self.fusion.min_views
+            )));
+        }
+        write_cloud(&self.out.join("fused.ply"), &cloud)?;
+        Ok(summary)
+    }
+
+    /// Writes the depth maps as the COLMAP workspace `colmap/`. COLMAP's fusion gets the pixels
+    /// mpsim's fusion uses: below --min-confidence there is no depth.
+    fn write_colmap_workspace(&self, loaded: &[LoadedView]) -> Result<WorkspaceSummary> {
+        let masked: Vec<DepthMap> = loaded
+            .iter()
+            .map(|l| {
+                let data = l
+                    .depth
+                    .data
+                    .iter()
+                    .zip(&l.confidence.data)
+                    .map(|(d, c)| if *c >= self.fusion.min_confidence { *d } else { 0.0 })
+                    .collect();
+                DepthMap::from_vec(l.depth.width, l.depth.height, data)
+            })
+            .collect();
+        let workspace: Vec<WorkspaceView> = loaded
+            .iter()
+            .zip(&masked)
+            .map(|(l, depth)| WorkspaceView {
+                image_name: l.image_name.clone(),
+                camera: &l.camera,
+                depth,
+                rgb: &l.rgb,
+            })
+            .collect();
+        write_workspace(&self.out.join(COLMAP_WORKSPACE), &workspace, self.fusion.max_depth_diff)
+    }
+
+    /// Every view's depth map and confidence from `depth/`, with its camera and colours at the
+    /// depth map's resolution (the sweep's --scale).
+    fn load_depth_maps(&self, scene: &Scene, names: &[String]) -> Result<Vec<LoadedView>> {
         let dir = self.depth_dir();
         let mut loaded = Vec::with_capacity(names.len());
         for name in names {
@@ -314,7 +389,6 @@ impl ReconstructJob {
             let v = &scene.views[scene
                 .view_index(name)
                 .ok_or_else(|| Error::config(format!("no view '{name}'")))?];
-            // The camera and colours at the depth map's resolution (the sweep's --scale).
             let scale = self.sweep.scale;
             let camera = if (scale - 1.0).abs() < 1e-12 {
                 v.camera.clone()
@@ -331,28 +405,28 @@ impl ReconstructJob {
                     image::imageops::FilterType::Triangle,
                 )
             };
-            loaded.push((name.clone(), camera, depth, confidence, rgb));
-        }
-        let views: Vec<DepthView> = loaded
-            .iter()
-            .map(|(name, camera, depth, confidence, rgb)| DepthView {
-                name,
+            loaded.push(LoadedView {
+                name: name.clone(),
+                image_name: workspace_image_name(&colmap_image_name(scene, v)),
                 camera,
                 depth,
-                confidence: Some(confidence),
+                confidence,
                 rgb,
-            })
-            .collect();
-        let (cloud, summary) = fuse(&views, &self.fusion)?;
-        if cloud.points.is_empty() {
-            return Err(Error::config(format!(
-                "fusion kept no point of {} candidate pixels (every pixel had fewer than --min-views {} agreeing views); loosen --max-depth-diff / --max-reprojection or lower --min-views",
-                summary.candidate_pixels, self.fusion.min_views
-            )));
+            });
         }
-        write_cloud(&self.out.join("fused.ply"), &cloud)?;
-        Ok(summary)
+        Ok(loaded)
     }
+}
+
+/// One view as fusion reads it back from `depth/`.
+struct LoadedView {
+    name: String,
+    /// Its name in the COLMAP workspace.
+    image_name: String,
+    camera: crate::camera::Camera,
+    depth: DepthMap,
+    confidence: DepthMap,
+    rgb: image::RgbImage,
 }
 
 /// What [`ReconstructJob::run`] did.
@@ -362,4 +436,6 @@ pub struct ReconstructSummary {
     pub views: Vec<serde_json::Value>,
     /// The fusion summary and its seconds (None for a shard).
     pub fusion: Option<(FusionSummary, f64)>,
+    /// The COLMAP workspace written beside the fused cloud (None for a shard).
+    pub workspace: Option<WorkspaceSummary>,
 }

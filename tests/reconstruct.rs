@@ -1,9 +1,15 @@
 //! `mpsim reconstruct` on a synthetic DTU-layout scan (exact GT cloud from `mpsim synth`):
-//! the fused cloud against one view's, restart and shard/fuse-only giving the same bytes, bad
-//! settings named.
+//! the fused cloud against one view's, restart and shard/fuse-only giving the same bytes, the
+//! COLMAP workspace beside it (read back as a COLMAP scene with the same cameras, depth maps equal
+//! to the PFMs, unit normals facing the camera), bad settings named.
 
 mod common;
 
+use mpsim::depth_map::DepthMap;
+use mpsim::io::colmap_array::{read_colmap_array, read_colmap_depth};
+use mpsim::io::pfm::read_pfm;
+use mpsim::readers::load_scene;
+use nalgebra::Vector3;
 use std::path::Path;
 use std::process::Command;
 
@@ -61,6 +67,60 @@ fn reconstruct(scene: &Path, out: &Path, extra: &[&str]) -> std::process::Output
     mpsim(&args)
 }
 
+/// `OUT/colmap` is a COLMAP workspace of the scan's depth maps: it loads as a COLMAP scene with
+/// the scan's cameras (the +0.5 pixel shift undone), its depth maps are the PFMs (invalid → 0),
+/// its normals unit vectors facing the camera, its sparse points tie every view to another, and
+/// `stereo/fusion.cfg` lists every image.
+fn check_colmap_workspace(scene: &Path, out: &Path) {
+    let ws = out.join("colmap");
+    let scan = load_scene(scene, None).unwrap();
+    let colmap = load_scene(&ws, Some("colmap")).unwrap();
+    assert_eq!(colmap.views.len(), scan.views.len());
+    let cfg = std::fs::read_to_string(ws.join("stereo/fusion.cfg")).unwrap();
+    let listed: Vec<&str> = cfg.lines().collect();
+    assert_eq!(listed.len(), scan.views.len());
+    let points = std::fs::read_to_string(ws.join("sparse/points3D.txt")).unwrap();
+    assert!(points.lines().filter(|l| !l.starts_with('#')).count() > 100);
+    for (v, image) in scan.views.iter().zip(&listed) {
+        let file = v.path.file_name().unwrap().to_str().unwrap();
+        assert_eq!(*image, file, "fusion.cfg lists the image files in view order");
+        let stem = file.trim_end_matches(".png");
+        let c = colmap.views.iter().find(|c| c.name == stem).unwrap();
+        let (a, b) = (&v.camera, &c.camera);
+        assert_eq!((a.width, a.height), (b.width, b.height));
+        assert!((a.k - b.k).abs().max() < 1e-9, "{stem}: K {} vs {}", a.k, b.k);
+        assert!((a.r - b.r).abs().max() < 1e-9 && (a.t - b.t).abs().max() < 1e-9 * (1.0 + a.t.norm()));
+        assert_eq!((c.rgb.width(), c.rgb.height()), (v.rgb.width(), v.rgb.height()));
+
+        let pfm = read_pfm(&out.join(format!("depth/{}.pfm", v.name))).unwrap();
+        let depth = read_colmap_depth(&ws.join(format!("stereo/depth_maps/{file}.photometric.bin"))).unwrap();
+        let want: Vec<f32> = pfm
+            .data
+            .iter()
+            .map(|d| if DepthMap::is_valid(*d) { *d } else { 0.0 })
+            .collect();
+        assert!(depth.data == want, "{file}: COLMAP depth map differs from the PFM");
+        let n = read_colmap_array(&ws.join(format!("stereo/normal_maps/{file}.photometric.bin"))).unwrap();
+        assert_eq!((n.width, n.height, n.channels), (pfm.width, pfm.height, 3));
+        let (w, h) = (n.width, n.height);
+        let k_inv = a.k.try_inverse().unwrap();
+        for y in 0..h {
+            for x in 0..w {
+                let nv = Vector3::from_fn(|ch, _| n.data[ch * w * h + y * w + x] as f64);
+                if want[y * w + x] == 0.0 {
+                    assert_eq!(nv, Vector3::zeros());
+                    continue;
+                }
+                let ray = k_inv * Vector3::new(x as f64, y as f64, 1.0);
+                assert!(
+                    (nv.norm() - 1.0).abs() < 1e-5 && nv.dot(&ray) <= 0.0,
+                    "{file} ({x}, {y}): {nv}"
+                );
+            }
+        }
+    }
+}
+
 /// (accuracy mean, completeness mean, share of points within 20 mm, share of GT within 20 mm)
 /// of a cloud, by `mpsim eval`.
 fn cloud_metrics(cloud: &Path, scene: &Path, json: &Path) -> (f64, f64, f64, f64) {
@@ -103,6 +163,8 @@ fn fused_cloud_is_more_complete_and_no_less_accurate_than_one_view_and_restarts_
     for p in ["x", "y", "z", "nx", "ny", "nz", "red", "green", "blue"] {
         assert!(header.contains(&format!(" {p}\n")), "no {p} in {header}");
     }
+    check_colmap_workspace(&scene, &out);
+    let sparse_points = std::fs::read(out.join("colmap/sparse/points3D.txt")).unwrap();
 
     // One view's own cloud (infer's points.ply) against the fused one, same sweep settings.
     let single = dir.path().join("single");
@@ -151,6 +213,10 @@ fn fused_cloud_is_more_complete_and_no_less_accurate_than_one_view_and_restarts_
     assert!(reconstruct(&scene, &sharded, &["--shard", "1/2"]).status.success());
     assert!(reconstruct(&scene, &sharded, &["--fuse-only"]).status.success());
     assert_eq!(std::fs::read(sharded.join("fused.ply")).unwrap(), bytes);
+    assert_eq!(
+        std::fs::read(sharded.join("colmap/sparse/points3D.txt")).unwrap(),
+        sparse_points
+    );
 
     // Changed settings are not "done": the views are recomputed.
     let o = reconstruct(&scene, &out, &["--box-filter", "3", "--refs", "1,2,3"]);

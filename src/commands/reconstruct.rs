@@ -18,7 +18,8 @@ pub struct ReconstructArgs {
     /// Views that get a depth map: "all" or a comma-separated list of names.
     #[arg(long, default_value = "all")]
     pub refs: String,
-    /// Output folder: depth/<view>.{pfm,confidence.pfm,png,json}, fused.ply, reconstruct.json.
+    /// Output folder: depth/<view>.{pfm,confidence.pfm,png,json}, fused.ply, reconstruct.json,
+    /// and colmap/ (the depth maps as a COLMAP workspace that `colmap stereo_fusion` fuses).
     #[arg(long)]
     pub out: PathBuf,
     /// Compute only every N-th view, starting at I (0 ≤ I < N), and do not fuse: split the
@@ -85,6 +86,14 @@ pub fn run(args: ReconstructArgs) -> anyhow::Result<()> {
             args.out.join("fused.ply").display()
         ),
         None => eprintln!("shard done; fuse with --fuse-only once every shard has finished"),
+    }
+    if let Some(w) = summary.workspace {
+        eprintln!(
+            "COLMAP workspace: {} images, {} sparse points → {}",
+            w.images,
+            w.points3d,
+            args.out.join(crate::reconstruct::COLMAP_WORKSPACE).display()
+        );
     }
     Ok(())
 }

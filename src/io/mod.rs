@@ -1,8 +1,9 @@
-//! File formats: atomic writes, PFM depth maps, COLMAP dense arrays, PLY point clouds, PNG
-//! visualisations.
+//! File formats: atomic writes, PFM depth maps, COLMAP dense arrays and workspaces, PLY point
+//! clouds, PNG visualisations.
 
 pub mod atomic;
 pub mod colmap_array;
+pub mod colmap_workspace;
 pub mod mat;
 pub mod output_dir;
 pub mod pfm;
