@@ -16,6 +16,7 @@ use crate::output::depth_png::{colorize_depth, encode_png};
 use crate::output::error_png::error_image;
 use crate::output::point_cloud::{depth_to_cloud, write_cloud};
 use crate::readers::load_scene;
+use crate::resources::{CostShape, JobSizes, NetShape, TimeEstimate, estimate_memory, estimate_time};
 use crate::scene::{DepthRange, Scene};
 use crate::sweep::consensus::{Consensus, PairwiseConsensus};
 use crate::sweep::cost::{PlaneCost, SweepViews};
@@ -294,6 +295,10 @@ pub fn prepare_scene(spec: &DepthJobSpec, full: Scene) -> Result<PreparedSweep> 
         })?,
     };
     let planes = DepthPlanes::new(range, spec.planes).map_err(Error::config)?;
+    // Memory and time from the sizes, before anything is scaled or swept.
+    let (fw, fh) = (full.views[r].image.width, full.views[r].image.height);
+    let sizes = job_sizes(spec, (fw, fh), full.views.len(), 1 + sources.len(), 0.0)?;
+    check_resources(spec, &sizes, crate::limits::total_memory_bytes())?;
     // Only the views that take part are scaled (a DTU scan has 49).
     let mut full = full;
     let mut all: Vec<Option<crate::scene::View>> = std::mem::take(&mut full.views).into_iter().map(Some).collect();
@@ -323,6 +328,169 @@ pub fn prepare_scene(spec: &DepthJobSpec, full: Scene) -> Result<PreparedSweep> 
         range,
         planes,
     })
+}
+
+/// The sizes [`crate::resources`] estimates from: the reference as loaded (`full`), the scene's
+/// `loaded_views`, the sweep's `views` (reference included), the current rayon pool's threads
+/// and the network's shape for the learned costs (read from `model.json`, not the weights).
+pub fn job_sizes(
+    spec: &DepthJobSpec,
+    full: (usize, usize),
+    loaded_views: usize,
+    views: usize,
+    resident_bytes: f64,
+) -> Result<JobSizes> {
+    let scaled = |n: usize| {
+        if (spec.scale - 1.0).abs() < 1e-12 {
+            n
+        } else {
+            ((n as f64 * spec.scale).round() as usize).max(1)
+        }
+    };
+    let window = spec.window();
+    let cost = match spec.similarity {
+        Similarity::Sad => CostShape::Sad { window },
+        Similarity::Zncc => CostShape::Zncc { window },
+        Similarity::Sift => CostShape::Sift { window },
+        // The learned descriptor keeps 128 floats per reference pixel, as SIFT does (its time
+        // differs: dense_macs_per_pixel of the model, 21 k for the shipped one; no own shape yet).
+        Similarity::Learned | Similarity::LearnedStereo => {
+            let pairs = spec.similarity == Similarity::LearnedStereo;
+            let net = learned_config(spec)?;
+            CostShape::Learned {
+                net: NetShape {
+                    kernel: net.branch.kernel,
+                    channels1: net.branch.channels1,
+                    channels2: net.branch.channels2,
+                    pool: net.branch.pool,
+                    head_kernel: net.head_kernel,
+                    head_channels: net.head_channels,
+                    fused_channels: net.fused_channels(if pairs { 2 } else { views }),
+                    parameters: net.parameter_count(),
+                },
+                tile: spec.tile,
+                planes_per_call: spec.planes_per_call,
+                pairs,
+                prune: spec.prune,
+            }
+        }
+    };
+    Ok(JobSizes {
+        full_width: full.0,
+        full_height: full.1,
+        width: scaled(full.0),
+        height: scaled(full.1),
+        loaded_views,
+        views,
+        planes: spec.planes,
+        threads: rayon::current_num_threads(),
+        cores: std::thread::available_parallelism().map_or(1, |n| n.get()),
+        best_k: match spec.consensus {
+            Consensus::BestK(k) => k,
+            Consensus::Mean => 0,
+        },
+        cost,
+        resident_bytes,
+    })
+}
+
+/// The learned network's config: `--model`'s `model.json`, or the shipped model's.
+fn learned_config(spec: &DepthJobSpec) -> Result<crate::learned::model::MultiPatchNetConfig> {
+    use crate::learned::checkpoint::{load_model_config, resolve_model_path};
+    match &spec.model {
+        Some(model) => load_model_config(&resolve_model_path(model)?),
+        None => {
+            static SHIPPED: std::sync::OnceLock<crate::learned::model::MultiPatchNetConfig> =
+                std::sync::OnceLock::new();
+            if let Some(c) = SHIPPED.get() {
+                return Ok(c.clone());
+            }
+            let device = BackendKind::Flex.device()?;
+            let (_, config) = crate::learned::shipped::load_shipped(&device)?;
+            Ok(SHIPPED.get_or_init(|| config).clone())
+        }
+    }
+}
+
+/// Sweeps estimated to take longer than this print the estimate before they start.
+pub const ANNOUNCE_SECONDS: f64 = 10.0;
+
+/// Refuses a job whose estimated peak memory exceeds `memory` (the message names the options
+/// that drive it, the estimate and the memory present), and prints the estimated sweep time when
+/// it exceeds [`ANNOUNCE_SECONDS`]. Returns the time estimate.
+pub fn check_resources(spec: &DepthJobSpec, sizes: &JobSizes, memory: Option<u64>) -> Result<TimeEstimate> {
+    estimate_memory(sizes).check(memory).map_err(|why| {
+        let prune = spec.prune.map(|k| format!(", --prune {k}")).unwrap_or_default();
+        Error::config(format!(
+            "--similarity {} at {}×{} (--scale {}), {} views, --planes {}, --threads {}{prune}: {why}",
+            spec.similarity.name(),
+            sizes.width,
+            sizes.height,
+            crate::limits::format_number(spec.scale),
+            sizes.views,
+            sizes.planes,
+            sizes.threads
+        ))
+    })?;
+    let time = estimate_time(sizes);
+    if time.seconds > ANNOUNCE_SECONDS {
+        eprintln!(
+            "sweep: {}; peak memory ~{}",
+            time.message(),
+            crate::limits::format_bytes(estimate_memory(sizes).total())
+        );
+    }
+    Ok(time)
+}
+
+/// A reconstruction's depth maps of `views` (names in `scene`) before the first one starts: the
+/// memory of the largest with the whole loaded scene resident (refused like
+/// [`check_resources`]), and the estimated time per view and in total, printed when the total
+/// exceeds [`ANNOUNCE_SECONDS`]. Returns the total seconds.
+pub fn check_reconstruction(spec: &DepthJobSpec, scene: &Scene, views: &[&str], memory: Option<u64>) -> Result<f64> {
+    let resident: f64 = scene
+        .views
+        .iter()
+        .map(|v| {
+            (v.image.data.len() * 4 + v.rgb.as_raw().len() + v.gt_depth.as_ref().map_or(0, |d| d.data.len() * 4)) as f64
+        })
+        .sum();
+    let per_view = spec
+        .sources
+        .as_ref()
+        .map_or(spec.views, |s| s.len() + 1)
+        .min(scene.views.len());
+    let mut total = 0.0;
+    let mut largest: Option<JobSizes> = None;
+    for name in views {
+        let Some(i) = scene.view_index(name) else { continue };
+        let (w, h) = (scene.views[i].image.width, scene.views[i].image.height);
+        let sizes = job_sizes(spec, (w, h), scene.views.len(), per_view, resident)?;
+        total += estimate_time(&sizes).seconds;
+        if largest.is_none_or(|l| sizes.pixels() > l.pixels()) {
+            largest = Some(sizes);
+        }
+    }
+    let Some(sizes) = largest else { return Ok(0.0) };
+    estimate_memory(&sizes).check(memory).map_err(|why| {
+        Error::config(format!(
+            "reconstruct: the largest depth map ({}×{}, --scale {}, --planes {}, --threads {}) with the loaded scene: {why}",
+            sizes.width,
+            sizes.height,
+            crate::limits::format_number(spec.scale),
+            sizes.planes,
+            sizes.threads
+        ))
+    })?;
+    if total > ANNOUNCE_SECONDS {
+        eprintln!(
+            "reconstruct: {} depth maps, estimated {} s in total (~{} s each)",
+            views.len(),
+            crate::resources::format_seconds(total),
+            crate::resources::format_seconds(total / views.len().max(1) as f64),
+        );
+    }
+    Ok(total)
 }
 
 /// One depth map: prepares the views, builds the cost, sweeps (printing the workload, the time

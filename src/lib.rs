@@ -20,6 +20,7 @@ pub mod output;
 pub mod prep;
 pub mod readers;
 pub mod reconstruct;
+pub mod resources;
 pub mod scene;
 pub mod scene_check;
 pub mod sweep;

@@ -516,3 +516,212 @@ fn bench_runs_the_shipped_learned_model_and_refuses_zero_repeats() {
     let o = mpsim(&["bench", "--repeats", "0"], Duration::from_secs(30));
     assert!(!o.status.success() && stderr(&o).contains("--repeats must be ≥ 1"));
 }
+
+// ---- Resource guards (issue 11 item 3): memory and time estimated from the sizes ----
+
+fn art_sample() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("data/sample/Art-third")
+}
+
+/// A job on the bundled Art sample (463×370, 7 views) with these options.
+fn sample_spec(similarity: mpsim::depth_job::Similarity) -> mpsim::depth_job::DepthJobSpec {
+    mpsim::depth_job::DepthJobSpec::new(art_sample(), "1", similarity)
+}
+
+#[test]
+fn a_job_past_the_memory_is_refused_before_any_work_naming_its_options() {
+    use mpsim::depth_job::{Similarity, job_sizes};
+    // --planes 8192 passes the plane limit; at --scale 4 (1852×1480) the cascade alone keeps
+    // 8192 candidates × 8 bytes per pixel: ~180 GB. Before: accepted, then an allocation abort.
+    let spec = mpsim::depth_job::DepthJobSpec {
+        scale: 4.0,
+        planes: 8192,
+        prune: Some(8192),
+        ..sample_spec(Similarity::Learned)
+    };
+    let sizes = job_sizes(&spec, (463, 370), 7, 5, 0.0).unwrap();
+    let need = mpsim::resources::estimate_memory(&sizes).total();
+    assert!(need > 150e9, "{need}");
+    if mpsim::limits::total_memory_bytes().is_some_and(|m| m as f64 > need) {
+        eprintln!("skipped: this machine has more than {need} bytes");
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("o");
+    let sample = art_sample();
+    let t = Instant::now();
+    let o = mpsim(
+        &[
+            "infer",
+            "--scene",
+            sample.to_str().unwrap(),
+            "--ref",
+            "1",
+            "--similarity",
+            "learned",
+            "--scale",
+            "4",
+            "--planes",
+            "8192",
+            "--prune",
+            "8192",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        Duration::from_secs(60),
+    );
+    let e = stderr(&o);
+    assert!(!o.status.success(), "{e}");
+    assert!(
+        e.contains("of memory") && e.contains("--prune") && e.contains("--scale") && e.contains("this machine has"),
+        "{e}"
+    );
+    assert!(e.contains("GiB") && e.contains("cascade candidate lists"), "{e}");
+    // Before any work: no sweep, no cascade pass, no output.
+    assert!(!e.contains("cascade: ZNCC") && !e.contains("evaluations"), "{e}");
+    assert!(!out.exists());
+    assert!(t.elapsed() < Duration::from_secs(30), "{:?}", t.elapsed());
+}
+
+#[test]
+fn the_refusal_names_the_option_that_drives_the_estimate() {
+    use mpsim::depth_job::{Similarity, check_resources, job_sizes};
+    const GIB: u64 = 1 << 30;
+    // ZNCC at full Art size ×4 (5560×4440) on 1024 threads: a cost slice and pair buffers per
+    // thread, ~350 GB.
+    let spec = mpsim::depth_job::DepthJobSpec {
+        scale: 4.0,
+        ..sample_spec(Similarity::Zncc)
+    };
+    let mut sizes = job_sizes(&spec, (1390, 1110), 7, 5, 0.0).unwrap();
+    sizes.threads = 1024;
+    let e = check_resources(&spec, &sizes, Some(16 * GIB)).unwrap_err().to_string();
+    assert!(
+        e.contains("--threads 1024") && e.contains("lower --threads or --scale"),
+        "{e}"
+    );
+    assert!(e.contains("16.0 GiB") && e.contains("per-thread cost slices"), "{e}");
+    // SIFT's descriptor planes: 513 bytes per pixel of the reference.
+    let spec = mpsim::depth_job::DepthJobSpec {
+        scale: 4.0,
+        ..sample_spec(Similarity::Sift)
+    };
+    let sizes = job_sizes(&spec, (1390, 1110), 7, 5, 0.0).unwrap();
+    let e = check_resources(&spec, &sizes, Some(4 * GIB)).unwrap_err().to_string();
+    assert!(e.contains("SIFT reference descriptors") && e.contains("--scale"), "{e}");
+    // The same jobs with the memory they need pass (and report their time).
+    let t = check_resources(&spec, &sizes, Some(1 << 50)).unwrap();
+    assert_eq!(t.evaluations, 5560.0 * 4440.0 * 256.0 * 4.0);
+    assert!(
+        check_resources(&spec, &sizes, None).is_ok(),
+        "unknown memory: never refused"
+    );
+}
+
+#[test]
+fn the_learned_flop_count_from_the_sizes_equals_the_engines() {
+    use mpsim::depth_job::{Similarity, job_sizes};
+    use mpsim::learned::inference::{LearnedCost, LearnedCostOptions};
+    let tiny = Path::new(env!("CARGO_MANIFEST_DIR")).join("runs/tiny/model.bpk");
+    // The shipped dense net (stride 1) and the tiny pooled one (stride 4), two tile sizes.
+    for (model, tile) in [(None, 192), (None, 64), (Some(tiny.clone()), 128), (Some(tiny), 64)] {
+        let opts = LearnedCostOptions {
+            tile,
+            ..LearnedCostOptions::default()
+        };
+        let cost = match &model {
+            Some(m) => LearnedCost::load(m, opts).unwrap(),
+            None => LearnedCost::load_shipped(opts).unwrap(),
+        };
+        for (w, h) in [(463, 370), (139, 111), (40, 33)] {
+            let spec = mpsim::depth_job::DepthJobSpec {
+                model: model.clone(),
+                tile,
+                planes: 24,
+                ..sample_spec(Similarity::Learned)
+            };
+            let sizes = job_sizes(&spec, (w, h), 7, 5, 0.0).unwrap();
+            let mpsim::resources::CostShape::Learned { net, .. } = sizes.cost else {
+                panic!("not learned")
+            };
+            let ours = mpsim::resources::learned_sweep_flops(&net, tile, &sizes, false);
+            let engine = cost.sweep_flops(w, h, 4, 24).unwrap();
+            assert!(
+                (ours / engine - 1.0).abs() < 1e-12,
+                "{model:?} tile {tile} {w}×{h}: {ours} vs {engine}"
+            );
+        }
+    }
+}
+
+#[test]
+fn a_long_sweep_prints_its_estimate_before_it_starts() {
+    // SIFT 64×64 on the sample over 8192 planes: ~5.6 G evaluations at ~0.8 M/s per thread.
+    // --consensus bestk:9 (4 sources) then fails when the cost is built, after the estimate:
+    // nothing is swept.
+    let dir = tempfile::tempdir().unwrap();
+    let sample = art_sample();
+    let out = dir.path().join("o");
+    let o = mpsim(
+        &[
+            "infer",
+            "--scene",
+            sample.to_str().unwrap(),
+            "--ref",
+            "1",
+            "--similarity",
+            "sift",
+            "--planes",
+            "8192",
+            "--consensus",
+            "bestk:9",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        Duration::from_secs(60),
+    );
+    let e = stderr(&o);
+    assert!(!o.status.success() && e.contains("bestk:9"), "{e}");
+    let line = e
+        .lines()
+        .find(|l| l.starts_with("sweep: estimated "))
+        .unwrap_or_else(|| panic!("{e}"));
+    assert!(
+        line.contains("5613 M pixel·plane·view at ~") && line.contains("peak memory ~"),
+        "{line}"
+    );
+}
+
+#[test]
+fn a_reconstruction_is_estimated_per_view_and_in_total() {
+    use mpsim::depth_job::{Similarity, check_reconstruction, job_sizes};
+    let scene = mpsim::readers::load_scene(&art_sample(), None).unwrap();
+    let spec = mpsim::depth_job::DepthJobSpec {
+        planes: 64,
+        ..sample_spec(Similarity::Zncc)
+    };
+    let views = ["0", "1", "2", "3"];
+    let total = check_reconstruction(&spec, &scene, &views, Some(1 << 40)).unwrap();
+    let one = mpsim::resources::estimate_time(&job_sizes(&spec, (463, 370), 7, 5, 0.0).unwrap()).seconds;
+    assert!((total - 4.0 * one).abs() < 1e-9 * total, "{total} vs 4 × {one}");
+    // The loaded scene (7 views at 463×370) stays resident beside the largest depth map: with
+    // memory between the two, one view alone fits and the reconstruction does not.
+    let resident: f64 = scene
+        .views
+        .iter()
+        .map(|v| {
+            (v.image.data.len() * 4 + v.rgb.as_raw().len() + v.gt_depth.as_ref().map_or(0, |d| d.data.len() * 4)) as f64
+        })
+        .sum();
+    let sizes = job_sizes(&spec, (463, 370), 7, 5, 0.0).unwrap();
+    let alone = mpsim::resources::estimate_memory(&sizes).total();
+    let memory = (alone + resident / 2.0) as u64;
+    assert!(mpsim::depth_job::check_resources(&spec, &sizes, Some(memory)).is_ok());
+    let e = check_reconstruction(&spec, &scene, &views, Some(memory))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("reconstruct: the largest depth map") && e.contains("of memory"),
+        "{e}"
+    );
+}
