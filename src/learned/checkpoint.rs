@@ -78,7 +78,7 @@ fn record_err(path: &Path, e: impl std::fmt::Debug) -> Error {
 }
 
 /// Serialises a module's weights to burnpack bytes.
-pub fn model_bytes(model: &MultiPatchNet) -> Result<Vec<u8>> {
+pub fn model_bytes<M: Module>(model: &M) -> Result<Vec<u8>> {
     let bytes = model
         .clone()
         .into_record()
@@ -124,10 +124,12 @@ pub fn model_digest(weights: &[u8], architecture: &serde_json::Value) -> String 
     sha256_hex(&[weights, b"\n", canonical_json(architecture).as_bytes()])
 }
 
-/// Writes `path` (weights) and `model.json` beside it (with their [`model_digest`]), both
-/// atomically; the weights first, so a crash in between leaves a pair the digest refuses
-/// rather than one that loads wrongly.
-pub fn save_model(path: &Path, model: &MultiPatchNet, config: &MultiPatchNetConfig) -> Result<()> {
+/// Writes `path` (weights) and `model.json` beside it (`config`, the architecture, with their
+/// [`model_digest`]), both atomically; the weights first, so a crash in between leaves a pair
+/// the digest refuses rather than one that loads wrongly. Any module: the multi-patch network
+/// with its [`MultiPatchNetConfig`], the descriptor with its config tagged by
+/// [`KIND_KEY`] (`crate::learned::descriptor`).
+pub fn save_model<M: Module, C: Serialize>(path: &Path, model: &M, config: &C) -> Result<()> {
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     }
@@ -172,6 +174,12 @@ pub fn load_model_config(model: &Path) -> Result<MultiPatchNetConfig> {
 /// `model.json` beside `model`, parsed, with its recorded digest (if any) and the architecture
 /// fields the digest covers.
 fn read_model_record(model: &Path) -> Result<(MultiPatchNetConfig, Option<String>, serde_json::Value)> {
+    let (cpath, text) = read_model_json(model)?;
+    parse_model_config(&cpath, &text)
+}
+
+/// The path and text of `model.json` beside `model`.
+fn read_model_json(model: &Path) -> Result<(PathBuf, String)> {
     let cpath = config_path_for(model);
     let text = std::fs::read_to_string(&cpath).map_err(|e| {
         if e.kind() == std::io::ErrorKind::NotFound {
@@ -186,12 +194,57 @@ fn read_model_record(model: &Path) -> Result<(MultiPatchNetConfig, Option<String
             Error::io(&cpath, e)
         }
     })?;
-    parse_model_config(&cpath, &text)
+    Ok((cpath, text))
 }
+
+/// For modules other than the multi-patch network (which [`load_model`] rebuilds itself): the
+/// weights file `path` names ([`resolve_model_path`]), the architecture `model.json` records
+/// (digest removed) and the weights, checked against that digest. The caller builds its module
+/// from the architecture and hands it to [`load_weights`].
+pub fn read_verified_model(path: &Path) -> Result<(PathBuf, serde_json::Value, Vec<u8>)> {
+    let path = resolve_model_path(path)?;
+    let (cpath, text) = read_model_json(&path)?;
+    let (architecture, digest) = parse_model_json(&cpath, &text)?;
+    let bytes = std::fs::read(&path).map_err(|e| Error::io(&path, e))?;
+    verify_digest(&path, &bytes, digest.as_deref(), &architecture)?;
+    Ok((path, architecture, bytes))
+}
+
+/// The key of `model.json` naming a model that is not the multi-patch network (the learned
+/// descriptor writes `"kind": "descriptor"`); absent = the multi-patch network.
+pub const KIND_KEY: &str = "kind";
 
 /// Parses and validates a `model.json`. Files written before the branch had its `pool` switch
 /// lack that field; they are the paper's pooled branch.
 fn parse_model_config(cpath: &Path, text: &str) -> Result<(MultiPatchNetConfig, Option<String>, serde_json::Value)> {
+    let (architecture, digest) = parse_model_json(cpath, text)?;
+    if let Some(kind) = architecture.get(KIND_KEY) {
+        return Err(Error::invalid(
+            cpath,
+            format!(
+                "this model is a {kind} (\"{KIND_KEY}\"), not the multi-patch similarity network; \
+                 use it with --similarity {}",
+                kind.as_str().unwrap_or("?")
+            ),
+        ));
+    }
+    let mut value = architecture.clone();
+    if let Some(top) = value.as_object_mut() {
+        top.entry("normalization_window").or_insert(serde_json::Value::from(0));
+        top.entry("normalization_epsilon")
+            .or_insert(serde_json::Value::from(crate::learned::data::LOCAL_NORM_EPSILON));
+    }
+    if let Some(branch) = value.get_mut("branch").and_then(|b| b.as_object_mut()) {
+        branch.entry("pool").or_insert(serde_json::Value::Bool(true));
+    }
+    let cfg: MultiPatchNetConfig =
+        serde_json::from_value(value).map_err(|e| Error::invalid(cpath, format!("not a model config: {e}")))?;
+    cfg.validate().map_err(|m| Error::invalid(cpath, m))?;
+    Ok((cfg, digest, architecture))
+}
+
+/// A `model.json`'s fields without the digest (the architecture, as written) and the digest.
+fn parse_model_json(cpath: &Path, text: &str) -> Result<(serde_json::Value, Option<String>)> {
     let mut value: serde_json::Value =
         serde_json::from_str(text).map_err(|e| Error::parse(cpath, e.line(), e.to_string()))?;
     let digest = match value.as_object_mut().and_then(|o| o.remove(DIGEST_KEY)) {
@@ -206,19 +259,7 @@ fn parse_model_config(cpath: &Path, text: &str) -> Result<(MultiPatchNetConfig, 
             ));
         }
     };
-    let architecture = value.clone();
-    if let Some(top) = value.as_object_mut() {
-        top.entry("normalization_window").or_insert(serde_json::Value::from(0));
-        top.entry("normalization_epsilon")
-            .or_insert(serde_json::Value::from(crate::learned::data::LOCAL_NORM_EPSILON));
-    }
-    if let Some(branch) = value.get_mut("branch").and_then(|b| b.as_object_mut()) {
-        branch.entry("pool").or_insert(serde_json::Value::Bool(true));
-    }
-    let cfg: MultiPatchNetConfig =
-        serde_json::from_value(value).map_err(|e| Error::invalid(cpath, format!("not a model config: {e}")))?;
-    cfg.validate().map_err(|m| Error::invalid(cpath, m))?;
-    Ok((cfg, digest, architecture))
+    Ok((value, digest))
 }
 
 /// Checks the weights against the digest `model.json` records (when it records one).
@@ -264,7 +305,9 @@ pub fn load_model_from_bytes(
     Ok((model, cfg))
 }
 
-fn load_weights(model: MultiPatchNet, path: &Path, bytes: Vec<u8>) -> Result<MultiPatchNet> {
+/// Loads burnpack `bytes` (read from `path`, named in errors) into `model`, whose architecture
+/// must match them.
+pub fn load_weights<M: Module>(model: M, path: &Path, bytes: Vec<u8>) -> Result<M> {
     let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(bytes)).map_err(|e| record_err(path, e))?;
     model.try_load_record(record).map_err(|e| {
         Error::invalid(
@@ -299,9 +342,9 @@ pub fn list_checkpoints(run_dir: &Path) -> Result<Vec<(u64, PathBuf)>> {
 }
 
 /// Writes a checkpoint folder atomically and deletes all but the newest `keep`.
-pub fn save_checkpoint(
+pub fn save_checkpoint<M: Module>(
     run_dir: &Path,
-    model: &MultiPatchNet,
+    model: &M,
     optim: &ModuleOptimizer,
     state: &TrainState,
     keep: usize,
@@ -340,11 +383,11 @@ pub fn save_checkpoint(
 /// Loads a checkpoint folder into a freshly built `model` and `optim`, checking the weight
 /// files against the SHA-256 in `state.json` (checkpoints written before it had them load
 /// unchecked).
-pub fn load_checkpoint(
+pub fn load_checkpoint<M: Module>(
     dir: &Path,
-    model: MultiPatchNet,
+    model: M,
     optim: ModuleOptimizer,
-) -> Result<(MultiPatchNet, ModuleOptimizer, TrainState)> {
+) -> Result<(M, ModuleOptimizer, TrainState)> {
     let spath = dir.join("state.json");
     let text = std::fs::read_to_string(&spath).map_err(|e| Error::io(&spath, e))?;
     let mut value: serde_json::Value =
@@ -387,9 +430,9 @@ pub fn load_checkpoint(
 }
 
 /// A checkpoint [`load_newest_valid`] could load.
-pub struct Resumed {
+pub struct Resumed<M> {
     pub dir: PathBuf,
-    pub model: MultiPatchNet,
+    pub model: M,
     pub optim: ModuleOptimizer,
     pub state: TrainState,
 }
@@ -398,10 +441,10 @@ pub struct Resumed {
 /// and verifies, into a model and optimiser from `fresh`. Each unusable newer one is named in a
 /// warning on stderr and skipped; `None` when there are no checkpoints, an error naming every
 /// one when none is usable (a fresh start would silently throw the run away).
-pub fn load_newest_valid(
+pub fn load_newest_valid<M: Module>(
     checkpoints: &[(u64, PathBuf)],
-    mut fresh: impl FnMut() -> (MultiPatchNet, ModuleOptimizer),
-) -> Result<Option<Resumed>> {
+    mut fresh: impl FnMut() -> (M, ModuleOptimizer),
+) -> Result<Option<Resumed<M>>> {
     let mut bad = Vec::new();
     for (_, dir) in checkpoints.iter().rev() {
         let (model, optim) = fresh();

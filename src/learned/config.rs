@@ -23,6 +23,12 @@ pub struct TrainingConfig {
     /// (the paper trains without it).
     #[serde(default)]
     pub augment: AugmentSection,
+    /// Train the learned 2-view descriptor (`learned::descriptor`, `--similarity descriptor`)
+    /// instead of the multi-patch network: its architecture and loss (see [`DescriptorSection`]).
+    /// `[model]` must then be left out; `[data]`, `[train]` and `[augment]` mean what they mean
+    /// for the multi-patch network (`[data] window` is the descriptor's patch).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub descriptor: Option<DescriptorSection>,
     /// The file this config was loaded from (for error messages); empty when built in code.
     #[serde(skip)]
     pub source: PathBuf,
@@ -128,6 +134,75 @@ impl ModelSection {
         }
         cfg.validate().map_err(|m| format!("[model] {m}"))?;
         Ok(cfg)
+    }
+}
+
+/// `[descriptor]`: the learned 2-view descriptor (`learned::descriptor`): patch (`[data]
+/// window`) → conv `kernel1`·`channels1` → pool → tanh → conv `kernel2`·`channels2` → pool →
+/// tanh → linear → `dimension`-d, unit length. Trained with the contrastive margin loss on each
+/// (reference, source) pair of a tuple: d² for a positive, max(0, `margin` − d)² for a
+/// negative (d the descriptors' Euclidean distance, in [0, 2]); accuracy = d < `margin`/2 for
+/// positives, ≥ for negatives.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct DescriptorSection {
+    pub channels1: usize,
+    pub kernel1: usize,
+    pub channels2: usize,
+    pub kernel2: usize,
+    /// Descriptor length (128, as SIFT's and LIFT's).
+    pub dimension: usize,
+    /// Contrastive margin on the distance (in (0, 2]: unit descriptors are at most 2 apart).
+    pub margin: f64,
+    /// As `[model]`'s: local contrast normalisation of the input images (0: global).
+    pub normalization_window: usize,
+    pub normalization_epsilon: f64,
+}
+
+impl Default for DescriptorSection {
+    fn default() -> Self {
+        let net = crate::learned::descriptor::DescriptorNetConfig::new();
+        DescriptorSection {
+            channels1: net.channels1,
+            kernel1: net.kernel1,
+            channels2: net.channels2,
+            kernel2: net.kernel2,
+            dimension: net.dimension,
+            margin: 1.0,
+            normalization_window: net.normalization_window,
+            normalization_epsilon: net.normalization_epsilon,
+        }
+    }
+}
+
+impl DescriptorSection {
+    /// The network for patches of side `window`; the error names the key.
+    pub fn net_config(
+        &self,
+        window: usize,
+    ) -> std::result::Result<crate::learned::descriptor::DescriptorNetConfig, String> {
+        let net = crate::learned::descriptor::DescriptorNetConfig::new()
+            .with_patch(window)
+            .with_channels1(self.channels1)
+            .with_kernel1(self.kernel1)
+            .with_channels2(self.channels2)
+            .with_kernel2(self.kernel2)
+            .with_dimension(self.dimension)
+            .with_normalization_window(self.normalization_window)
+            .with_normalization_epsilon(self.normalization_epsilon);
+        net.validate().map_err(|m| {
+            format!(
+                "[descriptor] {} ([data] window is the patch)",
+                m.replace("patch =", "window =")
+            )
+        })?;
+        if !(self.margin.is_finite() && self.margin > 0.0 && self.margin <= 2.0) {
+            return Err(format!(
+                "[descriptor] margin = {} must be in (0, 2] (unit descriptors are at most 2 apart)",
+                self.margin
+            ));
+        }
+        Ok(net)
     }
 }
 
@@ -608,20 +683,38 @@ impl TrainingConfig {
         cfg.data.validate().map_err(|m| Error::invalid(path, m))?;
         cfg.train.validate().map_err(|m| Error::invalid(path, m))?;
         cfg.augment.validate().map_err(|m| Error::invalid(path, m))?;
-        let net = cfg
-            .model
-            .net_config(cfg.data.views, cfg.data.window)
-            .map_err(|m| Error::invalid(path, m))?;
-        if net.normalization_window > 0 && cfg.augment.enabled && cfg.augment.gamma_probability > 0.0 {
+        let normalization_window = match &cfg.descriptor {
+            Some(d) => {
+                if cfg.model != ModelSection::default() {
+                    return Err(Error::invalid(
+                        path,
+                        "[model] configures the multi-patch network; a [descriptor] run takes its architecture from [descriptor] (remove [model])",
+                    ));
+                }
+                let net = d.net_config(cfg.data.window).map_err(|m| Error::invalid(path, m))?;
+                let need = net.training_step_bytes(cfg.train.batch_size * cfg.data.views);
+                check_bytes(need, cfg.train.batch_size, crate::limits::total_memory_bytes())
+                    .map_err(|m| Error::invalid(path, m))?;
+                net.normalization_window
+            }
+            None => {
+                let net = cfg
+                    .model
+                    .net_config(cfg.data.views, cfg.data.window)
+                    .map_err(|m| Error::invalid(path, m))?;
+                check_step_memory(&net, cfg.train.batch_size, crate::limits::total_memory_bytes())
+                    .map_err(|m| Error::invalid(path, m))?;
+                net.normalization_window
+            }
+        };
+        if normalization_window > 0 && cfg.augment.enabled && cfg.augment.gamma_probability > 0.0 {
             // The gamma op maps patches back to raw grey through the view's global levels,
             // which locally normalised values are not.
             return Err(Error::invalid(
                 path,
-                "[augment] gamma_probability must be 0 with [model] normalization_window > 0 (gamma needs globally normalised patches)",
+                "[augment] gamma_probability must be 0 with normalization_window > 0 (gamma needs globally normalised patches)",
             ));
         }
-        check_step_memory(&net, cfg.train.batch_size, crate::limits::total_memory_bytes())
-            .map_err(|m| Error::invalid(path, m))?;
         if cfg.name.is_empty() || cfg.name.contains(['/', '\\']) {
             return Err(Error::invalid(
                 path,
@@ -667,12 +760,16 @@ fn check_step_memory(
     batch: usize,
     memory: Option<u64>,
 ) -> std::result::Result<(), String> {
-    let need = training_step_bytes(net, batch);
+    check_bytes(training_step_bytes(net, batch), batch, memory)
+}
+
+/// Refuses a step of `need` bytes for `batch` tuples beyond `memory` bytes (when known).
+fn check_bytes(need: f64, batch: usize, memory: Option<u64>) -> std::result::Result<(), String> {
     if let Some(have) = memory
         && need > have as f64
     {
         return Err(format!(
-            "[train] batch_size = {batch}: one training step needs about {} (estimate for this [model] and window), more than the {} of memory here; lower batch_size",
+            "[train] batch_size = {batch}: one training step needs about {} (estimate for this model and window), more than the {} of memory here; lower batch_size",
             crate::limits::format_bytes(need),
             crate::limits::format_bytes(have as f64)
         ));

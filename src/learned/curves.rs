@@ -204,10 +204,41 @@ fn draw_panel<DB: DrawingBackend>(
     Ok(())
 }
 
+/// What the two panels' y axes measure: the multi-patch network's cross-entropy and tuple
+/// accuracy, or the learned descriptor's contrastive loss and pair accuracy.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct CurveLabels {
+    pub loss: &'static str,
+    pub accuracy: &'static str,
+}
+
+impl CurveLabels {
+    /// The multi-patch network (`learned::training`).
+    pub const CROSS_ENTROPY: CurveLabels = CurveLabels {
+        loss: "softmax cross-entropy (nats)",
+        accuracy: "correctly classified tuples (%)",
+    };
+    /// The learned descriptor (`learned::descriptor_training`).
+    pub const CONTRASTIVE: CurveLabels = CurveLabels {
+        loss: "contrastive loss (d², (m − d)₊²)",
+        accuracy: "pairs right at d = m/2 (%)",
+    };
+}
+
 /// Renders the curves of `rows`; `batch_size` turns iterations into samples seen and `title`
 /// (the run name) heads the image. An empty log, or one without validation, gives the axes
 /// and whatever series exist.
 pub fn render(rows: &[LogRow], batch_size: usize, title: &str) -> std::result::Result<RgbImage, String> {
+    render_labelled(rows, batch_size, title, CurveLabels::CROSS_ENTROPY)
+}
+
+/// [`render`] with the axes labelled by `labels`.
+pub fn render_labelled(
+    rows: &[LogRow],
+    batch_size: usize,
+    title: &str,
+    labels: CurveLabels,
+) -> std::result::Result<RgbImage, String> {
     ensure_font()?;
     let batch = batch_size.max(1) as f64;
     let x_of = |r: &LogRow| r.step as f64 * batch;
@@ -221,7 +252,7 @@ pub fn render(rows: &[LogRow], batch_size: usize, title: &str) -> std::result::R
     };
     let loss = Panel {
         caption: "Loss",
-        y_desc: "softmax cross-entropy (nats)",
+        y_desc: labels.loss,
         y: y_range(
             rows.iter().flat_map(|r| [r.train_loss, r.val_loss]),
             (0.0, 1.0),
@@ -234,7 +265,7 @@ pub fn render(rows: &[LogRow], batch_size: usize, title: &str) -> std::result::R
     };
     let accuracy = Panel {
         caption: "Accuracy",
-        y_desc: "correctly classified tuples (%)",
+        y_desc: labels.accuracy,
         y: y_range(
             rows.iter()
                 .flat_map(|r| [r.train_accuracy, r.val_accuracy])
@@ -277,7 +308,18 @@ pub fn render(rows: &[LogRow], batch_size: usize, title: &str) -> std::result::R
 
 /// Renders and writes `curves.png` atomically (see [`render`]).
 pub fn write_curves(path: &Path, rows: &[LogRow], batch_size: usize, title: &str) -> Result<()> {
-    let img = render(rows, batch_size, title).map_err(|m| Error::invalid(path, m))?;
+    write_curves_labelled(path, rows, batch_size, title, CurveLabels::CROSS_ENTROPY)
+}
+
+/// [`write_curves`] with the axes labelled by `labels`.
+pub fn write_curves_labelled(
+    path: &Path,
+    rows: &[LogRow],
+    batch_size: usize,
+    title: &str,
+    labels: CurveLabels,
+) -> Result<()> {
+    let img = render_labelled(rows, batch_size, title, labels).map_err(|m| Error::invalid(path, m))?;
     // Best compression: the image is rewritten every logging window and kept in run folders;
     // mostly-white anti-aliased plots shrink by about half for a few ms more.
     let mut buf = Vec::new();
@@ -387,6 +429,8 @@ pub fn read_log_csv(path: &Path) -> Result<Vec<LogRow>> {
 pub struct RunInfo {
     pub batch_size: Option<usize>,
     pub name: Option<String>,
+    /// Contrastive for a `[descriptor]` run, else cross-entropy.
+    pub labels: CurveLabels,
 }
 
 /// Reads `run_dir/config.json` if present (only `name` and `train.batch_size` are used, so
@@ -397,6 +441,7 @@ pub fn read_run_info(run_dir: &Path) -> Result<RunInfo> {
         return Ok(RunInfo {
             batch_size: None,
             name: None,
+            labels: CurveLabels::CROSS_ENTROPY,
         });
     }
     let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
@@ -413,6 +458,10 @@ pub fn read_run_info(run_dir: &Path) -> Result<RunInfo> {
     Ok(RunInfo {
         batch_size,
         name: v.get("name").and_then(|n| n.as_str()).map(str::to_string),
+        labels: match v.get("descriptor") {
+            Some(d) if !d.is_null() => CurveLabels::CONTRASTIVE,
+            _ => CurveLabels::CROSS_ENTROPY,
+        },
     })
 }
 
@@ -444,7 +493,7 @@ pub fn replot(
         .unwrap_or_default();
     let title = title.map(str::to_string).or(info.name).unwrap_or(folder);
     let out = out.map(Path::to_path_buf).unwrap_or_else(|| run_dir.join("curves.png"));
-    write_curves(&out, &rows, batch, &title)?;
+    write_curves_labelled(&out, &rows, batch, &title, info.labels)?;
     Ok(out)
 }
 

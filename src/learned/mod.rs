@@ -14,6 +14,8 @@
 //! - [`bench`](mod@bench): training and sweep throughput against a measured matmul peak.
 //! - [`backend`]: which burn device runs it (Flex CPU by default).
 //! - [`shipped`]: the default model, compiled into the binary.
+//! - [`descriptor`]: the learned 2-view descriptor (`--similarity descriptor`, a LIFT stand-in),
+//!   trained by the same loop ([`descriptor_training`], a `[descriptor]` config section).
 //!
 //! ```text
 //! mpsim train configs/middlebury.toml            # → runs/middlebury/model.bpk + model.json
@@ -27,6 +29,8 @@ pub mod checkpoint;
 pub mod config;
 pub mod curves;
 pub mod data;
+pub mod descriptor;
+pub mod descriptor_training;
 pub mod host_net;
 pub mod inference;
 pub mod model;

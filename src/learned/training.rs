@@ -13,7 +13,7 @@ use crate::learned::augment::Augmenter;
 use crate::learned::backend::to_vec;
 use crate::learned::checkpoint::{self, LogRow, TrainState};
 use crate::learned::config::{Optimizer, TrainingConfig};
-use crate::learned::curves::{write_curves, write_log_csv};
+use crate::learned::curves::{CurveLabels, write_curves_labelled, write_log_csv};
 use crate::learned::data::{InputNorm, PatchBatch, PatchSource, check_sample, cut_batch, cut_training_batch};
 use crate::learned::model::{MultiPatchNet, MultiPatchNetConfig};
 use crate::prep::{IndexMetadata, TRAIN_INDEX, VAL_INDEX, ensure_index};
@@ -218,7 +218,8 @@ pub fn evaluate(
     Ok((loss_sum / n as f64, hits / n as f64))
 }
 
-fn model_device(model: &MultiPatchNet) -> Device {
+/// The device a model's parameters live on (Flex when it has none).
+pub(crate) fn model_device<M: Module>(model: &M) -> Device {
     model.devices().into_iter().next().unwrap_or_else(Device::flex)
 }
 
@@ -249,7 +250,7 @@ fn check_or_write_run_config(cfg: &TrainingConfig, run_dir: &Path, resume: bool)
         let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
         let old: serde_json::Value =
             serde_json::from_str(&text).map_err(|e| Error::parse(&path, e.line(), e.to_string()))?;
-        for section in ["data", "model"] {
+        for section in ["data", "model", "descriptor"] {
             if old.get(section) != now.get(section) {
                 return Err(Error::invalid(
                     &path,
@@ -264,8 +265,121 @@ fn check_or_write_run_config(cfg: &TrainingConfig, run_dir: &Path, resume: bool)
     crate::io::atomic::write_bytes_atomic(&path, text.as_bytes())
 }
 
-/// Trains the network of `cfg` in `opts.run_dir`; writes `model.bpk` + `model.json` there.
+/// What [`train`]'s loop trains: the multi-patch network ([`MultiPatchTrainee`]) or the
+/// learned descriptor ([`crate::learned::descriptor_training::DescriptorTrainee`]). Everything
+/// else — prep, the data order and prefetch, augmentation, the optimiser and its schedule,
+/// validation, `log.csv`/`curves.png`, checkpoints and exact `--resume` — is shared.
+pub trait Trainee {
+    type Model: Module;
+    /// The untrained model on `device`, or `[train] init_from`'s weights (architecture checked).
+    fn initial(&self, cfg: &TrainingConfig, device: &Device) -> Result<Self::Model>;
+    /// A fresh model to load a checkpoint into.
+    fn fresh(&self, device: &Device) -> Self::Model;
+    /// The input normalisation of the model's patches.
+    fn input_norm(&self) -> InputNorm;
+    /// The mean loss of one batch (shape `[1]`, on the autodiff graph) and its accuracy.
+    fn batch_loss(&self, model: &Self::Model, batch: &PatchBatch, device: &Device) -> Result<(Tensor<1>, f64)>;
+    /// Mean loss and accuracy over `samples` evenly spread records of `set`.
+    fn evaluate(
+        &self,
+        model: &Self::Model,
+        set: &SampleSet,
+        samples: usize,
+        batch: usize,
+        window: usize,
+    ) -> Result<(f64, f64)>;
+    /// Writes `path` (weights) and `model.json` beside it.
+    fn save_model(&self, path: &Path, model: &Self::Model) -> Result<()>;
+    /// What the curves' y axes measure.
+    fn curve_labels(&self) -> CurveLabels {
+        CurveLabels::CROSS_ENTROPY
+    }
+    /// A closing line about the trained model on the validation set, printed after training
+    /// (None: nothing beyond the log).
+    fn report(&self, _model: &Self::Model, _val: &SampleSet, _cfg: &TrainingConfig) -> Result<Option<String>> {
+        Ok(None)
+    }
+}
+
+/// The multi-patch similarity network of `[model]`: softmax cross-entropy on its two logits.
+pub struct MultiPatchTrainee {
+    pub net: MultiPatchNetConfig,
+}
+
+impl Trainee for MultiPatchTrainee {
+    type Model = MultiPatchNet;
+
+    fn initial(&self, cfg: &TrainingConfig, device: &Device) -> Result<MultiPatchNet> {
+        let Some(from) = &cfg.train.init_from else {
+            return Ok(self.net.init(device));
+        };
+        let (init, from_cfg) = checkpoint::load_model(from, device)?;
+        let same = |c: &MultiPatchNetConfig| serde_json::to_value(c).ok();
+        if same(&from_cfg) != same(&self.net) {
+            return Err(Error::invalid(
+                from,
+                format!(
+                    "[train] init_from: this model's architecture differs from the config's [model] ({} vs {} parameters; model.json beside it says which)",
+                    from_cfg.parameter_count(),
+                    self.net.parameter_count()
+                ),
+            ));
+        }
+        eprintln!("weights initialised from {}", from.display());
+        Ok(init)
+    }
+
+    fn fresh(&self, device: &Device) -> MultiPatchNet {
+        self.net.init(device)
+    }
+
+    fn input_norm(&self) -> InputNorm {
+        self.net.input_norm()
+    }
+
+    fn batch_loss(&self, model: &MultiPatchNet, batch: &PatchBatch, device: &Device) -> Result<(Tensor<1>, f64)> {
+        let (x, target) = batch_tensors(batch, device);
+        let (loss, logits) = loss_and_logits(model, x, target);
+        Ok((loss, accuracy(&to_vec(logits)?, &batch.labels)))
+    }
+
+    fn evaluate(
+        &self,
+        model: &MultiPatchNet,
+        set: &SampleSet,
+        samples: usize,
+        batch: usize,
+        window: usize,
+    ) -> Result<(f64, f64)> {
+        evaluate(model, set, samples, batch, window)
+    }
+
+    fn save_model(&self, path: &Path, model: &MultiPatchNet) -> Result<()> {
+        checkpoint::save_model(path, model, &self.net)
+    }
+}
+
+/// Trains the model of `cfg` (`[descriptor]` when present, else the multi-patch network of
+/// `[model]`) in `opts.run_dir`; writes `model.bpk` + `model.json` there.
 pub fn train(cfg: &TrainingConfig, opts: &TrainOptions) -> Result<TrainReport> {
+    match &cfg.descriptor {
+        Some(section) => run_training(
+            cfg,
+            opts,
+            &crate::learned::descriptor_training::DescriptorTrainee::new(section, cfg.data.window)?,
+        ),
+        None => {
+            let net = cfg
+                .model
+                .net_config(cfg.data.views, cfg.data.window)
+                .map_err(Error::config)?;
+            run_training(cfg, opts, &MultiPatchTrainee { net })
+        }
+    }
+}
+
+/// The training loop for any [`Trainee`].
+pub fn run_training<T: Trainee>(cfg: &TrainingConfig, opts: &TrainOptions, trainee: &T) -> Result<TrainReport> {
     let run_dir = &opts.run_dir;
     std::fs::create_dir_all(run_dir).map_err(|e| Error::io(run_dir, e))?;
     let existing = checkpoint::list_checkpoints(run_dir)?;
@@ -276,10 +390,6 @@ pub fn train(cfg: &TrainingConfig, opts: &TrainOptions) -> Result<TrainReport> {
         ));
     }
     check_or_write_run_config(cfg, run_dir, opts.resume)?;
-    let net_cfg: MultiPatchNetConfig = cfg
-        .model
-        .net_config(cfg.data.views, cfg.data.window)
-        .map_err(Error::config)?;
     let t = &cfg.train;
     let window = cfg.data.window;
 
@@ -291,31 +401,15 @@ pub fn train(cfg: &TrainingConfig, opts: &TrainOptions) -> Result<TrainReport> {
     }
     let train_idx = index_dir.join(TRAIN_INDEX);
     let val_idx = (!cfg.data.validation.is_empty()).then(|| index_dir.join(VAL_INDEX));
-    let train_set = SampleSet::open(&train_idx, &cfg.data.expanded_scenes()?, cfg.model.input_norm())?;
+    let train_set = SampleSet::open(&train_idx, &cfg.data.expanded_scenes()?, trainee.input_norm())?;
     let val_set = match &val_idx {
-        Some(p) => Some(SampleSet::open(p, &cfg.data.validation, cfg.model.input_norm())?),
+        Some(p) => Some(SampleSet::open(p, &cfg.data.validation, trainee.input_norm())?),
         None => None,
     };
 
     let device = t.backend.training_device()?;
     device.seed(t.seed);
-    let mut model = net_cfg.init(&device);
-    if let Some(from) = &t.init_from {
-        let (init, from_cfg) = checkpoint::load_model(from, &device)?;
-        let same = |c: &MultiPatchNetConfig| serde_json::to_value(c).ok();
-        if same(&from_cfg) != same(&net_cfg) {
-            return Err(Error::invalid(
-                from,
-                format!(
-                    "[train] init_from: this model's architecture differs from the config's [model] ({} vs {} parameters; model.json beside it says which)",
-                    from_cfg.parameter_count(),
-                    net_cfg.parameter_count()
-                ),
-            ));
-        }
-        model = init;
-        eprintln!("weights initialised from {}", from.display());
-    }
+    let mut model = trainee.initial(cfg, &device)?;
     let mut optim = optimizer(cfg);
     let mut state = TrainState {
         step: 0,
@@ -326,7 +420,7 @@ pub fn train(cfg: &TrainingConfig, opts: &TrainOptions) -> Result<TrainReport> {
     // The newest checkpoint that loads and verifies; unusable newer ones (a truncated or
     // corrupt write) are named in a warning and skipped.
     if opts.resume
-        && let Some(r) = checkpoint::load_newest_valid(&existing, || (net_cfg.init(&device), optimizer(cfg)))?
+        && let Some(r) = checkpoint::load_newest_valid(&existing, || (trainee.fresh(&device), optimizer(cfg)))?
     {
         if r.state.batch_size != t.batch_size {
             return Err(Error::invalid(
@@ -377,7 +471,7 @@ pub fn train(cfg: &TrainingConfig, opts: &TrainOptions) -> Result<TrainReport> {
     if state.step == 0
         && let Some(vs) = &val_set
     {
-        let (loss, acc) = evaluate(&model.valid(), vs, t.validation_samples, t.batch_size, window)?;
+        let (loss, acc) = trainee.evaluate(&model.valid(), vs, t.validation_samples, t.batch_size, window)?;
         state.log.push(LogRow {
             step: 0,
             learning_rate: t.learning_rate,
@@ -410,11 +504,9 @@ pub fn train(cfg: &TrainingConfig, opts: &TrainOptions) -> Result<TrainReport> {
         // rayon::join, which would move the step onto a pool worker): the step's large buffers
         // then come from this thread's malloc arena, which keeps them for the next step instead
         // of returning them to the system (see `MultiPatchNet::forward_train`).
-        let mut train_step = || -> Result<(MultiPatchNet, f64, f64)> {
-            let (x, target) = batch_tensors(&batch, &device);
-            let (loss, logits) = loss_and_logits(&model, x, target);
+        let mut train_step = || -> Result<(T::Model, f64, f64)> {
+            let (loss, acc) = trainee.batch_loss(&model, &batch, &device)?;
             let loss_value = to_vec(loss.clone())?[0] as f64;
-            let acc = accuracy(&to_vec(logits)?, &batch.labels);
             if !loss_value.is_finite() {
                 return Ok((model.clone(), loss_value, acc));
             }
@@ -467,7 +559,7 @@ pub fn train(cfg: &TrainingConfig, opts: &TrainOptions) -> Result<TrainReport> {
         let validate = val_set.is_some() && (state.step.is_multiple_of(t.validate_every) || state.step == t.iterations);
         if validate && let Some(vs) = &val_set {
             let valid = model.valid();
-            last_val = evaluate(&valid, vs, t.validation_samples, t.batch_size, window)?;
+            last_val = trainee.evaluate(&valid, vs, t.validation_samples, t.batch_size, window)?;
             bar.println(format!(
                 "iteration {}: validation loss {:.4}, accuracy {:.1} %",
                 state.step,
@@ -497,7 +589,13 @@ pub fn train(cfg: &TrainingConfig, opts: &TrainOptions) -> Result<TrainReport> {
             ));
             state.log.push(row);
             write_log_csv(&run_dir.join("log.csv"), &state.log)?;
-            write_curves(&run_dir.join("curves.png"), &state.log, t.batch_size, &cfg.name)?;
+            write_curves_labelled(
+                &run_dir.join("curves.png"),
+                &state.log,
+                t.batch_size,
+                &cfg.name,
+                trainee.curve_labels(),
+            )?;
             (win_loss, win_acc, win_n) = (0.0, 0.0, 0);
             win_start = Instant::now();
         }
@@ -505,14 +603,25 @@ pub fn train(cfg: &TrainingConfig, opts: &TrainOptions) -> Result<TrainReport> {
             checkpoint::save_checkpoint(run_dir, &model, &optim, &state, t.keep_checkpoints)?;
             // The run folder always holds the newest weights as a usable model, so a long run
             // can be evaluated (`--model DIR/model.bpk`) while it trains.
-            checkpoint::save_model(&run_dir.join("model.bpk"), &model.valid(), &net_cfg)?;
+            trainee.save_model(&run_dir.join("model.bpk"), &model.valid())?;
         }
     }
     bar.finish();
     let model_path = run_dir.join("model.bpk");
-    checkpoint::save_model(&model_path, &model.valid(), &net_cfg)?;
+    trainee.save_model(&model_path, &model.valid())?;
     write_log_csv(&run_dir.join("log.csv"), &state.log)?;
-    write_curves(&run_dir.join("curves.png"), &state.log, t.batch_size, &cfg.name)?;
+    write_curves_labelled(
+        &run_dir.join("curves.png"),
+        &state.log,
+        t.batch_size,
+        &cfg.name,
+        trainee.curve_labels(),
+    )?;
+    if let Some(vs) = &val_set
+        && let Some(line) = trainee.report(&model.valid(), vs, cfg)?
+    {
+        eprintln!("{line}");
+    }
     Ok(TrainReport {
         steps: state.step,
         model_path,
