@@ -182,6 +182,13 @@ impl ReconstructJob {
             .collect();
         let mut per_view = Vec::new();
         if !self.fuse_only {
+            // Memory (the loaded scene resident) and time of the views to compute, before any.
+            let todo: Vec<&str> = mine
+                .iter()
+                .filter(|n| self.force || !self.is_done(n))
+                .map(|n| n.as_str())
+                .collect();
+            crate::depth_job::check_reconstruction(&self.sweep, &scene, &todo, crate::limits::total_memory_bytes())?;
             let cost = build_cost(&self.sweep, self.sweep.views.saturating_sub(1).max(1))?;
             let progress = indicatif::ProgressBar::new(mine.len() as u64);
             progress.set_style(
