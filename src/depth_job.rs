@@ -21,6 +21,7 @@ use crate::scene::{DepthRange, Scene};
 use crate::sweep::consensus::{Consensus, PairwiseConsensus};
 use crate::sweep::cost::{PlaneCost, SweepViews};
 use crate::sweep::depth_planes::DepthPlanes;
+use crate::sweep::descriptor::DescriptorCost;
 use crate::sweep::pairwise::{check_window, check_window_fits};
 use crate::sweep::plane_sweep::{PlaneSweep, SweepOptions, SweepResult};
 use crate::sweep::sad::Sad;
@@ -42,6 +43,9 @@ pub enum Similarity {
     Learned,
     /// The learned network on (reference, source) pairs, combined by --consensus (paper Table 1).
     LearnedStereo,
+    /// Euclidean distance between learned 2-view descriptors of the pair (--model, a
+    /// `[descriptor]` run; our stand-in for the paper's LIFT row).
+    Descriptor,
 }
 
 impl Similarity {
@@ -52,6 +56,7 @@ impl Similarity {
             Similarity::Sift => "sift",
             Similarity::Learned => "learned",
             Similarity::LearnedStereo => "learned-stereo",
+            Similarity::Descriptor => "descriptor",
         }
     }
 }
@@ -121,10 +126,14 @@ impl DepthJobSpec {
         }
     }
 
-    /// The window, or the similarity's default (64 for sift, as in the paper; 32 otherwise).
+    /// The window, or the similarity's default (64 for sift, as in the paper; the shipped
+    /// descriptor's 16 for descriptor, whose model must read patches of this side; 32 otherwise).
     pub fn window(&self) -> usize {
-        self.window
-            .unwrap_or(if self.similarity == Similarity::Sift { 64 } else { 32 })
+        self.window.unwrap_or(match self.similarity {
+            Similarity::Sift => 64,
+            Similarity::Descriptor => crate::learned::descriptor::DescriptorNetConfig::new().patch,
+            _ => 32,
+        })
     }
 
     /// Checks what does not need the scene, so a typo fails before loading (messages name the
@@ -185,7 +194,12 @@ pub fn build_cost(spec: &DepthJobSpec, sources: usize) -> Result<Box<dyn PlaneCo
             "consensus bestk:{k} needs at least {k} source views, the sweep has {sources}"
         )));
     }
-    if spec.prune.is_some() && matches!(spec.similarity, Similarity::Sad | Similarity::Zncc | Similarity::Sift) {
+    if spec.prune.is_some()
+        && matches!(
+            spec.similarity,
+            Similarity::Sad | Similarity::Zncc | Similarity::Sift | Similarity::Descriptor
+        )
+    {
         return Err(Error::config(format!(
             "--prune is a cascade for the learned similarities; --similarity {} scores every plane anyway",
             spec.similarity.name()
@@ -195,6 +209,23 @@ pub fn build_cost(spec: &DepthJobSpec, sources: usize) -> Result<Box<dyn PlaneCo
         Similarity::Sad => Box::new(PairwiseConsensus::new(Sad::new(spec.window())?, consensus)),
         Similarity::Zncc => Box::new(PairwiseConsensus::new(Zncc::new(spec.window())?, consensus)),
         Similarity::Sift => Box::new(PairwiseConsensus::new(Sift::new(spec.window())?, consensus)),
+        Similarity::Descriptor => {
+            let model = spec.model.as_ref().ok_or_else(|| {
+                Error::config(
+                    "--similarity descriptor needs --model FILE: a model.bpk (or run folder) trained from a config with a [descriptor] section, e.g. runs/descriptor",
+                )
+            })?;
+            let cost = DescriptorCost::load(model)?;
+            let patch = cost.config().patch;
+            if patch != spec.window() {
+                return Err(Error::config(format!(
+                    "{} reads {patch}×{patch} patches; pass --window {patch} (or leave --window out for a 16×16 model), got {}",
+                    model.display(),
+                    spec.window()
+                )));
+            }
+            Box::new(PairwiseConsensus::new(cost, consensus))
+        }
         Similarity::Learned | Similarity::LearnedStereo => {
             let opts = LearnedCostOptions {
                 tile: spec.tile,
@@ -354,6 +385,7 @@ pub fn job_sizes(
         Similarity::Sift => CostShape::Sift { window },
         // The learned descriptor keeps 128 floats per reference pixel, as SIFT does (its time
         // differs: dense_macs_per_pixel of the model, 21 k for the shipped one; no own shape yet).
+        Similarity::Descriptor => CostShape::Sift { window },
         Similarity::Learned | Similarity::LearnedStereo => {
             let pairs = spec.similarity == Similarity::LearnedStereo;
             let net = learned_config(spec)?;

@@ -645,7 +645,7 @@ fn im2col_runs<const R: usize>(
 
 /// `dst[m×n] = a[m×k] · b[k×n]`, all row-major and contiguous, on the calling thread (the
 /// sweep runs one tile per thread; see the module docs).
-fn matmul(dst: &mut [f32], a: &[f32], b: &[f32], m: usize, k: usize, n: usize) {
+pub(crate) fn matmul(dst: &mut [f32], a: &[f32], b: &[f32], m: usize, k: usize, n: usize) {
     assert!(
         dst.len() >= m * n && a.len() >= m * k && b.len() >= k * n,
         "matmul: operand too small"
@@ -699,7 +699,7 @@ fn bias_act(x: &mut [f32], bias: &[f32], act: Act) {
     }
 }
 
-crate::sweep::simd::multiversion!(fn bias_tanh_dispatch / bias_tanh_avx2 = bias_tanh_generic(x: &mut [f32], bias: &[f32]));
+crate::sweep::simd::multiversion!(pub(crate) fn bias_tanh_dispatch / bias_tanh_avx2 = bias_tanh_generic(x: &mut [f32], bias: &[f32]));
 crate::sweep::simd::multiversion!(fn bias_relu_dispatch / bias_relu_avx2 = bias_relu_generic(x: &mut [f32], bias: &[f32]));
 
 #[inline(always)]

@@ -3,7 +3,8 @@
 //!
 //! - [`plane_sweep::PlaneSweep`] runs any [`cost::PlaneCost`] over [`depth_planes::DepthPlanes`].
 //! - [`consensus::PairwiseConsensus`] builds an n-view cost from a [`pairwise::PairwiseCost`]
-//!   ([`sad::Sad`], [`zncc::Zncc`], [`sift::Sift`]) and a [`consensus::Consensus`] (mean, best-K).
+//!   ([`sad::Sad`], [`zncc::Zncc`], [`sift::Sift`], the learned [`descriptor::DescriptorCost`]) and a
+//!   [`consensus::Consensus`] (mean, best-K).
 //! - [`prune::PlaneCandidates`]: each pixel's K best planes under a cheap cost, for cascades.
 //! - [`warp`] samples a source through the plane homography; [`window_sums`] gives box sums
 //!   whose cost does not grow with the window; [`winner`] streams the winner-take-all.
@@ -12,6 +13,7 @@ pub mod consensus;
 pub mod cost;
 pub mod cost_filter;
 pub mod depth_planes;
+pub mod descriptor;
 pub mod homography;
 pub mod pairwise;
 pub mod plane_sweep;
