@@ -1,18 +1,20 @@
 #!/usr/bin/env bash
 # The paper's comparison (Sec. 4, Table 1, Fig. 4–6) in one run: every similarity — SAD, ZNCC,
-# SIFT, learned-stereo (pairwise learned + consensus), the learned multi-view score at 3, 5 and
-# 9 views — in the same sweep settings on held-out real scenes (depth-map metrics), plus the
-# fused-cloud table on synthetic DTU-layout scans (scripts/reconstruct_table.sh), written into
-# one Markdown report with the paper's Table 1 beside ours (different data: marked) and one
-# figure per scene like Fig. 4–6 (`mpsim figure`).
+# SIFT, the learned descriptor (our LIFT stand-in, runs/descriptor), learned-stereo (pairwise
+# learned + consensus), the learned multi-view score at 3, 5 and 9 views — in the same sweep
+# settings on held-out real scenes (depth-map metrics), plus the fused-cloud table on synthetic
+# DTU-layout scans (scripts/reconstruct_table.sh), written into one Markdown report with the
+# paper's Table 1 beside ours (different data: marked) and one figure per scene like Fig. 4–6
+# (`mpsim figure`).
 #
 #   scripts/reproduce_table1.sh [OUT_DIR]      (default out/table1; needs ../shared/data)
 #
 # Environment: MPSIM, DATA (../shared/data), PLANES (256), SCALE_MB (0.5 for Middlebury 2005,
 #   the 2006 folders are ThirdSize already), SCALE_VIDEO (0.5), WINDOW (classic window, 9),
-#   SIFT_WINDOW (64, the paper's), LEARNED_ARGS ("--prune 16 --box-filter 5"), SCENES (which
-#   groups: "mb2005 mb2006 hololens sun3d"), SYNTH_SCANS (5; 0 skips the fused-cloud table),
-#   QUICK=1 (Art only at scale 0.25, 64 planes, no synthetic scans: a smoke test).
+#   SIFT_WINDOW (64, the paper's), DESCRIPTOR_MODEL (runs/descriptor), LEARNED_ARGS
+#   ("--prune 16 --box-filter 5"), SCENES (which groups: "mb2005 mb2006 hololens sun3d"),
+#   SYNTH_SCANS (5; 0 skips the fused-cloud table), QUICK=1 (Art only at scale 0.25, 64 planes,
+#   no synthetic scans: a smoke test).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 MPSIM=${MPSIM:-target/release/mpsim}
@@ -23,6 +25,7 @@ SCALE_MB=${SCALE_MB:-0.5}
 SCALE_VIDEO=${SCALE_VIDEO:-0.5}
 WINDOW=${WINDOW:-9}
 SIFT_WINDOW=${SIFT_WINDOW:-64}
+DESCRIPTOR_MODEL=${DESCRIPTOR_MODEL:-runs/descriptor}
 LEARNED_ARGS=${LEARNED_ARGS:---prune 16 --box-filter 5}
 SCENES=${SCENES:-mb2005 mb2006 hololens sun3d}
 SYNTH_SCANS=${SYNTH_SCANS:-5}
@@ -54,6 +57,7 @@ for entry in "${scenes[@]}"; do
   rows=("SAD|5|--similarity sad --window $WINDOW"
         "ZNCC|5|--similarity zncc --window $WINDOW"
         "SIFT|5|--similarity sift --window $SIFT_WINDOW"
+        "descriptor|5|--similarity descriptor --model $DESCRIPTOR_MODEL"
         "learned-stereo|5|--similarity learned-stereo $LEARNED_ARGS"
         "learned 3-view|3|--similarity learned $LEARNED_ARGS"
         "learned 5-view|5|--similarity learned $LEARNED_ARGS"
