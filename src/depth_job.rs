@@ -383,9 +383,10 @@ pub fn job_sizes(
         Similarity::Sad => CostShape::Sad { window },
         Similarity::Zncc => CostShape::Zncc { window },
         Similarity::Sift => CostShape::Sift { window },
-        // The learned descriptor keeps 128 floats per reference pixel, as SIFT does (its time
-        // differs: dense_macs_per_pixel of the model, 21 k for the shipped one; no own shape yet).
-        Similarity::Descriptor => CostShape::Sift { window },
+        Similarity::Descriptor => CostShape::Descriptor {
+            window,
+            macs_per_pixel: descriptor_config(spec)?.dense_macs_per_pixel(),
+        },
         Similarity::Learned | Similarity::LearnedStereo => {
             let pairs = spec.similarity == Similarity::LearnedStereo;
             let net = learned_config(spec)?;
@@ -442,6 +443,18 @@ fn learned_config(spec: &DepthJobSpec) -> Result<crate::learned::model::MultiPat
             Ok(SHIPPED.get_or_init(|| config).clone())
         }
     }
+}
+
+/// The `--model` of `--similarity descriptor` (its config sizes the estimate; the file is small).
+fn descriptor_config(spec: &DepthJobSpec) -> Result<crate::learned::descriptor::DescriptorNetConfig> {
+    use crate::learned::checkpoint::resolve_model_path;
+    let model = spec
+        .model
+        .as_ref()
+        .ok_or_else(|| Error::config("--similarity descriptor needs --model FILE (e.g. runs/descriptor)"))?;
+    let (_, config) =
+        crate::learned::descriptor::load_descriptor(&resolve_model_path(model)?, &BackendKind::Flex.device()?)?;
+    Ok(config)
 }
 
 /// Sweeps estimated to take longer than this print the estimate before they start.

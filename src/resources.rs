@@ -160,6 +160,12 @@ pub enum CostShape {
     Sift {
         window: usize,
     },
+    /// The learned 2-view descriptor: 128 floats per reference pixel as SIFT keeps, computed
+    /// densely by a network of `macs_per_pixel` multiply-adds per pixel.
+    Descriptor {
+        window: usize,
+        macs_per_pixel: u64,
+    },
     Learned {
         net: NetShape,
         /// Largest tile side (`--tile`).
@@ -357,9 +363,9 @@ pub fn estimate_memory(s: &JobSizes) -> MemoryEstimate {
                 });
             }
         }
-        CostShape::Sift { window } => {
+        CostShape::Sift { window } | CostShape::Descriptor { window, .. } => {
             sweep.push(Part {
-                what: "SIFT reference descriptors (128 floats per pixel)",
+                what: "reference descriptors (128 floats per pixel)",
                 bytes: px * (128.0 * f + 1.0),
                 options: &["--scale"],
             });
@@ -570,6 +576,19 @@ pub fn estimate_time(s: &JobSizes) -> TimeEstimate {
             evaluations,
             flops: None,
         },
+        CostShape::Descriptor { macs_per_pixel, .. } => {
+            // Per plane and source: the warped source's descriptors, then a 128-d distance;
+            // the reference's descriptors once.
+            let px = (s.width * s.height) as f64;
+            let per_pixel = 2.0 * macs_per_pixel as f64;
+            let flops = evaluations * (per_pixel + 3.0 * 128.0) + px * per_pixel;
+            let rate = rates::LEARNED_FLOPS * workers;
+            TimeEstimate {
+                seconds: flops / rate,
+                evaluations,
+                flops: Some((flops, rate)),
+            }
+        }
         CostShape::Learned {
             net,
             tile,
