@@ -161,6 +161,7 @@ impl RowForm {
         (u, v, front & (u >= 0.0) & (v >= 0.0) & (u <= max_u) & (v <= max_v))
     }
 
+    #[inline(always)]
     fn is_finite(&self) -> bool {
         [self.au, self.bu, self.av, self.bv, self.aw, self.bw]
             .iter()
@@ -239,7 +240,12 @@ fn inside_interval(r: &RowForm, max_u: f64, max_v: f64, n: usize) -> Inside {
             hi = hi.min(root);
         }
     }
-    if lo > hi { Inside::Empty } else { Inside::Within(lo, hi) }
+    // Each bound is good to GUARD/2: only a gap wider than that is certainly empty.
+    if lo > hi + GUARD {
+        Inside::Empty
+    } else {
+        Inside::Within(lo, hi)
+    }
 }
 
 /// Columns per block of [`checked_span`]: positions, validity and cell weights of a block in
@@ -289,7 +295,8 @@ fn span_row<const PROJECTIVE: bool>(src: CheckedSource, r: &RowForm, out: &mut [
         }
         Inside::Within(lo, hi) => (lo, hi),
     };
-    // lo, hi ∈ [−GUARD, n + GUARD] (`inside_interval` starts from these and only narrows).
+    // lo ≥ −GUARD and hi ≤ n + GUARD, finite or ±∞; the casts saturate (an interval beyond
+    // either end of the row leaves first > last).
     let first = (lo - GUARD).floor().max(0.0) as usize;
     let last = ((hi + GUARD).ceil() as usize).min(n - 1);
     if first > last {
