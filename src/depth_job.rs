@@ -10,7 +10,7 @@ use crate::io::atomic::write_bytes_atomic;
 use crate::io::colmap_array::write_colmap_depth;
 use crate::io::pfm::write_pfm;
 use crate::learned::backend::BackendKind;
-use crate::learned::inference::{Cascade, Engine, LearnedCost, LearnedCostOptions};
+use crate::learned::inference::{Cascade, Engine, LearnedCost, LearnedCostOptions, ScoreCost};
 use crate::learned::stereo::LearnedStereo;
 use crate::output::depth_png::{colorize_depth, encode_png};
 use crate::output::error_png::error_image;
@@ -93,6 +93,8 @@ pub struct DepthJobSpec {
     /// Learned cascade: each pixel's K best ZNCC planes.
     pub prune: Option<usize>,
     pub engine: Engine,
+    /// How the learned score becomes a cost (`--learned-cost`).
+    pub learned_cost: ScoreCost,
     /// error.png saturation (None: [`default_error_threshold`]).
     pub error_threshold: Option<f64>,
     /// points.ply leaves out pixels below this confidence.
@@ -121,6 +123,7 @@ impl DepthJobSpec {
             planes_per_call: 8,
             prune: None,
             engine: Engine::Auto,
+            learned_cost: ScoreCost::NegLog,
             error_threshold: None,
             min_confidence: 0.0,
         }
@@ -233,7 +236,7 @@ pub fn build_cost(spec: &DepthJobSpec, sources: usize) -> Result<Box<dyn PlaneCo
                 backend: spec.backend,
                 engine: spec.engine,
                 cascade: spec.prune.map(Cascade::new),
-                ..LearnedCostOptions::default()
+                cost: spec.learned_cost,
             };
             let cost = match &spec.model {
                 Some(model) => LearnedCost::load(model, opts)?,

@@ -176,3 +176,50 @@ fn bad_input_fails_with_a_message_and_leaves_no_output() {
     assert!(!o.status.success() && err.contains("/nonexistent/scene"), "{err}");
     assert!(!out.exists());
 }
+
+#[test]
+fn learned_cost_one_minus_gives_bounded_costs_and_is_recorded() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = |cost: &str| {
+        let out = dir.path().join(cost);
+        let o = infer(
+            &[
+                "--similarity",
+                "learned",
+                "--planes",
+                "8",
+                "--scale",
+                "0.15",
+                "--no-subpixel",
+                "--learned-cost",
+                cost,
+            ],
+            &out,
+        );
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let record: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("sweep.json")).unwrap()).unwrap();
+        (
+            record["cost"].as_str().unwrap().to_string(),
+            read_pfm(&out.join("depth.pfm")).unwrap(),
+        )
+    };
+    let (neglog, d_neglog) = run("neg-log");
+    let (one_minus, d_one_minus) = run("one-minus");
+    assert!(!neglog.contains("one-minus"), "{neglog}");
+    assert!(one_minus.contains("one-minus"), "{one_minus}");
+    // Both costs are monotone in p(similar): without a box filter or sub-pixel refinement the
+    // winners are the same planes.
+    assert_eq!(d_neglog.data.len(), d_one_minus.data.len());
+    let same = d_neglog
+        .data
+        .iter()
+        .zip(&d_one_minus.data)
+        .filter(|(a, b)| (a.is_nan() && b.is_nan()) || (*a - *b).abs() < 1e-3 * a.abs().max(1.0))
+        .count();
+    assert!(
+        same * 100 >= d_neglog.data.len() * 95,
+        "{same} of {} depths agree",
+        d_neglog.data.len()
+    );
+}

@@ -7,7 +7,7 @@ pub use crate::depth_job::Similarity;
 use crate::depth_job::{DepthJobSpec, OUTPUT_FILES, default_error_threshold, sweep, thread_pool, write_outputs};
 use crate::error::{Error, Result};
 use crate::learned::backend::BackendKind;
-use crate::learned::inference::Engine;
+use crate::learned::inference::{Engine, ScoreCost};
 use crate::scene::DepthRange;
 use std::path::PathBuf;
 
@@ -87,6 +87,10 @@ pub struct SweepArgs {
     /// scores, per tile, only the planes its pixels nominated (±1); the others cost +∞.
     #[arg(long, value_name = "K")]
     pub prune: Option<usize>,
+    /// How the learned score p(similar) becomes a cost: neg-log (−ln p, the default) or
+    /// one-minus (1 − p, bounded, so one confident mismatch cannot dominate a --box-filter mean).
+    #[arg(long, value_enum, default_value_t = ScoreCost::NegLog)]
+    pub learned_cost: ScoreCost,
     /// What computes the learned scores: host GEMMs (auto on CPU) or burn's own forward.
     #[arg(long, value_enum, default_value_t = Engine::Auto)]
     pub engine: Engine,
@@ -144,6 +148,7 @@ impl SweepArgs {
             planes_per_call: self.planes_per_call,
             prune: self.prune,
             engine: self.engine,
+            learned_cost: self.learned_cost,
             ..DepthJobSpec::new(scene, reference, self.similarity)
         })
     }

@@ -497,9 +497,13 @@ impl LearnedCost {
 
 impl PlaneCost for LearnedCost {
     fn name(&self) -> String {
+        let cost = match self.opts.cost {
+            ScoreCost::NegLog => "",
+            ScoreCost::OneMinus => "-one-minus",
+        };
         match self.opts.cascade {
-            Some(c) => format!("learned-{}-prune{}", self.config.fusion, c.keep),
-            None => format!("learned-{}", self.config.fusion),
+            Some(c) => format!("learned-{}{cost}-prune{}", self.config.fusion, c.keep),
+            None => format!("learned-{}{cost}", self.config.fusion),
         }
     }
 
