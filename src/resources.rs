@@ -365,7 +365,11 @@ pub fn estimate_memory(s: &JobSizes) -> MemoryEstimate {
         }
         CostShape::Sift { window } | CostShape::Descriptor { window, .. } => {
             sweep.push(Part {
-                what: "reference descriptors (128 floats per pixel)",
+                what: if matches!(s.cost, CostShape::Sift { .. }) {
+                    "SIFT reference descriptors (128 floats per pixel)"
+                } else {
+                    "learned reference descriptors (128 floats per pixel)"
+                },
                 bytes: px * (128.0 * f + 1.0),
                 options: &["--scale"],
             });
