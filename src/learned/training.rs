@@ -243,6 +243,12 @@ fn optimizer(cfg: &TrainingConfig) -> ModuleOptimizer {
 }
 
 /// The run folder's copy of the config; a resumed run must agree on data and model.
+/// `log.csv` and `curves.png` of the run so far (rewritten whole: both are small).
+fn write_run_logs(run_dir: &Path, log: &[LogRow], batch_size: usize, name: &str, labels: CurveLabels) -> Result<()> {
+    write_log_csv(&run_dir.join("log.csv"), log)?;
+    write_curves_labelled(&run_dir.join("curves.png"), log, batch_size, name, labels)
+}
+
 fn check_or_write_run_config(cfg: &TrainingConfig, run_dir: &Path, resume: bool) -> Result<()> {
     let path = run_dir.join("config.json");
     let now = serde_json::to_value(cfg).map_err(|e| Error::config(e.to_string()))?;
@@ -588,14 +594,7 @@ pub fn run_training<T: Trainee>(cfg: &TrainingConfig, opts: &TrainOptions, train
                 100.0 * last_val.1
             ));
             state.log.push(row);
-            write_log_csv(&run_dir.join("log.csv"), &state.log)?;
-            write_curves_labelled(
-                &run_dir.join("curves.png"),
-                &state.log,
-                t.batch_size,
-                &cfg.name,
-                trainee.curve_labels(),
-            )?;
+            write_run_logs(run_dir, &state.log, t.batch_size, &cfg.name, trainee.curve_labels())?;
             (win_loss, win_acc, win_n) = (0.0, 0.0, 0);
             win_start = Instant::now();
         }
@@ -609,14 +608,7 @@ pub fn run_training<T: Trainee>(cfg: &TrainingConfig, opts: &TrainOptions, train
     bar.finish();
     let model_path = run_dir.join("model.bpk");
     trainee.save_model(&model_path, &model.valid())?;
-    write_log_csv(&run_dir.join("log.csv"), &state.log)?;
-    write_curves_labelled(
-        &run_dir.join("curves.png"),
-        &state.log,
-        t.batch_size,
-        &cfg.name,
-        trainee.curve_labels(),
-    )?;
+    write_run_logs(run_dir, &state.log, t.batch_size, &cfg.name, trainee.curve_labels())?;
     if let Some(vs) = &val_set
         && let Some(line) = trainee.report(&model.valid(), vs, cfg)?
     {
