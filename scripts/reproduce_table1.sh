@@ -14,7 +14,8 @@
 #   SIFT_WINDOW (64, the paper's), DESCRIPTOR_MODEL (runs/descriptor), LEARNED_ARGS
 #   ("--prune 16 --box-filter 5"), SCENES (which groups: "mb2005 mb2006 hololens sun3d"),
 #   SYNTH_SCANS (5; 0 skips the fused-cloud table), QUICK=1 (Art only at scale 0.25, 64 planes,
-#   no synthetic scans: a smoke test), REUSE=1 (keep runs that finished: resume a report).
+#   no synthetic scans: a smoke test), VIDEO_ERROR_THRESHOLD (0.2 m: video figures' error
+#   saturation), REUSE=1 (keep runs that finished: resume a report).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 MPSIM=${MPSIM:-target/release/mpsim}
@@ -84,7 +85,11 @@ for entry in "${scenes[@]}"; do
     [ "$views" = 5 ] && fig_runs+=("$label=$run")
     echo "$tag $label done" >&2
   done
-  "$MPSIM" figure --scene "$dir" "${fmt_args[@]}" --ref "$ref" --scale "$scale" \
+  # Video depths are metres over 1–7 m rooms: the figure saturates at 0.2 m (≈ 5 % of a 4 m
+  # depth, the video metric), not infer's 0.02 m default, which colours nearly every pixel red.
+  fig_args=()
+  [ -z "$fmt" ] && fig_args=(--error-threshold "${VIDEO_ERROR_THRESHOLD:-0.2}")
+  "$MPSIM" figure --scene "$dir" "${fmt_args[@]}" "${fig_args[@]}" --ref "$ref" --scale "$scale" \
     --title "$tag (held out), 5 views, $PLANES planes" --out "$OUT/figures/$tag.png" "${fig_runs[@]}" >&2
 done
 

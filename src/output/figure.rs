@@ -84,7 +84,7 @@ pub fn compose(panels: &[Panel], columns: usize, title: &str, legend: Option<&Er
             let small: TextStyle = (crate::learned::curves::FONT_NAME, 13).into();
             for f in [0.0, 0.1, 0.5, 1.0] {
                 let x = bx as f64 + f * (bar_w - 1) as f64;
-                let text = format!("{} {}", crate::limits::format_number(l.threshold * f), l.unit);
+                let text = format!("{} {}", tick_label(l.threshold * f), l.unit);
                 root.draw(&Text::new(
                     if f == 1.0 { format!("≥ {text}") } else { text },
                     (x as i32, by as i32 + 28),
@@ -104,9 +104,29 @@ pub fn compose(panels: &[Panel], columns: usize, title: &str, legend: Option<&Er
     image::RgbImage::from_raw(width, height, buf).ok_or_else(|| Error::config("figure buffer has the wrong size"))
 }
 
+/// A legend tick: at most 4 decimals, trailing zeros dropped (0.2 × 0.1 is
+/// 0.020000000000000004 in floating point; the legend says 0.02).
+fn tick_label(v: f64) -> String {
+    let s = format!("{v:.4}");
+    let s = s.trim_end_matches('0').trim_end_matches('.');
+    if s.is_empty() || s == "-" {
+        "0".to_string()
+    } else {
+        s.to_string()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn legend_ticks_are_short() {
+        assert_eq!(tick_label(0.2 * 0.1), "0.02");
+        assert_eq!(tick_label(20.0), "20");
+        assert_eq!(tick_label(0.0), "0");
+        assert_eq!(tick_label(2.5), "2.5");
+    }
 
     #[test]
     fn panels_are_laid_out_on_the_grid_with_the_legend_below() {
