@@ -54,7 +54,8 @@ pub struct BenchArgs {
     /// NAME-learned.EXT beside it.
     #[arg(long)]
     pub output: Option<PathBuf>,
-    /// Write every measured row of the suites that ran as JSON (see [`BenchJson`]).
+    /// Write every measured row of the suites that ran as JSON: the thread count, one object
+    /// per row, and the learned rates under torch_bench.py's keys.
     #[arg(long, value_name = "FILE")]
     pub json: Option<PathBuf>,
     /// Which benchmarks to run.

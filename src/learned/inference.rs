@@ -61,10 +61,9 @@ pub enum Engine {
     /// The host engine on CPU backends, burn's forward on a GPU backend.
     #[default]
     Auto,
-    /// Host GEMMs ([`crate::learned::host_net`]), one (tile, plane) per thread.
+    /// Host GEMMs (src/learned/host_net.rs), one (tile, plane) per thread.
     Host,
-    /// burn's own forward (`branch`, `fuse_with_reference`, `head`) per call and tile on the
-    /// options' backend.
+    /// burn's own forward (branch, fusion, head) per call and tile on the chosen --backend.
     Burn,
 }
 
