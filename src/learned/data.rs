@@ -41,6 +41,23 @@ impl InputNorm {
     pub fn local(window: usize, epsilon: f64) -> Self {
         InputNorm { window, epsilon }
     }
+
+    /// Checks the `normalization_window` / `normalization_epsilon` keys of a model config
+    /// (the message names them).
+    pub fn validate(&self) -> std::result::Result<(), String> {
+        let eps = self.epsilon;
+        if !(eps.is_finite() && eps > 0.0 && eps <= 255.0) {
+            return Err(format!("normalization_epsilon = {eps} must be in (0, 255] grey levels"));
+        }
+        let nw = self.window;
+        if nw != 0 && (nw.is_multiple_of(2) || nw > crate::limits::MAX_NORMALIZATION_WINDOW) {
+            return Err(format!(
+                "normalization_window = {nw} must be 0 (global) or odd and in 3..={}",
+                crate::limits::MAX_NORMALIZATION_WINDOW
+            ));
+        }
+        Ok(())
+    }
 }
 
 /// A view's grey image shifted and scaled to zero mean and unit variance (globally, or per

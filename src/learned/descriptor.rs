@@ -91,17 +91,7 @@ impl DescriptorNetConfig {
                 "patch = {p} does not tile with kernel1 = {k1} and kernel2 = {k2}: P − k1 + 1 and (P − k1 + 1)/2 − k2 + 1 must be even and ≥ 2 (e.g. 16 with 5 and 3, 32 with 5 and 5)"
             ));
         }
-        let eps = self.normalization_epsilon;
-        if !(eps.is_finite() && eps > 0.0 && eps <= 255.0) {
-            return Err(format!("normalization_epsilon = {eps} must be in (0, 255] grey levels"));
-        }
-        let nw = self.normalization_window;
-        if nw != 0 && (nw.is_multiple_of(2) || nw > crate::limits::MAX_NORMALIZATION_WINDOW) {
-            return Err(format!(
-                "normalization_window = {nw} must be 0 (global) or odd and in 3..={}",
-                crate::limits::MAX_NORMALIZATION_WINDOW
-            ));
-        }
+        self.input_norm().validate()?;
         if self.parameter_count() > MAX_PARAMETERS {
             return Err(format!(
                 "the descriptor would have {} parameters (limit {MAX_PARAMETERS})",

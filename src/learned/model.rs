@@ -135,17 +135,7 @@ impl MultiPatchNetConfig {
                 self.head_kernel
             ));
         }
-        let eps = self.normalization_epsilon;
-        if !(eps.is_finite() && eps > 0.0 && eps <= 255.0) {
-            return Err(format!("normalization_epsilon = {eps} must be in (0, 255] grey levels"));
-        }
-        let nw = self.normalization_window;
-        if nw != 0 && (nw.is_multiple_of(2) || nw > crate::limits::MAX_NORMALIZATION_WINDOW) {
-            return Err(format!(
-                "normalization_window = {nw} must be 0 (global) or odd and in 3..={}",
-                crate::limits::MAX_NORMALIZATION_WINDOW
-            ));
-        }
+        self.input_norm().validate()?;
         if self.views < 2 || self.views > 1 + data_prep::sample::MAX_SOURCES {
             return Err(format!("views = {} must be in 2..=9", self.views));
         }
