@@ -496,13 +496,7 @@ pub fn check_resources(spec: &DepthJobSpec, sizes: &JobSizes, memory: Option<u64
 /// [`check_resources`]), and the estimated time per view and in total, printed when the total
 /// exceeds [`ANNOUNCE_SECONDS`]. Returns the total seconds.
 pub fn check_reconstruction(spec: &DepthJobSpec, scene: &Scene, views: &[&str], memory: Option<u64>) -> Result<f64> {
-    let resident: f64 = scene
-        .views
-        .iter()
-        .map(|v| {
-            (v.image.data.len() * 4 + v.rgb.as_raw().len() + v.gt_depth.as_ref().map_or(0, |d| d.data.len() * 4)) as f64
-        })
-        .sum();
+    let resident = scene.resident_bytes();
     let per_view = spec
         .sources
         .as_ref()

@@ -74,6 +74,18 @@ pub struct Scene {
 }
 
 impl Scene {
+    /// Bytes the loaded views hold (grey image, colour image, GT depth): what stays resident
+    /// while a reconstruction sweeps one view after another.
+    pub fn resident_bytes(&self) -> f64 {
+        self.views
+            .iter()
+            .map(|v| {
+                (v.image.data.len() * 4 + v.rgb.as_raw().len() + v.gt_depth.as_ref().map_or(0, |d| d.data.len() * 4))
+                    as f64
+            })
+            .sum()
+    }
+
     /// Index of the view whose name is `name`.
     pub fn view_index(&self, name: &str) -> Option<usize> {
         self.views.iter().position(|v| v.name == name)

@@ -706,13 +706,7 @@ fn a_reconstruction_is_estimated_per_view_and_in_total() {
     assert!((total - 4.0 * one).abs() < 1e-9 * total, "{total} vs 4 × {one}");
     // The loaded scene (7 views at 463×370) stays resident beside the largest depth map: with
     // memory between the two, one view alone fits and the reconstruction does not.
-    let resident: f64 = scene
-        .views
-        .iter()
-        .map(|v| {
-            (v.image.data.len() * 4 + v.rgb.as_raw().len() + v.gt_depth.as_ref().map_or(0, |d| d.data.len() * 4)) as f64
-        })
-        .sum();
+    let resident = scene.resident_bytes();
     let sizes = job_sizes(&spec, (463, 370), 7, 5, 0.0).unwrap();
     let alone = mpsim::resources::estimate_memory(&sizes).total();
     let memory = (alone + resident / 2.0) as u64;
