@@ -76,36 +76,37 @@ fn plane_homographies(prep: &PreparedSweep) -> Vec<(usize, usize, Matrix3<f64>)>
     out
 }
 
-#[test]
-fn projective_warp_matches_the_per_pixel_reference_on_posed_video() {
-    // HoloLens frame 00120 (the projective row of scripts/bench_warp_paths.sh), full size.
-    let prep = scene("hololens/000", "00120", 1.0);
+/// Every plane of [`plane_homographies`] must take the projective path; each warped row must
+/// match the per-pixel reference, and the explicit entry point `warp_row_projective` must give
+/// the same bits.
+fn check_projective_sweep(prep: &PreparedSweep) -> Agreement {
     let views = prep.views();
     let (w, h) = (views.reference.image.width, views.reference.image.height);
     let mut a = Agreement::default();
     let mut row = vec![0.0f32; w];
-    for (s, p, hom) in plane_homographies(&prep) {
+    for (s, p, hom) in plane_homographies(prep) {
         assert_eq!(WarpPath::of(&hom), WarpPath::Projective, "source {s} plane {p}");
         let img = &views.sources[s].image;
         let warped = WarpedSource::new(img, hom, w, h).warp_all();
         for y in 0..h {
-            check_row(
-                img,
-                &hom,
-                y,
-                &warped[y * w..(y + 1) * w],
-                &format!("source {s} plane {p}"),
-                &mut a,
-            );
-            // The explicit entry point is the same code.
+            let warped_row = &warped[y * w..(y + 1) * w];
+            check_row(img, &hom, y, warped_row, &format!("source {s} plane {p}"), &mut a);
             warp_row_projective(img, &hom, y, &mut row);
             assert!(
                 row.iter()
-                    .zip(&warped[y * w..(y + 1) * w])
-                    .all(|(a, b)| a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan()))
+                    .zip(warped_row)
+                    .all(|(a, b)| a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan())),
+                "source {s} plane {p} row {y}: warp_row_projective differs from the warped source"
             );
         }
     }
+    a
+}
+
+#[test]
+fn projective_warp_matches_the_per_pixel_reference_on_posed_video() {
+    // HoloLens frame 00120 (the projective row of scripts/bench_warp_paths.sh), full size.
+    let a = check_projective_sweep(&scene("hololens/000", "00120", 1.0));
     // Both kinds of sample occur in quantity (a real sweep has large parts outside the sources).
     assert!(a.inside > 1_000_000 && a.outside > 100_000, "{a:?}");
     eprintln!("hololens: {a:?}");
@@ -114,25 +115,7 @@ fn projective_warp_matches_the_per_pixel_reference_on_posed_video() {
 #[test]
 fn projective_warp_matches_the_per_pixel_reference_on_dtu() {
     // DTU scan 24 at quarter size: wider baselines and rotations than the video.
-    let prep = scene("dtu", "12", 0.25);
-    let views = prep.views();
-    let (w, h) = (views.reference.image.width, views.reference.image.height);
-    let mut a = Agreement::default();
-    for (s, p, hom) in plane_homographies(&prep) {
-        assert_eq!(WarpPath::of(&hom), WarpPath::Projective, "source {s} plane {p}");
-        let img = &views.sources[s].image;
-        let warped = WarpedSource::new(img, hom, w, h).warp_all();
-        for y in 0..h {
-            check_row(
-                img,
-                &hom,
-                y,
-                &warped[y * w..(y + 1) * w],
-                &format!("source {s} plane {p}"),
-                &mut a,
-            );
-        }
-    }
+    let a = check_projective_sweep(&scene("dtu", "12", 0.25));
     assert!(a.inside > 100_000 && a.outside > 10_000, "{a:?}");
     eprintln!("dtu: {a:?}");
 }
