@@ -233,6 +233,7 @@ impl ReconstructJob {
                     .join(", ")
             )));
         }
+        self.check_fusion_memory(&scene, &names)?;
         let loaded = self.load_depth_maps(&scene, &names)?;
         let t = Instant::now();
         let summary = self.fuse_views(&loaded)?;
@@ -330,6 +331,22 @@ impl ReconstructJob {
         let text = serde_json::to_string_pretty(&record).map_err(|e| Error::config(e.to_string()))?;
         write_bytes_atomic(&dir.join(format!("{s}.json")), text.as_bytes())?;
         Ok(seconds)
+    }
+
+    /// Refuses a fusion whose memory estimate ([`crate::resources::estimate_fusion_memory`])
+    /// exceeds the machine's, before any depth map is read back.
+    fn check_fusion_memory(&self, scene: &Scene, names: &[String]) -> Result<()> {
+        let pixels = names
+            .iter()
+            .filter_map(|n| scene.view_index(n))
+            .map(|i| {
+                let im = &scene.views[i].image;
+                (im.width as f64 * self.sweep.scale).round() * (im.height as f64 * self.sweep.scale).round()
+            })
+            .fold(0.0, f64::max);
+        crate::resources::estimate_fusion_memory(names.len(), pixels, self.fusion.min_views, scene.resident_bytes())
+            .check(crate::limits::total_memory_bytes())
+            .map_err(|why| Error::config(format!("reconstruct: fusing {} depth maps: {why}", names.len())))
     }
 
     /// Fuses the depth maps into `fused.ply`.

@@ -28,6 +28,10 @@
 //! - the process itself (the binary, allocator and thread stacks: [`BASE_BYTES`]) and the model's
 //!   weights (three copies while the host engine lays them out).
 //!
+//! `reconstruct`'s fusion has its own estimate ([`estimate_fusion_memory`]): the loaded scene,
+//! every depth map read back (16 per pixel) and the fused cloud (at most one point per
+//! 1 + `--min-views` pixels, 55 bytes each).
+//!
 //! Phases that do not overlap (loading, scaling, sweeping, writing) count as a maximum, the
 //! parts of one phase as a sum. Against the peak RSS of `/usr/bin/time -v mpsim infer …` on this
 //! 2-core machine (2 threads unless stated; the test `estimates_are_within_2x_of_measured_peaks`
@@ -491,6 +495,45 @@ pub fn estimate_memory(s: &JobSizes) -> MemoryEstimate {
     MemoryEstimate { phase, parts }
 }
 
+/// Bytes per depth-map pixel while fusing (`reconstruct`): depth and confidence f32 and RGB
+/// as read back (11), the used-pixel flag (1), the masked depth of the COLMAP workspace (4).
+pub const FUSION_BYTES_PER_PIXEL: f64 = 4.0 + 4.0 + 3.0 + 1.0 + 4.0;
+
+/// Bytes per fused point: position f64 ×3, normal f32 ×3, RGB, ×1.4 for the vectors' growth.
+pub const FUSED_POINT_BYTES: f64 = (24.0 + 12.0 + 3.0) * 1.4;
+
+/// The peak memory of fusing `views` depth maps of `pixels` pixels each with `--min-views
+/// min_views`, the loaded scene (`resident_bytes`) still held. Each fused point consumes its
+/// own pixel and at least `min_views` of other views (they are marked used), so the cloud has
+/// at most pixels · views / (1 + min_views) points.
+pub fn estimate_fusion_memory(views: usize, pixels: f64, min_views: usize, resident_bytes: f64) -> MemoryEstimate {
+    let all = views as f64 * pixels;
+    let mut parts = vec![
+        Part {
+            what: "the process",
+            bytes: BASE_BYTES,
+            options: &[],
+        },
+        Part {
+            what: "the loaded scene",
+            bytes: resident_bytes,
+            options: &["--scene"],
+        },
+        Part {
+            what: "the depth maps read back",
+            bytes: all * FUSION_BYTES_PER_PIXEL,
+            options: &["--refs", "--scale"],
+        },
+        Part {
+            what: "the fused cloud",
+            bytes: all / (1 + min_views) as f64 * FUSED_POINT_BYTES,
+            options: &["--refs", "--scale", "--min-views"],
+        },
+    ];
+    parts.sort_by(|a, b| b.bytes.total_cmp(&a.bytes));
+    MemoryEstimate { phase: "fusion", parts }
+}
+
 /// FLOPs the learned host engine executes for an exact sweep (`LearnedCost::sweep_flops`, from
 /// the sizes alone): per tile the reference branch once, then per plane the sources' branch and
 /// the head (per source in the 2-view mode).
@@ -858,5 +901,17 @@ mod tests {
         assert!((pflops / flops - 12.0 / 64.0).abs() < 1e-12);
         assert!((pruned.seconds - (exact.seconds * 12.0 / 64.0 + zncc)).abs() < 1e-9);
         assert!(estimate_time(&learned(Some(100))).flops.unwrap().0 == flops);
+    }
+    #[test]
+    fn fusion_estimate_counts_maps_and_cloud_and_names_the_options() {
+        // 49 views of 320×256, --min-views 2: 4.0 M pixels.
+        let e = estimate_fusion_memory(49, 320.0 * 256.0, 2, 50e6);
+        let px = 49.0 * 320.0 * 256.0;
+        let want = BASE_BYTES + 50e6 + px * FUSION_BYTES_PER_PIXEL + px / 3.0 * FUSED_POINT_BYTES;
+        assert!((e.total() - want).abs() < 1.0);
+        assert_eq!(e.phase, "fusion");
+        assert!(e.check(Some(1 << 40)).is_ok());
+        let why = e.check(Some(100 << 20)).unwrap_err();
+        assert!(why.contains("fusion phase") && why.contains("--refs"), "{why}");
     }
 }

@@ -445,6 +445,42 @@ impl MultiPatchNet {
         self.head(self.fuse(f.reshape([b, n, c, h, w]))) // [B, 2, ·, ·]
     }
 
+    /// This network grown to `to`'s larger branch kernel, every other setting equal: both
+    /// branch kernels are zero-padded (centred) and the head is kept. On a window larger by
+    /// 2·(k′ − k) the grown network scores exactly what this one scores on the central window,
+    /// so training it from here starts at this network's accuracy with a receptive field of
+    /// `to.patch_size()` pixels to learn into. Dense networks only (`pool = false`): with the
+    /// paper's poolings the shift of the pooling grid breaks the equality.
+    pub fn grown_to_kernel(
+        self,
+        from: &MultiPatchNetConfig,
+        to: &MultiPatchNetConfig,
+        device: &Device,
+    ) -> Result<MultiPatchNet, String> {
+        let (k, k2) = (from.branch.kernel, to.branch.kernel);
+        let mut same = from.clone();
+        same.branch.kernel = k2;
+        let json = |c: &MultiPatchNetConfig| serde_json::to_value(c).ok();
+        if json(&same) != json(to) {
+            return Err("only the branch kernel may differ".into());
+        }
+        if from.branch.pool || to.branch.pool {
+            return Err("growing the kernel keeps the scores only for dense networks (pool = false)".into());
+        }
+        if k2 <= k {
+            return Err(format!("kernel {k2} is not larger than {k}"));
+        }
+        let mut net = to.init(device);
+        net.conv1.weight = Param::from_tensor(pad_kernel(self.conv1.weight.val(), k2)); // [c1, 1, k′, k′]
+        net.conv1.bias = self.conv1.bias;
+        net.conv2.weight = Param::from_tensor(pad_kernel(self.conv2.weight.val(), k2)); // [c2, c1, k′, k′]
+        net.conv2.bias = self.conv2.bias;
+        net.head1 = self.head1;
+        net.head2 = self.head2;
+        net.head3 = self.head3;
+        Ok(net)
+    }
+
     pub fn fusion(&self) -> Fusion {
         self.fusion
     }
@@ -458,6 +494,16 @@ impl MultiPatchNet {
     pub fn accepts_views(&self, n: usize) -> bool {
         n >= 2 && (self.fusion.any_views() || n == self.views)
     }
+}
+
+/// `w` [O, I, k, k] centred in zeros of side `side` (odd, ≥ k): [O, I, side, side].
+fn pad_kernel(w: Tensor<4>, side: usize) -> Tensor<4> {
+    let [o, i, kh, kw] = w.dims();
+    let m = (side - kh) / 2;
+    let device = w.device();
+    let padded = Tensor::zeros([o, i, side, side], &device).slice_assign([0..o, 0..i, m..m + kh, m..m + kw], w);
+    // Through the data: on an autodiff device the parameter must be a fresh leaf.
+    Tensor::from_data(padded.into_data(), &device)
 }
 
 /// A convolution whose kernel covers its whole input as one matmul with the same parameters,
@@ -737,6 +783,44 @@ mod tests {
         assert_eq!(out.dims(), [2, 2, 1, 1]);
         let out = net.forward(Tensor::zeros([1, 3, 128, 128], &device));
         assert_eq!(out.dims(), [1, 2, 25, 25]);
+    }
+
+    #[test]
+    fn grown_kernel_scores_the_central_window_as_before() {
+        let device = Device::flex();
+        device.seed(9);
+        let small = tiny()
+            .with_fusion(Fusion::MeanVar)
+            .with_head_kernel(3)
+            .with_branch(BranchConfig::new().with_channels1(4).with_channels2(8).with_pool(false));
+        let mut big = small.clone();
+        big.branch.kernel = 7;
+        let net = small.init(&device);
+        let normal = burn::tensor::Distribution::Normal(0.0, 1.0);
+        let patches = Tensor::<4>::random([3, 5, 15, 15], normal, &device); // [B, n, 15, 15]
+        let central = patches.clone().slice([0..3, 0..5, 2..13, 2..13]); // [B, n, 11, 11]
+        let before = net.forward(central).into_data().try_to_vec::<f32>().unwrap();
+        let grown = net.grown_to_kernel(&small, &big, &device).unwrap();
+        let after = grown.forward(patches).into_data().try_to_vec::<f32>().unwrap();
+        assert_eq!(before.len(), after.len());
+        for (a, b) in before.iter().zip(&after) {
+            assert!((a - b).abs() <= 1e-5 * (1.0 + a.abs()), "{a} vs {b}");
+        }
+        let pooled = tiny();
+        let mut pooled_big = pooled.clone();
+        pooled_big.branch.kernel = 7;
+        assert!(
+            pooled
+                .init(&device)
+                .grown_to_kernel(&pooled, &pooled_big, &device)
+                .is_err()
+        );
+        // On the training device the grown weights are fresh leaves that take gradients.
+        let train = Device::flex().autodiff();
+        let grown = small.init(&train).grown_to_kernel(&small, &big, &train).unwrap();
+        let patches = Tensor::<4>::random([2, 5, 15, 15], normal, &train);
+        let grads = grown.forward(patches).sum().backward();
+        assert_eq!(grown.conv1.weight.grad(&grads).map(|g| g.dims()), Some([4, 1, 7, 7]));
     }
 
     #[test]

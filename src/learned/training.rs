@@ -321,6 +321,26 @@ impl Trainee for MultiPatchTrainee {
         };
         let (init, from_cfg) = checkpoint::load_model(from, device)?;
         let same = |c: &MultiPatchNetConfig| serde_json::to_value(c).ok();
+        if same(&from_cfg) != same(&self.net) && from_cfg.branch.kernel < self.net.branch.kernel {
+            // A larger branch kernel with everything else equal: grow the trained one (same
+            // scores on the central window; see MultiPatchNet::grown_to_kernel).
+            let grown = init.grown_to_kernel(&from_cfg, &self.net, device).map_err(|why| {
+                Error::invalid(
+                    from,
+                    format!(
+                        "[train] init_from: cannot grow its kernel {} to the config's {}: {why}",
+                        from_cfg.branch.kernel, self.net.branch.kernel
+                    ),
+                )
+            })?;
+            eprintln!(
+                "weights initialised from {} with its branch kernels grown {} → {} (zero-padded)",
+                from.display(),
+                from_cfg.branch.kernel,
+                self.net.branch.kernel
+            );
+            return Ok(grown);
+        }
         if same(&from_cfg) != same(&self.net) {
             return Err(Error::invalid(
                 from,
