@@ -30,7 +30,11 @@
 //!
 //! `reconstruct`'s fusion has its own estimate ([`estimate_fusion_memory`]): the loaded scene,
 //! every depth map read back (16 per pixel) and the fused cloud (at most one point per
-//! 1 + `--min-views` pixels, 55 bytes each).
+//! 1 + `--min-views` pixels, 55 bytes each). Measured: `mpsim reconstruct --fuse-only` of the
+//! 49 SAD depth maps of a 320×256 synthetic scan (`mpsim synth --config
+//! configs/synth_train.toml --first-scan 101 --scenes 1 --seed 8101`, then `reconstruct --refs
+//! all --similarity sad --planes 64 --window 9`): estimate 189 MiB, peak RSS 217 MiB (0.87×;
+//! 414 198 points, the bound allows 1.34 M).
 //!
 //! Phases that do not overlap (loading, scaling, sweeping, writing) count as a maximum, the
 //! parts of one phase as a sum. Against the peak RSS of `/usr/bin/time -v mpsim infer …` on this
