@@ -106,13 +106,15 @@ fn host_engine_equals_burn_forward_dense_models() {
     let scene = art();
     let device = Device::flex();
     device.seed(17);
-    for fusion in [Fusion::Mean, Fusion::Concat] {
-        // The shipped dense geometry (11×11 window); narrower than shipped to keep burn's side fast.
+    // The shipped dense geometry (11×11 window), and dense_mv5's 7×7 kernels (15×15 window);
+    // narrower than shipped to keep burn's side fast.
+    for (fusion, kernel) in [(Fusion::Mean, 5), (Fusion::Concat, 5), (Fusion::MeanVar, 7)] {
         let cfg = MultiPatchNetConfig::new()
             .with_branch(
                 BranchConfig::new()
                     .with_channels1(8)
                     .with_channels2(16)
+                    .with_kernel(kernel)
                     .with_pool(false),
             )
             .with_head_channels(32)
@@ -126,7 +128,13 @@ fn host_engine_equals_burn_forward_dense_models() {
             };
             LearnedCost::new(model.clone(), cfg.clone(), opts, device.clone()).unwrap()
         });
-        compare(&format!("dense {fusion}"), &scene, &host, &burn, 200..201);
+        compare(
+            &format!("dense {fusion}, kernel {kernel}"),
+            &scene,
+            &host,
+            &burn,
+            200..201,
+        );
     }
 }
 
