@@ -3,7 +3,7 @@
 //! reads `log.csv` + `config.json` back and explains what is missing.
 
 use mpsim::learned::checkpoint::LogRow;
-use mpsim::learned::curves::{HEIGHT, WIDTH, read_log_csv, replot, write_curves, write_log_csv};
+use mpsim::learned::curves::{HEIGHT, TITLE_H, WIDTH, read_log_csv, replot, write_curves, write_log_csv};
 use std::path::Path;
 
 fn synthetic_log(with_validation: bool) -> Vec<LogRow> {
@@ -57,9 +57,9 @@ fn a_synthetic_log_draws_curves_in_both_panels() {
     let dir = tempfile::tempdir().unwrap();
     let img = render_to(&dir.path().join("curves.png"), &synthetic_log(true));
     assert_eq!(img.dimensions(), (WIDTH, HEIGHT));
-    // The legend sits in the title band (top 44 rows): count below it only.
-    let mid = 44 + (HEIGHT - 44) / 2;
-    let (blue_top, red_top) = curve_pixels(&img, 44, mid);
+    // The legend sits in the title band (top TITLE_H rows): count below it only.
+    let mid = TITLE_H + (HEIGHT - TITLE_H) / 2;
+    let (blue_top, red_top) = curve_pixels(&img, TITLE_H, mid);
     let (blue_bottom, red_bottom) = curve_pixels(&img, mid, HEIGHT);
     for (what, n) in [
         ("training loss", blue_top),
@@ -70,7 +70,7 @@ fn a_synthetic_log_draws_curves_in_both_panels() {
         assert!(n > 300, "{what}: only {n} curve pixels");
     }
     // Text is drawn (dark anti-aliased glyph pixels in the title band).
-    let dark = (0..44)
+    let dark = (0..TITLE_H)
         .flat_map(|y| (0..WIDTH).map(move |x| (x, y)))
         .filter(|&(x, y)| img.get_pixel(x, y).0.iter().all(|&c| c < 80))
         .count();
@@ -83,8 +83,8 @@ fn empty_and_validation_free_logs_render() {
     let empty = render_to(&dir.path().join("empty.png"), &[]);
     assert_eq!(empty.dimensions(), (WIDTH, HEIGHT));
     let img = render_to(&dir.path().join("train-only.png"), &synthetic_log(false));
-    let mid = 44 + (HEIGHT - 44) / 2;
-    let (blue, red) = curve_pixels(&img, 44, mid);
+    let mid = TITLE_H + (HEIGHT - TITLE_H) / 2;
+    let (blue, red) = curve_pixels(&img, TITLE_H, mid);
     assert!(blue > 300 && red == 0, "blue {blue}, red {red}");
     // A log whose only row is the step-0 validation (NaN training values).
     let first = vec![synthetic_log(true)[0].clone()];

@@ -18,8 +18,9 @@ use std::sync::OnceLock;
 /// Image size of `curves.png`.
 pub const WIDTH: u32 = 1000;
 pub const HEIGHT: u32 = 800;
-/// Height of the title band above the two panels.
-const TITLE_H: u32 = 44;
+/// Height of the title band above the two panels: the title, then the legend on its own line
+/// (on one line a long run name ran into the legend).
+pub const TITLE_H: u32 = 68;
 pub(crate) const FONT_NAME: &str = "sans-serif";
 const FONT: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
 
@@ -28,17 +29,17 @@ const VAL: RGBColor = RGBColor(210, 40, 40);
 const CHANCE: RGBColor = RGBColor(150, 150, 150);
 const LR_MARK: RGBColor = RGBColor(120, 120, 120);
 
-/// The legend in the title band: one entry per curve kind, right-aligned.
+/// The legend in the title band's second line: one entry per curve kind, right-aligned.
 fn draw_legend<DB: DrawingBackend>(area: &DrawingArea<DB, plotters::coord::Shift>) -> std::result::Result<(), String> {
     let err = |e: &dyn std::fmt::Display| format!("drawing the legend: {e}");
     let font: TextStyle = (FONT_NAME, 15).into();
     let entries = [
         ("training (mean of each logging window)", TRAIN, false),
-        ("validation (held-out scenes)", VAL, true),
+        ("validation (scenes never trained on)", VAL, true),
         ("chance (50 %)", CHANCE, false),
     ];
     let (w, h) = area.dim_in_pixel();
-    let y = h as i32 / 2;
+    let y = h as i32 - 14;
     let mut x = w as i32 - 16;
     for (text, colour, dot) in entries.iter().rev() {
         let (tw, _) = area.estimate_text_size(text, &font).map_err(|e| err(&e))?;
