@@ -341,7 +341,8 @@ impl ReconstructJob {
             .filter_map(|n| scene.view_index(n))
             .map(|i| {
                 let im = &scene.views[i].image;
-                (im.width as f64 * self.sweep.scale).round() * (im.height as f64 * self.sweep.scale).round()
+                let (w, h) = crate::eval::resolution::scaled_size(im.width, im.height, self.sweep.scale);
+                (w * h) as f64
             })
             .fold(0.0, f64::max);
         crate::resources::estimate_fusion_memory(names.len(), pixels, self.fusion.min_views, scene.resident_bytes())
