@@ -298,25 +298,28 @@ impl MemoryEstimate {
     }
 }
 
+/// What every phase holds: the process and, when there is one, the loaded scene.
+fn push_resident(parts: &mut Vec<Part>, resident_bytes: f64) {
+    parts.push(Part {
+        what: "the process",
+        bytes: BASE_BYTES,
+        options: &[],
+    });
+    if resident_bytes > 0.0 {
+        parts.push(Part {
+            what: "the loaded scene",
+            bytes: resident_bytes,
+            options: &["--scene"],
+        });
+    }
+}
+
 /// The peak memory of the job `s` (see the module docs for each term).
 pub fn estimate_memory(s: &JobSizes) -> MemoryEstimate {
     let px = s.pixels();
     let threads = s.threads.max(1) as f64;
     let f = 4.0; // bytes per f32
-    let always = |parts: &mut Vec<Part>| {
-        parts.push(Part {
-            what: "the process",
-            bytes: BASE_BYTES,
-            options: &[],
-        });
-        if s.resident_bytes > 0.0 {
-            parts.push(Part {
-                what: "the loaded scene",
-                bytes: s.resident_bytes,
-                options: &["--scene"],
-            });
-        }
-    };
+    let always = |parts: &mut Vec<Part>| push_resident(parts, s.resident_bytes);
     let scaled_views = Part {
         what: "views at the chosen scale",
         bytes: s.views as f64 * px * VIEW_BYTES_PER_PIXEL,
@@ -512,17 +515,9 @@ pub const FUSED_POINT_BYTES: f64 = (24.0 + 12.0 + 3.0) * 1.4;
 /// at most pixels · views / (1 + min_views) points.
 pub fn estimate_fusion_memory(views: usize, pixels: f64, min_views: usize, resident_bytes: f64) -> MemoryEstimate {
     let all = views as f64 * pixels;
-    let mut parts = vec![
-        Part {
-            what: "the process",
-            bytes: BASE_BYTES,
-            options: &[],
-        },
-        Part {
-            what: "the loaded scene",
-            bytes: resident_bytes,
-            options: &["--scene"],
-        },
+    let mut parts = Vec::new();
+    push_resident(&mut parts, resident_bytes);
+    parts.extend([
         Part {
             what: "the depth maps read back",
             bytes: all * FUSION_BYTES_PER_PIXEL,
@@ -533,7 +528,7 @@ pub fn estimate_fusion_memory(views: usize, pixels: f64, min_views: usize, resid
             bytes: all / (1 + min_views) as f64 * FUSED_POINT_BYTES,
             options: &["--refs", "--scale", "--min-views"],
         },
-    ];
+    ]);
     parts.sort_by(|a, b| b.bytes.total_cmp(&a.bytes));
     MemoryEstimate { phase: "fusion", parts }
 }

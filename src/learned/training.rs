@@ -321,9 +321,14 @@ impl Trainee for MultiPatchTrainee {
         };
         let (init, from_cfg) = checkpoint::load_model(from, device)?;
         let same = |c: &MultiPatchNetConfig| serde_json::to_value(c).ok();
-        if same(&from_cfg) != same(&self.net) && from_cfg.branch.kernel < self.net.branch.kernel {
+        if same(&from_cfg) == same(&self.net) {
+            eprintln!("weights initialised from {}", from.display());
+            return Ok(init);
+        }
+        if from_cfg.branch.kernel < self.net.branch.kernel {
             // A larger branch kernel with everything else equal: grow the trained one (same
-            // scores on the central window; see MultiPatchNet::grown_to_kernel).
+            // scores on the central window; see MultiPatchNet::grown_to_kernel, which checks
+            // that nothing else differs).
             let grown = init.grown_to_kernel(&from_cfg, &self.net, device).map_err(|why| {
                 Error::invalid(
                     from,
@@ -341,18 +346,14 @@ impl Trainee for MultiPatchTrainee {
             );
             return Ok(grown);
         }
-        if same(&from_cfg) != same(&self.net) {
-            return Err(Error::invalid(
-                from,
-                format!(
-                    "[train] init_from: this model's architecture differs from the config's [model] ({} vs {} parameters; model.json beside it says which)",
-                    from_cfg.parameter_count(),
-                    self.net.parameter_count()
-                ),
-            ));
-        }
-        eprintln!("weights initialised from {}", from.display());
-        Ok(init)
+        Err(Error::invalid(
+            from,
+            format!(
+                "[train] init_from: this model's architecture differs from the config's [model] ({} vs {} parameters; model.json beside it says which)",
+                from_cfg.parameter_count(),
+                self.net.parameter_count()
+            ),
+        ))
     }
 
     fn fresh(&self, device: &Device) -> MultiPatchNet {
