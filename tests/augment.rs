@@ -402,3 +402,72 @@ fn resume_stays_exact_with_augmentation_on() {
     train(&plain_cfg, &options(plain.path(), false, None)).unwrap();
     assert_ne!(outputs(&plain.path().join("model.bpk")), want);
 }
+
+#[test]
+fn cross_epipolar_shift_moves_sources_across_the_line_only() {
+    // Art is rectified: epipolar lines are image rows, so a move across them is vertical, and a
+    // fronto-parallel plane maps a reference pixel (x, y) to (x + d, y). A source shifted by ±1 px
+    // must therefore read exactly what the unshifted cut of the sample one row up or down reads,
+    // while the reference patch and the photometric draws stay as they were.
+    let scenes = std::slice::from_ref(art());
+    let specs = specs();
+    let config = only(|a| {
+        a.cross_epipolar_shift_probability = 1.0;
+        a.cross_epipolar_shift = [1.0, 1.0];
+    });
+    let aug = Augmenter::new(&config, 3).unwrap();
+    assert!(aug.is_active() && aug.shifts_sources());
+    let shifted = cut_training_batch(scenes, &specs, W, &aug, 7);
+    let plain = cut_batch(scenes, &specs, W);
+    let moved = |dy: f32| {
+        let s: Vec<SampleSpec> = specs.iter().map(|s| SampleSpec { y: s.y + dy, ..*s }).collect();
+        cut_batch(scenes, &s, W)
+    };
+    let (up, down) = (moved(-1.0), moved(1.0));
+    let ww = W * W;
+    let (mut ups, mut downs) = (0, 0);
+    for t in 0..specs.len() {
+        let tuple = |b: &mpsim::learned::data::PatchBatch| b.patches[t * 5 * ww..(t + 1) * 5 * ww].to_vec();
+        let (s, p, u, d) = (tuple(&shifted), tuple(&plain), tuple(&up), tuple(&down));
+        assert_eq!(s[..ww], p[..ww], "tuple {t}: the reference patch never moves");
+        for k in 1..5 {
+            let patch = &s[k * ww..(k + 1) * ww];
+            let close = |other: &[f32]| patch.iter().zip(other).all(|(a, b)| (a - b).abs() < 1e-4);
+            assert!(!close(&p[k * ww..(k + 1) * ww]), "tuple {t} source {k} did not move");
+            if close(&u[k * ww..(k + 1) * ww]) {
+                ups += 1;
+            } else if close(&d[k * ww..(k + 1) * ww]) {
+                downs += 1;
+            } else {
+                panic!("tuple {t} source {k} moved other than one row across the epipolar line");
+            }
+        }
+    }
+    assert!(
+        ups > 10 && downs > 10,
+        "signs are drawn at random: {ups} up, {downs} down"
+    );
+    // Its draws have their own stream: adding it to the photometric ops changes no photometric draw.
+    let noise = only(|a| {
+        a.noise_probability = 1.0;
+        a.noise_sigma = [0.1, 0.1];
+    });
+    let both = AugmentSection {
+        cross_epipolar_shift_probability: 1.0,
+        cross_epipolar_shift: [1.0, 1.0],
+        ..noise.clone()
+    };
+    let n = cut_training_batch(scenes, &specs, W, &Augmenter::new(&noise, 3).unwrap(), 7);
+    let nb = cut_training_batch(scenes, &specs, W, &Augmenter::new(&both, 3).unwrap(), 7);
+    for t in 0..specs.len() {
+        let r = t * 5 * ww..t * 5 * ww + ww;
+        assert_eq!(n.patches[r.clone()], nb.patches[r], "tuple {t}: same reference noise");
+    }
+    // A shift longer than the validated 8 px is refused, naming the key.
+    let bad = only(|a| {
+        a.cross_epipolar_shift_probability = 0.5;
+        a.cross_epipolar_shift = [0.0, 9.0];
+    });
+    let err = Augmenter::new(&bad, 3).unwrap_err();
+    assert!(err.contains("cross_epipolar_shift"), "{err}");
+}

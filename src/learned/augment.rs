@@ -1,7 +1,9 @@
-//! Photometric augmentation of training patches (the `[augment]` section, [`AugmentSection`]):
-//! blur, gamma, gain, offset and noise, drawn independently for every patch (view) of every
-//! tuple. Only the trainer's batches go through it ([`crate::learned::data::cut_training_batch`]);
-//! validation and inference never do.
+//! Augmentation of training patches (the `[augment]` section, [`AugmentSection`]): blur, gamma,
+//! gain, offset and noise, drawn independently for every patch (view) of every tuple, and one
+//! geometric op, a source patch cut slightly off its epipolar line
+//! ([`Augmenter::cross_epipolar_shift`], applied by the cutter since it changes where pixels
+//! are read). Only the trainer's batches go through it
+//! ([`crate::learned::data::cut_training_batch`]); validation and inference never do.
 //!
 //! Where each op acts. Patches are cut from views normalised to zero mean and unit variance
 //! ([`crate::learned::data::NormalizedImage`]). A gain or offset of a *whole* view is undone
@@ -29,7 +31,9 @@
 //!
 //! Determinism: the draws of the tuple at position i of the iteration-k batch come from a
 //! ChaCha8 RNG seeded by (train seed, k, i) only ([`tuple_seed`]), so a batch's augmentation
-//! does not depend on the thread count, and `--resume` replays it exactly.
+//! does not depend on the thread count, and `--resume` replays it exactly. The geometric draws
+//! have their own stream ([`Augmenter::shift_rng`]), so turning the shift on leaves every
+//! photometric draw as it was.
 
 use crate::gray_image::GrayImage;
 use crate::learned::config::AugmentSection;
@@ -106,6 +110,27 @@ impl<'a> Augmenter<'a> {
     /// The RNG of the tuple at `position` in the batch of iteration `step`.
     pub fn tuple_rng(&self, step: u64, position: usize) -> ChaCha8Rng {
         ChaCha8Rng::seed_from_u64(tuple_seed(self.seed, step, position as u64))
+    }
+
+    /// The RNG of the geometric draws of the tuple at `position` in the batch of `step`.
+    pub fn shift_rng(&self, step: u64, position: usize) -> ChaCha8Rng {
+        const SHIFT_SALT: u64 = 0x5EED_C0DE_E91F_0017;
+        ChaCha8Rng::seed_from_u64(tuple_seed(self.seed ^ SHIFT_SALT, step, position as u64))
+    }
+
+    /// Whether source patches can be cut off their epipolar line.
+    pub fn shifts_sources(&self) -> bool {
+        self.config.shifts_sources()
+    }
+
+    /// One source patch's move across its epipolar line, in source pixels and signed; 0 when
+    /// the op does not fire for it.
+    pub fn cross_epipolar_shift(&self, rng: &mut impl Rng) -> f64 {
+        if !self.shifts_sources() || !fires(rng, self.config.cross_epipolar_shift_probability) {
+            return 0.0;
+        }
+        let length = uniform(rng, self.config.cross_epipolar_shift);
+        if rng.random::<bool>() { length } else { -length }
     }
 
     /// Augments one tuple in place: `patches` is [n, W, W] row-major (n = `levels.len()`),

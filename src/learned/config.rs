@@ -298,6 +298,15 @@ pub struct AugmentSection {
     pub blur_probability: f64,
     /// Gaussian blur sigma range in pixels (uniform; in [0, 3]).
     pub blur_sigma: [f64; 2],
+    /// Probability that a *source* patch is cut with its sampling grid moved across the
+    /// epipolar line (geometric, not photometric: applied when the patch is cut).
+    pub cross_epipolar_shift_probability: f64,
+    /// Length of that move in source pixels (uniform in the range, random sign; in [0, 8]).
+    /// Why: posed video drifts, so at test time a source is often misaligned by a pixel or so
+    /// *across* the epipolar line, where no depth plane can undo it, while the training tuples
+    /// pass a warp-error filter and are aligned. A move *along* the line is a depth change and
+    /// stays the label's business, so the hard negatives keep their meaning.
+    pub cross_epipolar_shift: [f64; 2],
 }
 
 impl Default for AugmentSection {
@@ -314,6 +323,8 @@ impl Default for AugmentSection {
             noise_sigma: [0.0, 0.05],
             blur_probability: 0.0,
             blur_sigma: [0.3, 1.0],
+            cross_epipolar_shift_probability: 0.0,
+            cross_epipolar_shift: [0.25, 1.0],
         }
     }
 }
@@ -328,18 +339,31 @@ impl AugmentSection {
                 self.gamma_probability,
                 self.noise_probability,
                 self.blur_probability,
+                self.cross_epipolar_shift_probability,
             ]
             .iter()
             .any(|p| *p > 0.0)
     }
 
+    /// Whether some source patch can be cut off its epipolar line.
+    pub fn shifts_sources(&self) -> bool {
+        self.enabled && self.cross_epipolar_shift_probability > 0.0
+    }
+
     pub fn validate(&self) -> std::result::Result<(), String> {
-        let checks: [(&str, f64, [f64; 2], f64, f64); 5] = [
+        let checks: [(&str, f64, [f64; 2], f64, f64); 6] = [
             ("gain", self.gain_probability, self.gain, 1e-3, 1e3),
             ("offset", self.offset_probability, self.offset, -1e3, 1e3),
             ("gamma", self.gamma_probability, self.gamma, 0.2, 5.0),
             ("noise_sigma", self.noise_probability, self.noise_sigma, 0.0, 1e3),
             ("blur_sigma", self.blur_probability, self.blur_sigma, 0.0, 3.0),
+            (
+                "cross_epipolar_shift",
+                self.cross_epipolar_shift_probability,
+                self.cross_epipolar_shift,
+                0.0,
+                8.0,
+            ),
         ];
         for (name, p, [lo, hi], min, max) in checks {
             let key = name.trim_end_matches("_sigma");

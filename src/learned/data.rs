@@ -205,6 +205,18 @@ pub fn warp_window(
 
 /// The n = 1 + sources patches of one sample, [n, W, W] row-major, reference first.
 pub fn cut_tuple(source: &PatchSource, spec: &SampleSpec, window: usize, out: &mut [f32]) {
+    cut_tuple_shifted(source, spec, window, &mut || 0.0, out)
+}
+
+/// [`cut_tuple`] with source k's sampling grid moved by `shift()` source pixels (drawn once
+/// per source, in order) across its epipolar line at the patch centre.
+fn cut_tuple_shifted(
+    source: &PatchSource,
+    spec: &SampleSpec,
+    window: usize,
+    shift: &mut dyn FnMut() -> f64,
+    out: &mut [f32],
+) {
     let views = &source.scene.views;
     let r = spec.reference as usize;
     let half = (window / 2) as f64;
@@ -212,7 +224,12 @@ pub fn cut_tuple(source: &PatchSource, spec: &SampleSpec, window: usize, out: &m
     let ww = window * window;
     warp_window(&source.normalized[r], None, x0, y0, window, window, &mut out[..ww]);
     for (k, &s) in spec.sources().iter().enumerate() {
-        let h = PlaneHomography::new(&views[r].camera, &views[s as usize].camera).at_depth(spec.depth as f64);
+        let plane = PlaneHomography::new(&views[r].camera, &views[s as usize].camera);
+        let mut h = plane.at_depth(spec.depth as f64);
+        let length = shift();
+        if length != 0.0 {
+            h = across_epipolar_line(&plane, spec, length) * h;
+        }
         let o = (k + 1) * ww;
         warp_window(
             &source.normalized[s as usize],
@@ -224,6 +241,25 @@ pub fn cut_tuple(source: &PatchSource, spec: &SampleSpec, window: usize, out: &m
             &mut out[o..o + ww],
         );
     }
+}
+
+/// The source-image translation by `length` pixels across the epipolar line through the
+/// sample's centre (the line its centre moves along as the depth changes), as a matrix to
+/// pre-multiply the plane homography with. Identity where the line is degenerate (a source
+/// that does not move with depth).
+fn across_epipolar_line(plane: &PlaneHomography, spec: &SampleSpec, length: f64) -> nalgebra::Matrix3<f64> {
+    let (cx, cy) = (spec.x as f64, spec.y as f64);
+    let depth = spec.depth as f64;
+    let (u0, v0) = apply(&plane.at_depth(depth), cx, cy);
+    let (u1, v1) = apply(&plane.at_depth(depth * 0.99), cx, cy);
+    let (dx, dy) = (u1 - u0, v1 - v0);
+    let norm = dx.hypot(dy);
+    if !(norm > 1e-9) {
+        return nalgebra::Matrix3::identity();
+    }
+    // The line's normal, (−dy, dx)/|d|.
+    let (tx, ty) = (-dy / norm * length, dx / norm * length);
+    nalgebra::Matrix3::new(1.0, 0.0, tx, 0.0, 1.0, ty, 0.0, 0.0, 1.0)
 }
 
 /// A batch of tuples as one flat buffer [B, n, W, W] plus labels; all samples must have the
@@ -269,7 +305,19 @@ fn cut(scenes: &[PatchSource], specs: &[SampleSpec], window: usize, augment: Opt
         .enumerate()
         .for_each(|(position, (out, spec))| {
             let source = &scenes[spec.scene as usize];
-            cut_tuple(source, spec, window, out);
+            match augment {
+                Some((augmenter, step)) if augmenter.shifts_sources() => {
+                    let mut rng = augmenter.shift_rng(step, position);
+                    cut_tuple_shifted(
+                        source,
+                        spec,
+                        window,
+                        &mut || augmenter.cross_epipolar_shift(&mut rng),
+                        out,
+                    )
+                }
+                _ => cut_tuple(source, spec, window, out),
+            }
             if let Some((augmenter, step)) = augment {
                 let levels: Vec<&ViewLevels> = std::iter::once(spec.reference)
                     .chain(spec.sources().iter().copied())
