@@ -254,7 +254,7 @@ fn across_epipolar_line(plane: &PlaneHomography, spec: &SampleSpec, length: f64)
     let (u1, v1) = apply(&plane.at_depth(depth * 0.99), cx, cy);
     let (dx, dy) = (u1 - u0, v1 - v0);
     let norm = dx.hypot(dy);
-    if !(norm > 1e-9) {
+    if norm.is_nan() || norm <= 1e-9 {
         return nalgebra::Matrix3::identity();
     }
     // The line's normal, (−dy, dx)/|d|.
