@@ -9,7 +9,9 @@
 #
 # Environment: SCANS (default 5), SIMS (default "sad zncc learned-stereo learned"), REFS (views that get a
 #   depth map, default "all"), PLANES (default 192), WINDOW (classic window, default 9),
-#   LEARNED_ARGS (default "--prune 16 --box-filter 5"; for learned and learned-stereo), SINGLE_VIEW (default 25), MPSIM.
+#   LEARNED_ARGS (default "--prune 16 --box-filter 5"; for learned and learned-stereo), SINGLE_VIEW (default 25), MPSIM,
+#   REUSE=1 (keep a scan × similarity whose two scores and time exist: resume an interrupted table, or
+#   add similarities to one).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 MPSIM=${MPSIM:-target/release/mpsim}
@@ -37,17 +39,24 @@ for s in $(seq 101 $((100 + SCANS))); do
     else
       args+=(--window "$WINDOW")
     fi
-    t0=$SECONDS
-    "$MPSIM" reconstruct --scene "$sdir" --refs "$REFS" --out "$dir/$sim" "${args[@]}" >"$dir/$sim.log" 2>&1
-    t1=$SECONDS
-    "$MPSIM" infer --scene "$sdir" --ref "$SINGLE_VIEW" --out "$dir/$sim-single" "${args[@]}" >>"$dir/$sim.log" 2>&1
+    if [ "${REUSE:-0}" = 1 ] && [ -f "$dir/$sim-fused.json" ] && [ -f "$dir/$sim-single.json" ] && [ -f "$dir/$sim.secs" ]; then
+      secs=$(cat "$dir/$sim.secs")
+    else
+      t0=$SECONDS
+      "$MPSIM" reconstruct --scene "$sdir" --refs "$REFS" --out "$dir/$sim" "${args[@]}" >"$dir/$sim.log" 2>&1
+      secs=$((SECONDS - t0))
+      "$MPSIM" infer --scene "$sdir" --ref "$SINGLE_VIEW" --out "$dir/$sim-single" "${args[@]}" >>"$dir/$sim.log" 2>&1
+      for kind in fused single; do
+        cloud="$dir/$sim/fused.ply"
+        [ "$kind" = single ] && cloud="$dir/$sim-single/points.ply"
+        "$MPSIM" eval --cloud "$cloud" --scene "$sdir" --json "$dir/$sim-$kind.json" >/dev/null 2>>"$dir/$sim.log"
+      done
+      echo "$secs" >"$dir/$sim.secs"
+    fi
     for kind in fused single; do
-      cloud="$dir/$sim/fused.ply"
-      [ "$kind" = single ] && cloud="$dir/$sim-single/points.ply"
-      "$MPSIM" eval --cloud "$cloud" --scene "$sdir" --json "$dir/$sim-$kind.json" >/dev/null 2>>"$dir/$sim.log"
-      printf '%s\t%s\t%s\t%s\t%s\n' "$s" "$sim" "$kind" "$dir/$sim-$kind.json" "$((t1 - t0))" >>"$rows"
+      printf '%s\t%s\t%s\t%s\t%s\n' "$s" "$sim" "$kind" "$dir/$sim-$kind.json" "$secs" >>"$rows"
     done
-    echo "scan$s $sim: $((t1 - t0)) s" >&2
+    echo "scan$s $sim: $secs s" >&2
   done
 done
 python3 - "$rows" <<'PY' | tee "$OUT/table.md"
