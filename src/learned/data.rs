@@ -228,7 +228,7 @@ fn cut_tuple_shifted(
         let mut h = plane.at_depth(spec.depth as f64);
         let length = shift();
         if length != 0.0 {
-            h = across_epipolar_line(&plane, spec, length) * h;
+            h = across_epipolar_line(&plane, &h, spec, length) * h;
         }
         let o = (k + 1) * ww;
         warp_window(
@@ -245,13 +245,17 @@ fn cut_tuple_shifted(
 
 /// The source-image translation by `length` pixels across the epipolar line through the
 /// sample's centre (the line its centre moves along as the depth changes), as a matrix to
-/// pre-multiply the plane homography with. Identity where the line is degenerate (a source
-/// that does not move with depth).
-fn across_epipolar_line(plane: &PlaneHomography, spec: &SampleSpec, length: f64) -> nalgebra::Matrix3<f64> {
+/// pre-multiply the plane homography `at_depth` (`plane` at the sample's depth) with. Identity
+/// where the line is degenerate (a source that does not move with depth).
+fn across_epipolar_line(
+    plane: &PlaneHomography,
+    at_depth: &nalgebra::Matrix3<f64>,
+    spec: &SampleSpec,
+    length: f64,
+) -> nalgebra::Matrix3<f64> {
     let (cx, cy) = (spec.x as f64, spec.y as f64);
-    let depth = spec.depth as f64;
-    let (u0, v0) = apply(&plane.at_depth(depth), cx, cy);
-    let (u1, v1) = apply(&plane.at_depth(depth * 0.99), cx, cy);
+    let (u0, v0) = apply(at_depth, cx, cy);
+    let (u1, v1) = apply(&plane.at_depth(spec.depth as f64 * 0.99), cx, cy);
     let (dx, dy) = (u1 - u0, v1 - v0);
     let norm = dx.hypot(dy);
     if norm.is_nan() || norm <= 1e-9 {
