@@ -1,19 +1,25 @@
 #!/usr/bin/env bash
 # The paper's comparison (Sec. 4, Table 1, Fig. 4–6) in one run: every similarity — SAD, ZNCC,
 # SIFT, the learned descriptor (our LIFT stand-in, runs/descriptor), learned-stereo (pairwise
-# learned + consensus), the learned multi-view score at 3, 5 and 9 views — in the same sweep
-# settings on held-out real scenes (depth-map metrics), plus the fused-cloud table on synthetic
-# DTU-layout scans (scripts/reconstruct_table.sh), written into one Markdown report with the
-# paper's Table 1 beside ours (different data: marked) and one figure per scene like Fig. 4–6
-# (`mpsim figure`).
+# learned + consensus), the learned multi-view score at 3, 5 and 9 views with mean(+variance)
+# fusion and at 5 views with concatenation (runs/dense_concat) — in the same sweep settings on
+# held-out real scenes (depth-map metrics), plus two fused-cloud tables on synthetic DTU-layout
+# scans (scripts/reconstruct_table.sh): Table 1's rows (SAD, ZNCC, learned-stereo, learned) with
+# every view a reference, and Table 2's (SAD, ZNCC, SIFT, descriptor, learned concat, learned)
+# per scan with every 4th view a reference (SIFT and the descriptor take 10–20× the learned
+# sweep's time). One Markdown report with the paper's Tables 1 and 2 beside ours (different
+# data: marked) and one figure per scene like Fig. 4–6 (`mpsim figure`).
 #
 #   scripts/reproduce_table1.sh [OUT_DIR]      (default out/table1; needs ../shared/data)
 #
 # Environment: MPSIM, DATA (../shared/data), PLANES (256), SCALE_MB (0.5 for Middlebury 2005,
 #   the 2006 folders are ThirdSize already), SCALE_VIDEO (0.5), WINDOW (classic window, 9),
-#   SIFT_WINDOW (64, the paper's), DESCRIPTOR_MODEL (runs/descriptor), LEARNED_ARGS
+#   SIFT_WINDOW (64, the paper's), DESCRIPTOR_MODEL (runs/descriptor), CONCAT_MODEL
+#   (runs/dense_concat), BUDGET_MODEL (runs/dense_mv2_snapshot: mean+variance fusion trained
+#   for concat's budget, the like-for-like fusion comparison; empty skips it), LEARNED_ARGS
 #   ("--prune 16 --box-filter 5"), SCENES (which groups: "mb2005 mb2006 hololens sun3d"),
-#   SYNTH_SCANS (5; 0 skips the fused-cloud table), QUICK=1 (Art only at scale 0.25, 64 planes,
+#   SYNTH_SCANS (5; 0 skips the fused-cloud tables), TABLE2_SCANS (SYNTH_SCANS),
+#   TABLE2_REFS (1,5,…,49: every 4th view), QUICK=1 (Art only at scale 0.25, 64 planes,
 #   no synthetic scans: a smoke test), VIDEO_ERROR_THRESHOLD (0.2 m: video figures' error
 #   saturation), REUSE=1 (keep runs that finished: resume a report).
 set -euo pipefail
@@ -27,11 +33,15 @@ SCALE_VIDEO=${SCALE_VIDEO:-0.5}
 WINDOW=${WINDOW:-9}
 SIFT_WINDOW=${SIFT_WINDOW:-64}
 DESCRIPTOR_MODEL=${DESCRIPTOR_MODEL:-runs/descriptor}
+CONCAT_MODEL=${CONCAT_MODEL:-runs/dense_concat}
+BUDGET_MODEL=${BUDGET_MODEL-runs/dense_mv2_snapshot}
 LEARNED_ARGS=${LEARNED_ARGS:---prune 16 --box-filter 5}
 SCENES=${SCENES:-mb2005 mb2006 hololens sun3d}
 SYNTH_SCANS=${SYNTH_SCANS:-5}
+TABLE2_SCANS=${TABLE2_SCANS:-$SYNTH_SCANS}
+TABLE2_REFS=${TABLE2_REFS:-$(seq -s, 1 4 49)}
 if [ "${QUICK:-0}" = 1 ]; then
-  SCENES=mb2005; PLANES=64; SCALE_MB=0.25; SYNTH_SCANS=0
+  SCENES=mb2005; PLANES=64; SCALE_MB=0.25; SYNTH_SCANS=0; TABLE2_SCANS=0
 fi
 mkdir -p "$OUT/runs" "$OUT/figures"
 # One metrics CSV per scene: their units differ (Middlebury mm, video m), and `eval --append`
@@ -64,7 +74,9 @@ for entry in "${scenes[@]}"; do
         "learned-stereo|5|--similarity learned-stereo $LEARNED_ARGS"
         "learned 3-view|3|--similarity learned $LEARNED_ARGS"
         "learned 5-view|5|--similarity learned $LEARNED_ARGS"
-        "learned 9-view|9|--similarity learned $LEARNED_ARGS")
+        "learned 9-view|9|--similarity learned $LEARNED_ARGS"
+        "learned concat|5|--similarity learned --model $CONCAT_MODEL $LEARNED_ARGS")
+  [ -n "$BUDGET_MODEL" ] && rows+=("learned 5-view, concat's budget|5|--similarity learned --model $BUDGET_MODEL $LEARNED_ARGS")
   for row in "${rows[@]}"; do
     IFS='|' read -r label views args <<<"$row"
     [ "$views" -gt "$nviews" ] && continue
@@ -82,7 +94,8 @@ for entry in "${scenes[@]}"; do
       echo "FAILED: eval of $tag $label (see $run.log)" >&2
       continue
     fi
-    [ "$views" = 5 ] && fig_runs+=("$label=$run")
+    # The figure shows the shipped model's rows; the budget-matched control only in the tables.
+    [ "$views" = 5 ] && [ "${label#*budget}" = "$label" ] && fig_runs+=("$label=$run")
     echo "$tag $label done" >&2
   done
   # Video depths are metres over 1–7 m rooms: the figure saturates at 0.2 m (≈ 5 % of a 4 m
@@ -96,6 +109,11 @@ done
 if [ "$SYNTH_SCANS" -gt 0 ]; then
   SCANS=$SYNTH_SCANS SIMS="sad zncc learned-stereo learned" PLANES=192 \
     scripts/reconstruct_table.sh "$OUT/reconstruct" >"$OUT/reconstruct.log" 2>&1 || echo "FAILED: reconstruct table (see $OUT/reconstruct.log)" >&2
+fi
+if [ "$TABLE2_SCANS" -gt 0 ]; then
+  SCANS=$TABLE2_SCANS SIMS="sad zncc sift descriptor learned-concat learned" PLANES=192 REFS=$TABLE2_REFS \
+    PER_SCAN=1 PAPER_TABLE=2 SIFT_WINDOW=$SIFT_WINDOW DESCRIPTOR_MODEL=$DESCRIPTOR_MODEL CONCAT_MODEL=$CONCAT_MODEL \
+    scripts/reconstruct_table.sh "$OUT/table2" >"$OUT/table2.log" 2>&1 || echo "FAILED: Table 2 (see $OUT/table2.log)" >&2
 fi
 
 python3 - "$OUT" "$((SECONDS - t_start))" <<'PY'
@@ -121,6 +139,9 @@ for f in sorted(os.listdir(os.path.join(out, "figures"))):
 table = os.path.join(out, "reconstruct", "table.md")
 lines += ["", "## Fused clouds (synthetic DTU-layout scans), beside the paper's Table 1", ""]
 lines += [open(table).read() if os.path.exists(table) else "(not run: SYNTH_SCANS=0)"]
+table2 = os.path.join(out, "table2", "table.md")
+lines += ["", "## Fused clouds per scan, all six similarities (synthetic DTU-layout scans, every 4th view a reference), beside the paper's Table 2", ""]
+lines += [open(table2).read() if os.path.exists(table2) else "(not run: TABLE2_SCANS=0)"]
 open(os.path.join(out, "report.md"), "w").write("\n".join(lines) + "\n")
 print("\n".join(lines))
 PY

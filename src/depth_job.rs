@@ -18,6 +18,7 @@ use crate::output::point_cloud::{depth_to_cloud, write_cloud};
 use crate::readers::load_scene;
 use crate::resources::{CostShape, JobSizes, NetShape, TimeEstimate, estimate_memory, estimate_time};
 use crate::scene::{DepthRange, Scene};
+use crate::sweep::blend::BlendedCost;
 use crate::sweep::consensus::{Consensus, PairwiseConsensus};
 use crate::sweep::cost::{PlaneCost, SweepViews};
 use crate::sweep::depth_planes::DepthPlanes;
@@ -95,6 +96,11 @@ pub struct DepthJobSpec {
     pub engine: Engine,
     /// How the learned score becomes a cost (`--learned-cost`).
     pub learned_cost: ScoreCost,
+    /// `--blend-zncc W`: the learned cost plus W × ZNCC (window `blend_window`, the job's
+    /// consensus) per pixel and plane.
+    pub blend_zncc: Option<f32>,
+    /// The blended ZNCC's window (`--blend-window`).
+    pub blend_window: usize,
     /// error.png saturation (None: [`default_error_threshold`]).
     pub error_threshold: Option<f64>,
     /// points.ply leaves out pixels below this confidence.
@@ -124,6 +130,8 @@ impl DepthJobSpec {
             prune: None,
             engine: Engine::Auto,
             learned_cost: ScoreCost::NegLog,
+            blend_zncc: None,
+            blend_window: 5,
             error_threshold: None,
             min_confidence: 0.0,
         }
@@ -208,7 +216,13 @@ pub fn build_cost(spec: &DepthJobSpec, sources: usize) -> Result<Box<dyn PlaneCo
             spec.similarity.name()
         )));
     }
-    Ok(match spec.similarity {
+    if spec.blend_zncc.is_some() && !matches!(spec.similarity, Similarity::Learned | Similarity::LearnedStereo) {
+        return Err(Error::config(format!(
+            "--blend-zncc adds ZNCC to a learned cost; --similarity {} is not one",
+            spec.similarity.name()
+        )));
+    }
+    let cost: Box<dyn PlaneCost> = match spec.similarity {
         Similarity::Sad => Box::new(PairwiseConsensus::new(Sad::new(spec.window())?, consensus)),
         Similarity::Zncc => Box::new(PairwiseConsensus::new(Zncc::new(spec.window())?, consensus)),
         Similarity::Sift => Box::new(PairwiseConsensus::new(Sift::new(spec.window())?, consensus)),
@@ -247,6 +261,18 @@ pub fn build_cost(spec: &DepthJobSpec, sources: usize) -> Result<Box<dyn PlaneCo
             } else {
                 Box::new(cost)
             }
+        }
+    };
+    Ok(match spec.blend_zncc {
+        None => cost,
+        Some(weight) => {
+            let window = Zncc::new(spec.blend_window)
+                .map_err(|e| Error::config(format!("--blend-window {}: {e}", spec.blend_window)))?;
+            Box::new(BlendedCost::new(
+                cost,
+                Box::new(PairwiseConsensus::new(window, consensus)),
+                weight,
+            )?)
         }
     })
 }

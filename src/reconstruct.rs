@@ -120,6 +120,8 @@ fn settings(args: &DepthJobSpec) -> serde_json::Value {
         "depth_range": args.depth_range.map(|r| [r.min, r.max]),
         "model": args.model.as_ref().map(|m| m.display().to_string()),
         "prune": args.prune,
+        "learned_cost": format!("{:?}", args.learned_cost),
+        "blend_zncc": args.blend_zncc.map(|w| (w, args.blend_window)),
         "subpixel": args.subpixel,
         "version": env!("CARGO_PKG_VERSION"),
     })

@@ -192,3 +192,48 @@ fn cascade_scores_the_kept_planes_exactly_and_the_rest_never() {
     );
     assert!(skipped > 0, "the cascade scored every plane");
 }
+
+/// `--blend-zncc W`: on real Art tiles the blended cost is the learned cost plus W × ZNCC 5×5
+/// (mean consensus), plane by plane, through the cascade; and the option is refused for a
+/// classic similarity, by name.
+#[test]
+fn blend_adds_weighted_zncc_to_the_learned_cost() {
+    use mpsim::depth_job::{DepthJobSpec, Similarity, build_cost};
+    use mpsim::sweep::blend::BlendedCost;
+    let scene = art();
+    let v = views(&scene);
+    let n = 24;
+    let dp = DepthPlanes::new(scene.depth_range.unwrap(), n).unwrap();
+    let (w, h) = (v.reference.image.width, v.reference.image.height);
+    let learned = || {
+        LearnedCost::load(
+            &tiny(),
+            LearnedCostOptions {
+                cascade: Some(Cascade::new(4)),
+                ..Default::default()
+            },
+        )
+        .unwrap()
+    };
+    let zncc = || PairwiseConsensus::new(Zncc::new(5).unwrap(), Consensus::Mean);
+    let blend = BlendedCost::new(Box::new(learned()), Box::new(zncc()), 0.75).unwrap();
+    let (mut l, mut z, mut b) = (vec![0f32; n * w * h], vec![0f32; n * w * h], vec![0f32; n * w * h]);
+    learned().cost_planes(&v, &dp, 0..n, &mut l).unwrap();
+    zncc().cost_planes(&v, &dp, 0..n, &mut z).unwrap();
+    blend.cost_planes(&v, &dp, 0..n, &mut b).unwrap();
+    let expected: Vec<f32> = l.iter().zip(&z).map(|(&l, &z)| l + 0.75 * z).collect();
+    for (i, (x, y)) in b.iter().zip(&expected).enumerate() {
+        assert_eq!(x.to_bits(), y.to_bits(), "value {i}: {x} vs {y}");
+    }
+    assert!(b.iter().any(|c| c.is_infinite()) && b.iter().any(|c| c.is_finite()));
+
+    let mut spec = DepthJobSpec::new("unused", "1", Similarity::Zncc);
+    spec.blend_zncc = Some(1.0);
+    let err = build_cost(&spec, 4).err().expect("a blend on zncc is refused");
+    assert!(err.to_string().contains("--blend-zncc"), "{err}");
+    spec.similarity = Similarity::Learned;
+    spec.model = Some(tiny());
+    spec.blend_zncc = Some(-1.0);
+    let err = build_cost(&spec, 4).err().expect("a negative weight is refused");
+    assert!(err.to_string().contains("blend weight"), "{err}");
+}

@@ -91,6 +91,14 @@ pub struct SweepArgs {
     /// one-minus (1 − p, bounded, so one confident mismatch cannot dominate a --box-filter mean).
     #[arg(long, value_enum, default_value_t = ScoreCost::NegLog)]
     pub learned_cost: ScoreCost,
+    /// Beyond the paper: add W × a small-window ZNCC (with --consensus) to the learned cost,
+    /// per pixel and plane, before --box-filter: ZNCC keeps depth edges the network's 11×11
+    /// support blurs (see the README for the weight chosen on validation scenes).
+    #[arg(long, value_name = "W")]
+    pub blend_zncc: Option<f32>,
+    /// The window of --blend-zncc's ZNCC.
+    #[arg(long, default_value_t = 5)]
+    pub blend_window: usize,
     /// What computes the learned scores: host GEMMs (auto on CPU) or burn's own forward.
     #[arg(long, value_enum, default_value_t = Engine::Auto)]
     pub engine: Engine,
@@ -149,6 +157,8 @@ impl SweepArgs {
             prune: self.prune,
             engine: self.engine,
             learned_cost: self.learned_cost,
+            blend_zncc: self.blend_zncc,
+            blend_window: self.blend_window,
             ..DepthJobSpec::new(scene, reference, self.similarity)
         })
     }

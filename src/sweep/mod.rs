@@ -5,10 +5,12 @@
 //! - [`consensus::PairwiseConsensus`] builds an n-view cost from a [`pairwise::PairwiseCost`]
 //!   ([`sad::Sad`], [`zncc::Zncc`], [`sift::Sift`], the learned [`descriptor::DescriptorCost`]) and a
 //!   [`consensus::Consensus`] (mean, best-K).
+//! - [`blend::BlendedCost`]: a weighted sum of two costs (the learned cost + W × ZNCC).
 //! - [`prune::PlaneCandidates`]: each pixel's K best planes under a cheap cost, for cascades.
 //! - [`warp`] samples a source through the plane homography; [`window_sums`] gives box sums
 //!   whose cost does not grow with the window; [`winner`] streams the winner-take-all.
 
+pub mod blend;
 pub mod consensus;
 pub mod cost;
 pub mod cost_filter;
