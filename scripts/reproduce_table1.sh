@@ -43,7 +43,7 @@ TABLE2_REFS=${TABLE2_REFS:-$(seq -s, 1 4 49)}
 if [ "${QUICK:-0}" = 1 ]; then
   SCENES=mb2005; PLANES=64; SCALE_MB=0.25; SYNTH_SCANS=0; TABLE2_SCANS=0
 fi
-mkdir -p "$OUT/runs" "$OUT/figures"
+mkdir -p "$OUT/runs" "$OUT/figures/views"
 # One metrics CSV per scene: their units differ (Middlebury mm, video m), and `eval --append`
 # refuses to mix columns.
 rm -f "$OUT"/metrics-*.csv "$OUT/metrics.csv"
@@ -66,6 +66,7 @@ for entry in "${scenes[@]}"; do
   fmt_args=()
   [ -n "$fmt" ] && fmt_args=(--format "$fmt")
   fig_runs=()
+  view_runs=() # the paper's Fig. 7: the mean-fusion network on 3, 5 and 9 views, no retraining
   # label | views | infer arguments
   rows=("SAD|5|--similarity sad --window $WINDOW"
         "ZNCC|5|--similarity zncc --window $WINDOW"
@@ -96,6 +97,7 @@ for entry in "${scenes[@]}"; do
     fi
     # The figure shows the shipped model's rows; the budget-matched control only in the tables.
     [ "$views" = 5 ] && [ "${label#*budget}" = "$label" ] && fig_runs+=("$label=$run")
+    case $label in "learned 3-view" | "learned 5-view" | "learned 9-view") view_runs+=("$label=$run") ;; esac
     echo "$tag $label done" >&2
   done
   # Video depths are metres over 1–7 m rooms: the figure saturates at 0.2 m (≈ 5 % of a 4 m
@@ -104,6 +106,11 @@ for entry in "${scenes[@]}"; do
   [ -z "$fmt" ] && fig_args=(--error-threshold "${VIDEO_ERROR_THRESHOLD:-0.2}")
   "$MPSIM" figure --scene "$dir" "${fmt_args[@]}" "${fig_args[@]}" --ref "$ref" --scale "$scale" \
     --title "$tag (held out), 5 views, $PLANES planes" --out "$OUT/figures/$tag.png" "${fig_runs[@]}" >&2
+  if [ "${#view_runs[@]}" = 3 ]; then
+    "$MPSIM" figure --scene "$dir" "${fmt_args[@]}" "${fig_args[@]}" --ref "$ref" --scale "$scale" \
+      --title "$tag (held out): the learned score on 3, 5 and 9 views (one network, trained on 5)" \
+      --out "$OUT/figures/views/$tag.png" "${view_runs[@]}" >&2
+  fi
 done
 
 if [ "$SYNTH_SCANS" -gt 0 ]; then
@@ -135,7 +142,12 @@ for r in rows:
     lines.append("| %s | %s | %s | %s | %s | %s |" % (scene, label, col(r, "≤1 plane"), col(r, "≤2 planes"), col(r, "≤5% of depth", "≤5 % of depth"), col(r, "MAE", unit=True)))
 lines += ["", "Figures (reference, GT, each 5-view similarity's depth and log-scaled error, dark blue 0 → dark red at the threshold):", ""]
 for f in sorted(os.listdir(os.path.join(out, "figures"))):
-    lines.append("![%s](figures/%s)" % (f[:-4], f))
+    if f.endswith(".png"):
+        lines.append("![%s](figures/%s)" % (f[:-4], f))
+views = sorted(os.listdir(os.path.join(out, "figures", "views")))
+if views:
+    lines += ["", "As the paper's Fig. 7, the mean-fusion network (trained on 5 views) on 3, 5 and 9 views, where the scene has 9:", ""]
+    lines += ["![%s, 3/5/9 views](figures/views/%s)" % (f[:-4], f) for f in views]
 table = os.path.join(out, "reconstruct", "table.md")
 lines += ["", "## Fused clouds (synthetic DTU-layout scans), beside the paper's Table 1", ""]
 lines += [open(table).read() if os.path.exists(table) else "(not run: SYNTH_SCANS=0)"]
