@@ -108,7 +108,7 @@ for entry in "${scenes[@]}"; do
     --title "$tag (held out), 5 views, $PLANES planes" --out "$OUT/figures/$tag.png" "${fig_runs[@]}" >&2
   if [ "${#view_runs[@]}" = 3 ]; then
     "$MPSIM" figure --scene "$dir" "${fmt_args[@]}" "${fig_args[@]}" --ref "$ref" --scale "$scale" \
-      --title "$tag (held out): the learned score on 3, 5 and 9 views (one network, trained on 5)" \
+      --title "$tag: learned, 3 / 5 / 9 views" \
       --out "$OUT/figures/views/$tag.png" "${view_runs[@]}" >&2
   fi
 done

@@ -223,3 +223,59 @@ fn learned_cost_one_minus_gives_bounded_costs_and_is_recorded() {
         d_neglog.data.len()
     );
 }
+
+/// `mpsim figure` redraws each run's error map from its depth.pfm at the figure's threshold
+/// (the legend's), not infer's error.png; a run made at another --scale is refused by name.
+#[test]
+fn figure_error_maps_follow_the_figure_threshold() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    let o = infer(
+        &[
+            "--similarity",
+            "zncc",
+            "--window",
+            "8",
+            "--planes",
+            "32",
+            "--scale",
+            "0.2",
+        ],
+        &run,
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let figure = |threshold: &str, scale: &str, out: &Path| {
+        Command::new(common::mpsim_bin())
+            .args([
+                "figure",
+                "--ref",
+                "1",
+                "--scale",
+                scale,
+                "--error-threshold",
+                threshold,
+                "--scene",
+            ])
+            .arg(common::shared_data().join("middlebury2005/Art"))
+            .arg("--out")
+            .arg(out)
+            .arg(format!("zncc={}", run.display()))
+            .output()
+            .unwrap()
+    };
+    let (tight, loose) = (dir.path().join("tight.png"), dir.path().join("loose.png"));
+    for (t, out) in [("1", &tight), ("10000", &loose)] {
+        let o = figure(t, "0.2", out);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    }
+    let (a, b) = (
+        image::open(&tight).unwrap().to_rgb8(),
+        image::open(&loose).unwrap().to_rgb8(),
+    );
+    assert_eq!(a.dimensions(), b.dimensions());
+    assert_ne!(a.as_raw(), b.as_raw(), "the error panels ignored --error-threshold");
+    let o = figure("1", "0.4", &dir.path().join("wrong.png"));
+    assert!(!o.status.success());
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("depth.pfm") && e.contains("--scale"), "{e}");
+}

@@ -4,7 +4,9 @@
 
 use crate::depth_job::default_error_threshold;
 use crate::error::Error;
+use crate::io::pfm::read_pfm;
 use crate::output::depth_png::{colorize_depth, write_png};
+use crate::output::error_png::error_image;
 use crate::output::figure::{ErrorLegend, Panel, compose};
 use crate::readers::load_scene;
 use std::path::PathBuf;
@@ -70,6 +72,9 @@ pub fn run(args: FigureArgs) -> anyhow::Result<()> {
             .map_err(|e| Error::invalid(p, format!("not an image: {e}")))?
             .to_rgb8())
     };
+    let threshold = args
+        .error_threshold
+        .unwrap_or_else(|| default_error_threshold(&scene.unit, range));
     for run in &args.runs {
         let (label, dir) = run
             .split_once('=')
@@ -79,19 +84,33 @@ pub fn run(args: FigureArgs) -> anyhow::Result<()> {
             image: open(&dir.join("depth.png"))?,
             label: format!("{label}: depth"),
         });
+        // The error map is redrawn from depth.pfm at this figure's threshold, so it matches the
+        // legend (a run's own error.png saturates at infer's threshold, e.g. 0.02 m on video).
+        let pfm = dir.join("depth.pfm");
         let error = dir.join("error.png");
+        let image = match &view.gt_depth {
+            Some(gt) if pfm.is_file() => {
+                let depth = read_pfm(&pfm)?;
+                if (depth.width, depth.height) != (gt.width, gt.height) {
+                    return Err(Error::invalid(
+                        &pfm,
+                        format!(
+                            "{}×{} depth map, but the reference's GT at --scale {} is {}×{}: pass the --scale the run was made at",
+                            depth.width, depth.height, args.scale, gt.width, gt.height
+                        ),
+                    )
+                    .into());
+                }
+                error_image(&depth, gt, threshold)
+            }
+            _ if error.is_file() => open(&error)?,
+            _ => image::RgbImage::new(1, 1),
+        };
         panels.push(Panel {
-            image: if error.is_file() {
-                open(&error)?
-            } else {
-                image::RgbImage::new(1, 1)
-            },
+            image,
             label: format!("{label}: error"),
         });
     }
-    let threshold = args
-        .error_threshold
-        .unwrap_or_else(|| default_error_threshold(&scene.unit, range));
     let legend = ErrorLegend {
         threshold,
         unit: scene.unit.clone(),
