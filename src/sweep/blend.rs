@@ -2,10 +2,12 @@
 //! learned cost plus W × a small-window ZNCC with pairwise consensus).
 //!
 //! Why: the two costs fail in different places. ZNCC with a small window keeps depth edges
-//! sharp on well-textured Middlebury scenes, where the learned network's 11×11 support blurs
-//! them; the network is more robust on the videos' weak texture and photometric changes. The
-//! sum is taken per pixel and plane before the sweep's box filter and winner search, so a
-//! plane the cascade did not score (`+∞` in the primary) stays unscored.
+//! sharp on Middlebury, where the learned network's 11×11 support blurs them, while the
+//! network separates the near-miss planes a plain ZNCC 9×9 confuses; on the held-out scenes
+//! the sum beats the learned cost alone everywhere (README, Results). The sum is taken per
+//! pixel and plane before the sweep's box filter and winner search, so a plane the cascade did
+//! not score (`+∞` in the primary) stays unscored. The secondary is computed on every plane
+//! and pixel, scored or not: ZNCC costs ~1 % of the learned sweep.
 
 use crate::error::{Error, Result};
 use crate::sweep::cost::{PlaneCost, PreparedCost, SweepViews};
