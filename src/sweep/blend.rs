@@ -7,7 +7,8 @@
 //! the sum beats the learned cost alone everywhere (README, Results). The sum is taken per
 //! pixel and plane before the sweep's box filter and winner search, so a plane the cascade did
 //! not score (`+∞` in the primary) stays unscored. The secondary is computed on every plane
-//! and pixel, scored or not: ZNCC costs ~1 % of the learned sweep.
+//! and pixel, scored or not, i.e. one ZNCC depth map's work: +11–13 % on the `--prune 16`
+//! cascade (bundled Art sample: 10.8–11.0 s → 11.9–12.4 s; bad-2 27.80 → 26.12 %).
 
 use crate::error::{Error, Result};
 use crate::sweep::cost::{PlaneCost, PreparedCost, SweepViews};
