@@ -97,7 +97,7 @@ pub struct SweepArgs {
     #[arg(long, value_name = "W")]
     pub blend_zncc: Option<f32>,
     /// The window of --blend-zncc's ZNCC.
-    #[arg(long, default_value_t = 5)]
+    #[arg(long, default_value_t = 5, requires = "blend_zncc")]
     pub blend_window: usize,
     /// What computes the learned scores: host GEMMs (auto on CPU) or burn's own forward.
     #[arg(long, value_enum, default_value_t = Engine::Auto)]
