@@ -24,6 +24,29 @@ pub struct View {
     pub depth_range: Option<DepthRange>,
 }
 
+#[cfg(test)]
+impl View {
+    /// A black w×h view with an identity camera at the origin and no GT: for unit tests of
+    /// costs that only read the reference's size.
+    pub(crate) fn blank(w: usize, h: usize) -> Self {
+        View {
+            name: "r".into(),
+            path: "r".into(),
+            image: GrayImage::new(w, h),
+            rgb: image::RgbImage::new(w as u32, h as u32),
+            camera: Camera::new(
+                nalgebra::Matrix3::identity(),
+                nalgebra::Matrix3::identity(),
+                nalgebra::Vector3::zeros(),
+                w,
+                h,
+            ),
+            gt_depth: None,
+            depth_range: None,
+        }
+    }
+}
+
 /// Inclusive depth interval (camera z) that the sweep explores.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct DepthRange {

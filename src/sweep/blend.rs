@@ -66,8 +66,8 @@ impl PlaneCost for BlendedCost {
 struct PreparedBlend<'a> {
     primary: Box<dyn PreparedCost + 'a>,
     secondary: Box<dyn PreparedCost + 'a>,
-    /// The secondary may be called on several planes at once (a pairwise cost): its planes
-    /// then run in parallel while the primary (a network that parallelises inside) waits.
+    /// Whether the secondary may be called on several planes at once (a pairwise cost): its
+    /// planes then run in parallel, after the primary (which parallelises inside its call).
     secondary_parallel: bool,
     pixels: usize,
     weight: f32,
@@ -97,10 +97,7 @@ impl PreparedCost for PreparedBlend<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::camera::Camera;
-    use crate::gray_image::GrayImage;
     use crate::scene::{DepthRange, View};
-    use nalgebra::{Matrix3, Vector3};
 
     /// A cost that is the same constant at every pixel of plane p: `offset + p`.
     struct Constant(f32, bool);
@@ -131,21 +128,9 @@ mod tests {
         }
     }
 
-    fn view_of(w: usize, h: usize) -> View {
-        View {
-            name: "r".into(),
-            path: "r".into(),
-            image: GrayImage::new(w, h),
-            rgb: image::RgbImage::new(w as u32, h as u32),
-            camera: Camera::new(Matrix3::identity(), Matrix3::identity(), Vector3::zeros(), w, h),
-            gt_depth: None,
-            depth_range: None,
-        }
-    }
-
     #[test]
     fn adds_the_weighted_secondary_and_keeps_unscored_planes_unscored() {
-        let reference = view_of(4, 3);
+        let reference = View::blank(4, 3);
         let views = SweepViews {
             reference: &reference,
             sources: vec![&reference],

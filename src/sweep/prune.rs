@@ -110,11 +110,8 @@ impl PlaneCandidates {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::camera::Camera;
-    use crate::gray_image::GrayImage;
     use crate::scene::{DepthRange, View};
     use crate::sweep::cost::PreparedCost;
-    use nalgebra::{Matrix3, Vector3};
 
     /// Cost |p − target(x)| (INFINITY in column 0): each pixel's best planes are its target
     /// and then alternately its neighbours.
@@ -151,15 +148,7 @@ mod tests {
 
     #[test]
     fn keeps_the_k_lowest_planes_per_pixel_in_order() {
-        let view = View {
-            name: "r".into(),
-            path: "r".into(),
-            image: GrayImage::new(6, 1),
-            rgb: image::RgbImage::new(6, 1),
-            camera: Camera::new(Matrix3::identity(), Matrix3::identity(), Vector3::zeros(), 6, 1),
-            gt_depth: None,
-            depth_range: None,
-        };
+        let view = View::blank(6, 1);
         let views = SweepViews {
             reference: &view,
             sources: vec![&view],
