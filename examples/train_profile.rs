@@ -4,11 +4,10 @@
 //! The step runs on the calling thread inside `rayon::in_place_scope`, as the trainer runs it.
 //! Prints the median and the best step as samples/s (on a shared machine the best step is the
 //! least disturbed one) and the process CPU time per step.
-use burn::optim::GradientsParams;
 use burn::prelude::*;
 use mpsim::learned::bench::{peer_sgd, random_training_batch};
 use mpsim::learned::model::{BranchConfig, MultiPatchNetConfig};
-use mpsim::learned::training::loss_and_logits;
+use mpsim::learned::training::train_loss;
 use std::time::Instant;
 
 /// CPU seconds used by this process so far (all threads), from /proc (0 elsewhere).
@@ -59,9 +58,9 @@ fn main() {
         }
         let t = Instant::now();
         let step = || {
-            let (loss, _) = loss_and_logits(&model, x.clone(), target.clone());
+            let (loss, _, backward) = train_loss(&model, x.clone(), target.clone());
             let _ = loss.clone().into_data(); // the trainer reads the loss every step
-            GradientsParams::from_grads(loss.backward(), &model)
+            backward.gradients(loss, &model)
         };
         let grads = rayon::in_place_scope(|s| {
             s.spawn(|_| ()); // the trainer cuts the next batch here

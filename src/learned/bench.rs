@@ -16,7 +16,7 @@ use crate::learned::backend::{BackendKind, to_vec};
 use crate::learned::data::NormalizedImage;
 use crate::learned::inference::{LearnedCost, LearnedCostOptions};
 use crate::learned::model::{BranchConfig, MultiPatchNetConfig};
-use crate::learned::training::loss_and_logits;
+use crate::learned::training::train_loss;
 use crate::readers::load_scene;
 use crate::sweep::consensus::{Consensus, PairwiseConsensus};
 use crate::sweep::cost::{PlaneCost, SweepViews};
@@ -25,8 +25,8 @@ use crate::sweep::plane_sweep::SweepOptions;
 use crate::sweep::zncc::Zncc;
 use crate::table::Table;
 use crate::view_selection::{ViewSelectionOptions, select_sources};
+use burn::optim::SgdConfig;
 use burn::optim::momentum::MomentumConfig;
-use burn::optim::{GradientsParams, SgdConfig};
 use burn::prelude::*;
 use std::time::Instant;
 
@@ -256,8 +256,8 @@ pub fn run_learned_bench(opts: &LearnedBenchOptions) -> Result<LearnedBench> {
         let mut optim = peer_sgd();
         let (x, target) = random_training_batch(&cfg, batch, views, &train_device);
         let secs = median_secs(opts.repetitions, || {
-            let (loss, _) = loss_and_logits(&model, x.clone(), target.clone());
-            let grads = GradientsParams::from_grads(loss.backward(), &model);
+            let (loss, _, backward) = train_loss(&model, x.clone(), target.clone());
+            let grads = backward.gradients(loss, &model);
             model = optim.step(1e-4, model.clone(), grads);
             to_vec(model.forward(x.clone().narrow(0, 0, 1)))?; // sync
             Ok(())

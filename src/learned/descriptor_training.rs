@@ -19,7 +19,8 @@ use crate::learned::config::{DescriptorSection, TrainingConfig};
 use crate::learned::curves::CurveLabels;
 use crate::learned::data::{InputNorm, PatchBatch, cut_batch};
 use crate::learned::descriptor::{DescriptorNet, DescriptorNetConfig, load_descriptor, save_descriptor};
-use crate::learned::training::{SampleSet, Trainee, model_device};
+use crate::learned::training::{BatchStep, SampleSet, Trainee, model_device};
+use burn::optim::GradientsParams;
 use burn::prelude::*;
 use burn::tensor::activation::relu;
 use std::path::Path;
@@ -106,10 +107,11 @@ impl Trainee for DescriptorTrainee {
         self.net.input_norm()
     }
 
-    fn batch_loss(&self, model: &DescriptorNet, batch: &PatchBatch, device: &Device) -> Result<(Tensor<1>, f64)> {
+    fn batch_step(&self, model: &DescriptorNet, batch: &PatchBatch, device: &Device) -> Result<BatchStep> {
         let squared = pair_squared_distances(model, batch, device);
         let acc = threshold_accuracy(&to_vec(squared.clone())?, &batch.labels, self.margin);
-        Ok((contrastive_loss(squared, &batch.labels, self.margin, device), acc))
+        let loss = contrastive_loss(squared, &batch.labels, self.margin, device);
+        BatchStep::new(loss, acc, |loss| GradientsParams::from_grads(loss.backward(), model))
     }
 
     fn evaluate(

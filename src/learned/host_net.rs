@@ -601,11 +601,13 @@ pub fn copy_row(dst: &mut [f32], src: &[f32]) {
 /// each `ky` a contiguous run of `k·cin` input values. Short runs (the first layer's single
 /// channel) and the common channel counts are copied with a compile-time length: a `memcpy`
 /// call per run costs as much as the copy.
-fn im2col(input: &[f32], iw: usize, cin: usize, k: usize, ow: usize, positions: &[u32], cols: &mut [f32]) {
+pub(crate) fn im2col(input: &[f32], iw: usize, cin: usize, k: usize, ow: usize, positions: &[u32], cols: &mut [f32]) {
     match k * cin {
         3 => im2col_runs::<3>(input, iw, cin, k, ow, positions, cols),
         5 => im2col_runs::<5>(input, iw, cin, k, ow, positions, cols),
         7 => im2col_runs::<7>(input, iw, cin, k, ow, positions, cols),
+        // 5×5 over 8 channels (the tiny net).
+        40 => im2col_runs::<40>(input, iw, cin, k, ow, positions, cols),
         // 5×5 over 16 channels, 3×3 and 5×5 over 32 (the shipped and the cpu_mix nets).
         80 => im2col_runs::<80>(input, iw, cin, k, ow, positions, cols),
         96 => im2col_runs::<96>(input, iw, cin, k, ow, positions, cols),
@@ -646,17 +648,38 @@ fn im2col_runs<const R: usize>(
 /// `dst[m×n] = a[m×k] · b[k×n]`, all row-major and contiguous, on the calling thread (the
 /// sweep runs one tile per thread; see the module docs).
 pub(crate) fn matmul(dst: &mut [f32], a: &[f32], b: &[f32], m: usize, k: usize, n: usize) {
-    assert!(
-        dst.len() >= m * n && a.len() >= m * k && b.len() >= k * n,
-        "matmul: operand too small"
-    );
+    matmul_strided(dst, a, (k, 1), b, (n, 1), m, k, n);
+}
+
+/// `dst[m×n] = A · B` on the calling thread, `dst` row-major and contiguous, A (m×k) and B (k×n)
+/// read from `a` and `b` with the given (row, column) strides: (k, 1) is row-major, (1, m) the
+/// transpose of a row-major k×m array, so transposed operands need no copy.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn matmul_strided(
+    dst: &mut [f32],
+    a: &[f32],
+    (a_rs, a_cs): (usize, usize),
+    b: &[f32],
+    (b_rs, b_cs): (usize, usize),
+    m: usize,
+    k: usize,
+    n: usize,
+) {
     if m == 0 || n == 0 {
         return;
     }
-    // SAFETY: `dst`, `a` and `b` hold at least m·n, m·k and k·n values (asserted above); the
-    // strides (column stride 1, row stride n / k / n) address exactly those row-major values;
-    // `dst` is a unique borrow, so it aliases neither input; `read_dst = false`, so its old
-    // contents are never read.
+    if k == 0 {
+        dst[..m * n].fill(0.0);
+        return;
+    }
+    assert!(
+        dst.len() >= m * n && a.len() > (m - 1) * a_rs + (k - 1) * a_cs && b.len() > (k - 1) * b_rs + (n - 1) * b_cs,
+        "matmul: operand too small"
+    );
+    // SAFETY: the largest offsets the strides address, (m−1)·a_rs + (k−1)·a_cs in `a`,
+    // (k−1)·b_rs + (n−1)·b_cs in `b` and m·n − 1 in `dst` (column stride 1, row stride n), are
+    // in bounds (asserted above); `dst` is a unique borrow, so it aliases neither input;
+    // `read_dst = false`, so its old contents are never read.
     unsafe {
         gemm::gemm(
             m,
@@ -667,11 +690,11 @@ pub(crate) fn matmul(dst: &mut [f32], a: &[f32], b: &[f32], m: usize, k: usize, 
             n as isize,
             false,
             a.as_ptr(),
-            1,
-            k as isize,
+            a_cs as isize,
+            a_rs as isize,
             b.as_ptr(),
-            1,
-            n as isize,
+            b_cs as isize,
+            b_rs as isize,
             0.0,
             1.0,
             false,

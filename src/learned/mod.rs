@@ -36,4 +36,5 @@ pub mod inference;
 pub mod model;
 pub mod shipped;
 pub mod stereo;
+pub(crate) mod train_branch;
 pub mod training;

@@ -10,31 +10,29 @@
 //! windows keep depth edges sharp; stride-4 scores must be interpolated across them).
 //!
 //! Training runs the same parameters through a second, equal formulation
-//! ([`MultiPatchNet::forward_train`]) shaped for burn-flex's autodiff on the CPU, where the
-//! plain one spends most of its step outside the GEMMs:
-//! - burn 0.22 takes a convolution's weight gradient as a convolution whose kernel is the whole
-//!   output gradient; for the first layer (one input channel) that is several times slower
-//!   than the weight gradient of one matmul on im2col rows, which the host builds from the
-//!   untracked patches;
-//! - burn's tanh is scalar libm (its backward evaluates tanh again) and its max-pool backward
-//!   is a generic scatter, so pool + tanh run in one vectorised host pass and enter the graph
-//!   exactly linearised (a gather of the argmax, times the constant 1 − tanh², plus a constant);
-//! - the branch runs in chunks of patches whose buffers stay in the caches (the im2col
-//!   columns of a whole batch are ~100 MB, and the VM streams those at a fraction of the cache
-//!   bandwidth);
+//! ([`MultiPatchNet::forward_train`]) shaped for the CPU, where burn-flex's autodiff of the
+//! plain one spends most of its step outside the GEMMs and on one core:
+//! - the branch runs on the host ([`crate::learned::train_branch`]): forward and backward of
+//!   each cache-sized chunk of patches as single-threaded GEMMs, the chunks on both cores. burn
+//!   0.22's own backward runs one node at a time, with a convolution weight gradient taken as a
+//!   convolution whose kernel is the whole output gradient, a scalar tanh, a generic max-pool
+//!   scatter, and below ~256k elements every op on one thread;
+//! - the branch's output enters burn's graph as a leaf; [`TrainBackward::gradients`] runs burn's
+//!   backward through fusion and head, then the host backward from the leaf's gradient, and
+//!   hands the optimiser all gradients together;
 //! - the head's convolutions act on 1×1 maps in training, i.e. are plain matmuls (on
 //!   transposed activations, so no weight gradient needs a strided copy).
 //!
 //! Values equal [`MultiPatchNet::forward`] up to float rounding (tanh as a rational
 //! approximation, |error| < 4e-7) and so do the gradients (tests below).
 
+use crate::learned::train_branch::{BranchTape, TrainBranch};
 use burn::module::{Module, Param};
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::pool::{MaxPool2d, MaxPool2dConfig};
+use burn::optim::GradientsParams;
 use burn::prelude::*;
-use burn::tensor::DType;
 use burn::tensor::activation::{relu, tanh};
-use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// How the per-view branch outputs are combined.
@@ -319,26 +317,41 @@ impl MultiPatchNet {
     /// `forward(..).reshape([B, 2])` up to float rounding, gradients included (see the module
     /// docs for why it is a separate path). The patches are data: no gradient flows back to
     /// them (a tracked input, or a device other than burn-flex, takes the convolutional path).
+    /// Take the gradients of a loss of these logits with [`TrainBackward::gradients`], not
+    /// `loss.backward()` alone: the branch's part of the backward runs there.
     ///
     /// On the first training call this also sets glibc's allocator to keep freed memory (see
     /// `retain_freed_memory`), a process-wide setting.
-    pub fn forward_train(&self, patches: Tensor<4>) -> Tensor<2> {
+    pub fn forward_train(&self, patches: Tensor<4>) -> (Tensor<2>, TrainBackward) {
         self.forward_train_chunked(patches, CHUNK_BYTES)
     }
 
     /// [`forward_train`](Self::forward_train) with the branch's chunk budget in bytes.
-    fn forward_train_chunked(&self, patches: Tensor<4>, chunk_bytes: usize) -> Tensor<2> {
+    fn forward_train_chunked(&self, patches: Tensor<4>, chunk_bytes: usize) -> (Tensor<2>, TrainBackward) {
         let [b, n, s, _] = patches.dims();
-        // The host passes read activations back to the CPU: only for burn-flex. A tracked input
+        // The host branch reads the patches on the CPU: only for burn-flex. A tracked input
         // (gradient w.r.t. the patches) also takes the convolutional path.
         if patches.is_tracked() || patches.device().inner() != Device::flex() {
-            return self.forward(patches).reshape([b, 2]); // [B, 2]
+            return (self.forward(patches).reshape([b, 2]), TrainBackward { host: None }); // [B, 2]
         }
-        if self.conv1.weight.val().is_tracked() {
+        let tracked = self.conv1.weight.val().is_tracked();
+        if tracked {
             retain_freed_memory();
         }
-        let f = self.branch_train(patches.reshape([b * n, 1, s, s]), chunk_bytes); // [B·n, c2·k·k] in (c, y, x) order
-        let [_, d] = f.dims();
+        let device = patches.device();
+        let branch = self.train_branch(s);
+        let x: Vec<f32> = patches.into_data().try_into_vec().expect("patches are f32");
+        let (f, tape) = branch.forward(x, b * n, chunk_bytes); // [B·n, c2·k·k] in (c, y, x) order
+        let d = branch.features();
+        let mut f = Tensor::<2>::from_data(TensorData::new(f, [b * n, d]), &device);
+        if tracked {
+            f = f.require_grad(); // a leaf: its gradient feeds the host backward
+        }
+        let host = tracked.then(|| HostBackward {
+            features: f.clone(),
+            tape,
+            branch,
+        });
         let x = match self.fusion {
             Fusion::Mean => f.reshape([b, n, d]).mean_dim(1).reshape([b, d]), // [B, c2·k·k]
             Fusion::Concat => f.reshape([b, n * d]),                          // [B, n·c2·k·k]
@@ -355,86 +368,31 @@ impl MultiPatchNet {
         // [B, C]·Wᵀ would need a strided copy of each (large) weight gradient in the backward.
         let x = relu(dense_t(&self.head1, x.transpose())); // [H, B]
         let x = relu(dense_t(&self.head2, x)); // [H, B]
-        dense_t(&self.head3, x).transpose() // [B, 2]
+        (dense_t(&self.head3, x).transpose(), TrainBackward { host }) // [B, 2]
     }
 
-    /// The branch for training on untracked patches [N, 1, S, S] → [N, c2·s'·s'] in (c, y, x)
-    /// order, in chunks of patches whose largest buffer fits a cache budget (see
-    /// [`CHUNK_BYTES`]).
-    fn branch_train(&self, patches: Tensor<4>, chunk_bytes: usize) -> Tensor<2> {
-        let [count, _, s, _] = patches.dims();
-        let device = patches.device();
-        let [c1, _, k, _] = self.conv1.weight.dims();
-        let o1 = s + 1 - k;
-        let p1 = if self.pool.is_some() { o1 / 2 } else { o1 };
-        let o2 = p1 + 1 - k;
-        // Per patch: conv 1's columns and output (and conv 2's im2col inside burn's conv).
-        let largest = 4 * (o1 * o1 * (k * k).max(c1)).max(o2 * o2 * k * k * c1);
-        let chunk = (chunk_bytes / largest).clamp(1, count);
-        let data = patches.into_data();
-        let x: &[f32] = data.as_slice().expect("patches are f32");
-        let parts: Vec<Tensor<2>> = (0..count)
-            .step_by(chunk)
-            .map(|start| {
-                let n = chunk.min(count - start);
-                self.branch_train_chunk(&x[start * s * s..(start + n) * s * s], n, s, &device)
-            })
-            .collect(); // [n, c2·s'·s'] each
-        Tensor::cat(parts, 0) // [N, c2·s'·s']
-    }
-
-    /// [`branch_train`](Self::branch_train) on `count` patches S×S (flat host data) →
-    /// `[count, c2·s'·s']`. Conv 1 is one matmul on host-built im2col rows (channels-last
-    /// output); max-pool and tanh run on the host in one pass and enter the graph through their
-    /// exact local derivatives ([`pool_tanh_train`]). Conv 2 is burn's convolution after
-    /// pooling (its backward is fast on chunk-sized batches), and without pooling, where the
-    /// maps are tiny (7×7 → 3×3 for 11×11 patches) and burn's per-sample GEMMs are small, one
-    /// row gather + GEMM over the chunk (measured ~15 % faster there, ~2× slower after pooling).
-    fn branch_train_chunk(&self, x: &[f32], count: usize, s: usize, device: &Device) -> Tensor<2> {
+    /// The branch's parameters in the host training layout, for patches of side `s`.
+    fn train_branch(&self, s: usize) -> TrainBranch {
+        let host = |t: Tensor<4>| -> Vec<f32> { t.into_data().try_into_vec().expect("weights are f32") };
+        let bias = |b: &Option<Param<Tensor<1>>>, c: usize| -> Vec<f32> {
+            match b {
+                Some(b) => b.val().into_data().try_into_vec().expect("bias is f32"),
+                None => vec![0.0; c],
+            }
+        };
         let [c1, _, k, _] = self.conv1.weight.dims();
         let [c2, ..] = self.conv2.weight.dims();
-        let pool = self.pool.is_some();
-
-        // Conv 1: the im2col rows of the (untracked) data are built on the host, so the matmul's
-        // backward is only the weight gradient, one GEMM over all output pixels (burn's own
-        // weight gradient of a 1-channel convolution is several times slower).
-        let o1 = s + 1 - k;
-        let cols1 = Tensor::<2>::from_data(
-            TensorData::new(im2col_single_channel(x, count, s, k), [count * o1 * o1, k * k]),
-            device,
-        ); // [N·o1·o1, k·k] in (n, y, x) × (ky, kx) order
-        let w1 = self.conv1.weight.val().reshape([c1, k * k]).transpose(); // [k·k, c1]
-        let y1 = cols1.matmul(w1); // [N·o1·o1, c1] channels-last, bias not added
-        let b1 = self.conv1.bias.as_ref();
-        if pool {
-            let (h1, p1) = pool_tanh_train(y1, b1, [count, o1, c1], Layout::PoolNhwc); // [N, c1·p1·p1]
-            let o2 = p1 + 1 - k;
-            let y2 = self.conv2.forward(h1.reshape([count, c1, p1, p1])); // [N, c2, o2, o2] with bias
-            pool_tanh_train(
-                y2.reshape([count, c2 * o2 * o2]),
-                None,
-                [count, o2, c2],
-                Layout::PoolNchw,
-            )
-            .0 // [N, c2·p2·p2]
-        } else {
-            let (h1, _) = pool_tanh_train(y1, b1, [count, o1, c1], Layout::Nhwc); // [N·o1·o1, c1]
-            let o2 = o1 + 1 - k;
-            let idx = Tensor::<1, Int>::from_data(
-                TensorData::new(im2col_rows(count, o1, k), [count * o2 * o2 * k * k]),
-                (device, DType::I64),
-            ); // [N·o2·o2·k·k]
-            let cols2 = h1.select(0, idx).reshape([count * o2 * o2, k * k * c1]); // [N·o2·o2, k·k·c1]
-            let w2 = self
-                .conv2
-                .weight
-                .val()
-                .permute([0, 2, 3, 1])
-                .reshape([c2, k * k * c1])
-                .transpose(); // [k·k·c1, c2]
-            let y2 = cols2.matmul(w2); // [N·o2·o2, c2] channels-last, bias not added
-            pool_tanh_train(y2, self.conv2.bias.as_ref(), [count, o2, c2], Layout::NhwcToNchw).0 // [N, c2·o2·o2]
-        }
+        TrainBranch::new(
+            k,
+            c1,
+            c2,
+            self.pool.is_some(),
+            s,
+            &host(self.conv1.weight.val()),
+            bias(&self.conv1.bias, c1),
+            &host(self.conv2.weight.val()),
+            bias(&self.conv2.bias, c2),
+        )
     }
 
     /// Patches [B, n, S, S] → logits [B, 2, S_out, S_out].
@@ -506,6 +464,48 @@ fn pad_kernel(w: Tensor<4>, side: usize) -> Tensor<4> {
     Tensor::from_data(padded.into_data(), &device)
 }
 
+/// The backward of [`MultiPatchNet::forward_train`]: burn's backward for fusion and head, then
+/// (on the host path) the branch's.
+pub struct TrainBackward {
+    host: Option<HostBackward>,
+}
+
+/// The branch's output leaf, what its host backward needs, and its parameters' layout.
+struct HostBackward {
+    features: Tensor<2>,
+    tape: BranchTape,
+    branch: TrainBranch,
+}
+
+impl TrainBackward {
+    /// The gradients of `loss` (a function of the logits `forward_train` returned) with
+    /// respect to every parameter of `model`, the network that ran the forward.
+    pub fn gradients(self, loss: Tensor<1>, model: &MultiPatchNet) -> GradientsParams {
+        let mut grads = loss.backward();
+        let Some(HostBackward { features, tape, branch }) = self.host else {
+            return GradientsParams::from_grads(grads, model);
+        };
+        let df = features.grad_remove(&mut grads); // [B·n, c2·k·k]
+        let mut params = GradientsParams::from_grads(grads, model);
+        let Some(df) = df else {
+            return params; // the loss does not depend on the branch
+        };
+        let device = df.device();
+        let g = branch.backward(&tape, &df.into_data().try_into_vec::<f32>().expect("gradients are f32"));
+        for (conv, w, b) in [(&model.conv1, g.w1, g.b1), (&model.conv2, g.w2, g.b2)] {
+            let dims = conv.weight.dims();
+            params.register(
+                conv.weight.id,
+                Tensor::<4>::from_data(TensorData::new(w, dims), &device),
+            );
+            if let Some(bias) = &conv.bias {
+                params.register(bias.id, Tensor::<1>::from_data(TensorData::new(b, [dims[0]]), &device));
+            }
+        }
+        params
+    }
+}
+
 /// A convolution whose kernel covers its whole input as one matmul with the same parameters,
 /// on transposed activations: [C·k·k, B] (rows in (c, y, x) order) → [O, B].
 fn dense_t(conv: &Conv2d, x: Tensor<2>) -> Tensor<2> {
@@ -517,11 +517,11 @@ fn dense_t(conv: &Conv2d, x: Tensor<2>) -> Tensor<2> {
     }
 }
 
-/// Byte budget of the largest per-chunk buffer of the training branch. The branch is memory
-/// bound (im2col multiplies the maps by k·k, and every buffer is written once and read two or
-/// three times forward and backward); chunks whose buffers stay in the caches run those passes
-/// several times faster than whole-batch buffers of ~100 MB (measured 25–45 GB/s vs 6 GB/s on
-/// the 2-core VM), for a few more graph nodes.
+/// Byte budget of the largest per-chunk buffer (the im2col columns) of the training branch.
+/// im2col multiplies the maps by k·k, and the columns are written once and read by a GEMM
+/// forward and twice backward; chunks whose columns stay in the caches run those passes several
+/// times faster than whole-batch buffers of ~100 MB (measured 25–45 GB/s vs 6 GB/s on the
+/// 2-core VM).
 const CHUNK_BYTES: usize = 4 << 20;
 
 /// Makes glibc keep freed memory for reuse instead of returning it to the system (once per
@@ -552,183 +552,6 @@ fn retain_freed_memory() {
                 mallopt(M_ARENA_MAX, 1);
             }
         });
-    }
-}
-
-/// Host im2col of untracked single-channel patches [N, S, S] (flat) for a valid k×k
-/// convolution: `[N·o·o, k·k]`, one row per output pixel in (n, y, x) order with the window in
-/// (ky, kx) order, o = S − k + 1.
-fn im2col_single_channel(x: &[f32], count: usize, s: usize, k: usize) -> Vec<f32> {
-    let o = s + 1 - k;
-    let mut cols = vec![0f32; count * o * o * k * k];
-    cols.par_chunks_mut(o * o * k * k).enumerate().for_each(|(n, rows)| {
-        let patch = &x[n * s * s..(n + 1) * s * s];
-        for (j, row) in rows.chunks_exact_mut(k * k).enumerate() {
-            let (y, x0) = (j / o, j % o);
-            for (ky, r) in row.chunks_exact_mut(k).enumerate() {
-                let src = (y + ky) * s + x0;
-                r.copy_from_slice(&patch[src..src + k]);
-            }
-        }
-    });
-    cols
-}
-
-/// Row indices of im2col for a valid k×k convolution of N channels-last maps p×p stored as
-/// `[N·p·p, C]`: `[N·o·o · k·k]` in (n, y, x) × (ky, kx) order, o = p − k + 1.
-fn im2col_rows(count: usize, p: usize, k: usize) -> Vec<i64> {
-    let o = p + 1 - k;
-    let mut idx = vec![0i64; count * o * o * k * k];
-    idx.par_chunks_mut(o * o * k * k).enumerate().for_each(|(n, rows)| {
-        for (j, row) in rows.chunks_exact_mut(k * k).enumerate() {
-            let (y, x) = (j / o, j % o);
-            for (kk, v) in row.iter_mut().enumerate() {
-                *v = ((n * p + y + kk / k) * p + x + kk % k) as i64;
-            }
-        }
-    });
-    idx
-}
-
-/// Input and output layouts of [`pool_tanh_train`]: maps flat per sample, channels-last
-/// (`[N·h·w, C]`, a GEMM's output rows) or channel-major (`[N, C·h·w]`, burn's NCHW).
-#[derive(Clone, Copy, PartialEq, Eq)]
-enum Layout {
-    /// 2×2 max-pool of channels-last maps → channel-major maps.
-    PoolNhwc,
-    /// 2×2 max-pool of channel-major maps → channel-major maps.
-    PoolNchw,
-    /// No pooling, channels-last in and out.
-    Nhwc,
-    /// No pooling, channels-last → channel-major.
-    NhwcToNchw,
-}
-
-/// `tanh(max-pool(y + bias))` of a convolution output y of `count` maps h×h×C (bias not yet
-/// added), for training, in the [`Layout`] given: → (the maps p×p, p), p = h/2 with pooling
-/// (floor, as max-pool), else h.
-///
-/// burn 0.22's tanh is scalar libm and its backward evaluates tanh again, and its max-pool
-/// backward is a slow generic path, so both run here in one vectorised host pass that also
-/// yields their local derivatives. They enter the graph exactly linearised:
-/// `out = z·s + c` with z = gather(y, argmax) + bias (tracked), s = 1 − tanh²(z) and
-/// c = tanh(z) − z·s (constants), so `out` = tanh(z) (to one rounding) and ∂out/∂z = s;
-/// gather's backward routes the gradient to the argmax like max-pool's. (Adding the bias after
-/// the max is exact: the max commutes with adding a per-channel constant.)
-fn pool_tanh_train(
-    y: Tensor<2>,
-    bias: Option<&Param<Tensor<1>>>,
-    [count, h, c]: [usize; 3],
-    layout: Layout,
-) -> (Tensor<2>, usize) {
-    let pool = matches!(layout, Layout::PoolNhwc | Layout::PoolNchw);
-    let p = if pool { h / 2 } else { h };
-    let plane = p * p;
-    let total = count * c * plane;
-    let device = y.device();
-    let bias_host: Vec<f32> = match bias {
-        Some(b) => b.val().into_data().try_into_vec().expect("bias is f32"),
-        None => vec![0.0; c],
-    };
-    let data = y.clone().into_data();
-    let yv: &[f32] = data.as_slice().expect("activations are f32");
-    let mut idx = vec![0i64; if pool { total } else { 0 }];
-    let mut z = vec![0f32; total];
-    match layout {
-        Layout::PoolNhwc | Layout::PoolNchw => {
-            // Input element (n, ch, y, x) sits at n·h·h·c + ch·cs + (y·h + x)·ps; one output row
-            // (n, ch, py) of p values at a time.
-            let (cs, ps) = if layout == Layout::PoolNhwc { (1, c) } else { (h * h, 1) };
-            z.par_chunks_mut(p)
-                .zip(idx.par_chunks_mut(p))
-                .enumerate()
-                .with_min_len(64)
-                .for_each(|(r, (zr, ir))| {
-                    let (n, ch, py) = (r / (c * p), r / p % c, r % p);
-                    let base = n * h * h * c + ch * cs + 2 * py * h * ps;
-                    for (px, (zv, iv)) in zr.iter_mut().zip(ir.iter_mut()).enumerate() {
-                        // The first maximum of the 2×2 window, as max-pool takes it.
-                        let a = base + 2 * px * ps;
-                        let (mut best, mut v) = (a, yv[a]);
-                        for cand in [a + ps, a + h * ps, a + (h + 1) * ps] {
-                            if yv[cand] > v {
-                                (best, v) = (cand, yv[cand]);
-                            }
-                        }
-                        *iv = best as i64;
-                        *zv = v + bias_host[ch];
-                    }
-                });
-        }
-        Layout::Nhwc => z
-            .par_chunks_mut(c)
-            .zip(yv.par_chunks(c))
-            .with_min_len(256)
-            .for_each(|(zr, yr)| {
-                for ((zv, &v), &b) in zr.iter_mut().zip(yr).zip(&bias_host) {
-                    *zv = v + b;
-                }
-            }),
-        Layout::NhwcToNchw => z
-            .par_chunks_mut(plane)
-            .enumerate()
-            .with_min_len(16)
-            .for_each(|(r, zr)| {
-                let (n, ch) = (r / c, r % c);
-                for (i, zv) in zr.iter_mut().enumerate() {
-                    *zv = yv[(n * plane + i) * c + ch] + bias_host[ch];
-                }
-            }),
-    }
-    drop(data);
-    let (mut t, mut s, mut cst) = (vec![0f32; total], vec![0f32; total], vec![0f32; total]);
-    tanh_parts(&z, &mut t, &mut s, &mut cst);
-    // Output: channels-last rows, or per sample (c, y, x); as 3-d for the bias broadcast.
-    let (shape, shape3, bias_shape) = match layout {
-        Layout::Nhwc => ([count * plane, c], [count * plane, 1, c], [1, 1, c]),
-        _ => ([count, c * plane], [count, c, plane], [1, c, 1]),
-    };
-    if !y.is_tracked() {
-        return (Tensor::from_data(TensorData::new(t, shape), &device), p); // values only
-    }
-    let g: Tensor<3> = match layout {
-        Layout::PoolNhwc | Layout::PoolNchw => {
-            let idx = Tensor::<1, Int>::from_data(TensorData::new(idx, [total]), (&device, DType::I64)); // [total]
-            y.reshape([count * h * h * c]).select(0, idx).reshape(shape3) // the argmax values
-        }
-        Layout::Nhwc => y.reshape(shape3), // [N·h·h, 1, C]
-        Layout::NhwcToNchw => y.reshape([count, plane, c]).swap_dims(1, 2), // [N, C, h·h] (a view)
-    };
-    let z = match bias {
-        Some(b) => g + b.val().reshape(bias_shape),
-        None => g,
-    };
-    let s = Tensor::<3>::from_data(TensorData::new(s, shape3), &device);
-    let cst = Tensor::<3>::from_data(TensorData::new(cst, shape3), &device);
-    ((z * s + cst).reshape(shape), p) // tanh(z), ∂/∂z = 1 − tanh²(z)
-}
-
-/// t = tanh(z), s = 1 − t², c = t − z·s elementwise, on the rayon pool.
-fn tanh_parts(z: &[f32], t: &mut [f32], s: &mut [f32], c: &mut [f32]) {
-    const CHUNK: usize = 1 << 14;
-    z.par_chunks(CHUNK)
-        .zip(t.par_chunks_mut(CHUNK))
-        .zip(s.par_chunks_mut(CHUNK))
-        .zip(c.par_chunks_mut(CHUNK))
-        .for_each(|(((z, t), s), c)| tanh_parts_dispatch(z, t, s, c));
-}
-
-// The AVX2 copy runs 8 lanes where the baseline build has SSE2's 4.
-crate::sweep::simd::multiversion!(fn tanh_parts_dispatch / tanh_parts_avx2 = tanh_parts_block(z: &[f32], t: &mut [f32], s: &mut [f32], c: &mut [f32]));
-
-#[inline(always)]
-fn tanh_parts_block(z: &[f32], t: &mut [f32], s: &mut [f32], c: &mut [f32]) {
-    for (((&z, t), s), c) in z.iter().zip(t).zip(s).zip(c) {
-        let v = fast_tanh(z);
-        let d = 1.0 - v * v;
-        *t = v;
-        *s = d;
-        *c = v - z * d;
     }
 }
 
@@ -868,7 +691,7 @@ mod tests {
                 let net = cfg.clone().with_fusion(fusion).init(&device);
                 let x = Tensor::<4>::random([3, 5, s, s], burn::tensor::Distribution::Normal(0.0, 1.0), &device);
                 let a = crate::learned::backend::to_vec(net.forward(x.clone()).reshape([3, 2])).unwrap();
-                let b = crate::learned::backend::to_vec(net.forward_train(x)).unwrap();
+                let b = crate::learned::backend::to_vec(net.forward_train(x).0).unwrap();
                 assert!(
                     a.iter().zip(&b).all(|(p, q)| (p - q).abs() < 1e-4),
                     "{fusion}: {a:?} vs {b:?}"
@@ -878,12 +701,12 @@ mod tests {
     }
 
     /// Every parameter's gradient, flattened, in a fixed order.
-    fn gradients(net: &MultiPatchNet, grads: &burn::tensor::Gradients) -> Vec<Vec<f32>> {
+    fn gradients(net: &MultiPatchNet, grads: &GradientsParams) -> Vec<Vec<f32>> {
         let v = |t: Option<Tensor<1>>| crate::learned::backend::to_vec(t.expect("a gradient")).unwrap();
         let mut out = Vec::new();
         for conv in [&net.conv1, &net.conv2, &net.head1, &net.head2, &net.head3] {
-            out.push(v(conv.weight.grad(grads).map(|g| g.flatten(0, 3))));
-            out.push(v(conv.bias.as_ref().and_then(|b| b.grad(grads))));
+            out.push(v(grads.get::<4>(conv.weight.id).map(|g| g.flatten(0, 3))));
+            out.push(v(conv.bias.as_ref().and_then(|b| grads.get::<1>(b.id))));
         }
         out
     }
@@ -897,25 +720,27 @@ mod tests {
         );
         device.seed(13);
         let normal = burn::tensor::Distribution::Normal(0.0, 1.0);
+        // The paper's geometry (pooling, 32 → 1) and the dense one (no pooling, 11 → 1).
         for (cfg, s) in [(tiny(), 32), (dense(), 11)] {
             for fusion in [Fusion::Mean, Fusion::Concat, Fusion::MeanVar] {
                 let net = cfg.clone().with_fusion(fusion).init(&device);
                 let x = Tensor::<4>::random([3, 5, s, s], normal, &device);
                 let w = Tensor::<2>::random([3, 2], normal, &device); // a scalar loss of the logits
+                let a = net.forward(x.clone()).reshape([3, 2]);
+                let va = crate::learned::backend::to_vec(a.clone()).unwrap();
+                let ga = gradients(
+                    &net,
+                    &GradientsParams::from_grads((a * w.clone()).sum().backward(), &net),
+                );
                 // Whole batch in one chunk, and one patch per chunk.
                 for chunk_bytes in [CHUNK_BYTES, 1] {
-                    let a = net.forward(x.clone()).reshape([3, 2]);
-                    let b = net.forward_train_chunked(x.clone(), chunk_bytes);
-                    let (va, vb) = (
-                        crate::learned::backend::to_vec(a.clone()).unwrap(),
-                        crate::learned::backend::to_vec(b.clone()).unwrap(),
-                    );
+                    let (b, backward) = net.forward_train_chunked(x.clone(), chunk_bytes);
+                    let vb = crate::learned::backend::to_vec(b.clone()).unwrap();
                     assert!(
                         va.iter().zip(&vb).all(|(p, q)| (p - q).abs() < 1e-4),
                         "{fusion}: {va:?} vs {vb:?}"
                     );
-                    let ga = gradients(&net, &(a * w.clone()).sum().backward());
-                    let gb = gradients(&net, &(b * w.clone()).sum().backward());
+                    let gb = gradients(&net, &backward.gradients((b * w.clone()).sum(), &net));
                     for (i, (ga, gb)) in ga.iter().zip(&gb).enumerate() {
                         let worst = ga
                             .iter()
@@ -929,6 +754,24 @@ mod tests {
                     }
                 }
             }
+        }
+    }
+
+    /// The host branch's chunks run on the rayon pool in any order; the step must not depend
+    /// on which thread ran which chunk.
+    #[test]
+    fn training_gradients_are_deterministic() {
+        let device = Device::flex().autodiff();
+        device.seed(17);
+        let net = tiny().init(&device);
+        let x = Tensor::<4>::random([8, 5, 32, 32], burn::tensor::Distribution::Normal(0.0, 1.0), &device);
+        let run = || {
+            let (b, backward) = net.forward_train_chunked(x.clone(), 1);
+            gradients(&net, &backward.gradients(b.sum(), &net))
+        };
+        let first = run();
+        for _ in 0..3 {
+            assert!(run() == first, "gradients differ between runs");
         }
     }
 

@@ -15,7 +15,7 @@ use crate::learned::checkpoint::{self, LogRow, TrainState};
 use crate::learned::config::{Optimizer, TrainingConfig};
 use crate::learned::curves::{CurveLabels, write_curves_labelled, write_log_csv};
 use crate::learned::data::{InputNorm, PatchBatch, PatchSource, check_sample, cut_batch, cut_training_batch};
-use crate::learned::model::{MultiPatchNet, MultiPatchNetConfig};
+use crate::learned::model::{MultiPatchNet, MultiPatchNetConfig, TrainBackward};
 use crate::prep::{IndexMetadata, TRAIN_INDEX, VAL_INDEX, ensure_index};
 use burn::module::Module;
 use burn::optim::decay::WeightDecayConfig;
@@ -181,9 +181,36 @@ pub fn batch_tensors(batch: &PatchBatch, device: &Device) -> (Tensor<4>, Tensor<
 
 /// Mean softmax cross-entropy (shape `[1]`) and the logits (`[B, 2]`) of a batch.
 pub fn loss_and_logits(model: &MultiPatchNet, x: Tensor<4>, target: Tensor<2>) -> (Tensor<1>, Tensor<2>) {
-    let logits = model.forward_train(x); // [B, 2]
-    let loss = (log_softmax(logits.clone(), 1) * target).sum_dim(1).mean().neg(); // [1]
+    let (loss, logits, _) = train_loss(model, x, target);
     (loss, logits)
+}
+
+/// [`loss_and_logits`] and the backward that turns the loss into parameter gradients
+/// ([`TrainBackward::gradients`]).
+pub fn train_loss(model: &MultiPatchNet, x: Tensor<4>, target: Tensor<2>) -> (Tensor<1>, Tensor<2>, TrainBackward) {
+    let (logits, backward) = model.forward_train(x); // [B, 2]
+    let loss = (log_softmax(logits.clone(), 1) * target).sum_dim(1).mean().neg(); // [1]
+    (loss, logits, backward)
+}
+
+/// One training batch through a model: its mean loss, its accuracy and, when the loss is
+/// finite, the loss's gradients with respect to the parameters (a diverged step is not taken).
+pub struct BatchStep {
+    pub loss: f64,
+    pub accuracy: f64,
+    pub grads: Option<GradientsParams>,
+}
+
+impl BatchStep {
+    /// From a loss on the autodiff graph, its accuracy and how to take its gradients.
+    pub fn new(loss: Tensor<1>, accuracy: f64, gradients: impl FnOnce(Tensor<1>) -> GradientsParams) -> Result<Self> {
+        let value = to_vec(loss.clone())?[0] as f64;
+        Ok(BatchStep {
+            loss: value,
+            accuracy,
+            grads: value.is_finite().then(|| gradients(loss)),
+        })
+    }
 }
 
 /// Fraction of samples whose larger logit is the label.
@@ -283,8 +310,8 @@ pub trait Trainee {
     fn fresh(&self, device: &Device) -> Self::Model;
     /// The input normalisation of the model's patches.
     fn input_norm(&self) -> InputNorm;
-    /// The mean loss of one batch (shape `[1]`, on the autodiff graph) and its accuracy.
-    fn batch_loss(&self, model: &Self::Model, batch: &PatchBatch, device: &Device) -> Result<(Tensor<1>, f64)>;
+    /// One batch's loss, accuracy and gradients.
+    fn batch_step(&self, model: &Self::Model, batch: &PatchBatch, device: &Device) -> Result<BatchStep>;
     /// Mean loss and accuracy over `samples` evenly spread records of `set`.
     fn evaluate(
         &self,
@@ -364,10 +391,11 @@ impl Trainee for MultiPatchTrainee {
         self.net.input_norm()
     }
 
-    fn batch_loss(&self, model: &MultiPatchNet, batch: &PatchBatch, device: &Device) -> Result<(Tensor<1>, f64)> {
+    fn batch_step(&self, model: &MultiPatchNet, batch: &PatchBatch, device: &Device) -> Result<BatchStep> {
         let (x, target) = batch_tensors(batch, device);
-        let (loss, logits) = loss_and_logits(model, x, target);
-        Ok((loss, accuracy(&to_vec(logits)?, &batch.labels)))
+        let (loss, logits, backward) = train_loss(model, x, target);
+        let acc = accuracy(&to_vec(logits)?, &batch.labels);
+        BatchStep::new(loss, acc, |loss| backward.gradients(loss, model))
     }
 
     fn evaluate(
@@ -532,13 +560,11 @@ pub fn run_training<T: Trainee>(cfg: &TrainingConfig, opts: &TrainOptions, train
         // then come from this thread's malloc arena, which keeps them for the next step instead
         // of returning them to the system (see `MultiPatchNet::forward_train`).
         let mut train_step = || -> Result<(T::Model, f64, f64)> {
-            let (loss, acc) = trainee.batch_loss(&model, &batch, &device)?;
-            let loss_value = to_vec(loss.clone())?[0] as f64;
-            if !loss_value.is_finite() {
-                return Ok((model.clone(), loss_value, acc));
+            let step = trainee.batch_step(&model, &batch, &device)?;
+            match step.grads {
+                Some(grads) => Ok((optim.step(lr, model.clone(), grads), step.loss, step.accuracy)),
+                None => Ok((model.clone(), step.loss, step.accuracy)),
             }
-            let grads = GradientsParams::from_grads(loss.backward(), &model);
-            Ok((optim.step(lr, model.clone(), grads), loss_value, acc))
         };
         let mut prefetched = None;
         let trained = rayon::in_place_scope(|scope| {
