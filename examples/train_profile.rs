@@ -1,4 +1,4 @@
-//! Profiling and timing target: training steps of one network (env NET = paper | tiny | dense,
+//! Profiling and timing target: training steps of one network (env NET = paper | tiny | dense | wide,
 //! STEPS = timed steps after one warm-up step). A step is what the trainer does per batch:
 //! forward, softmax loss, backward, SGD with momentum 0.9 (as the PyTorch peers count it).
 //! The step runs on the calling thread inside `rayon::in_place_scope`, as the trainer runs it.
@@ -36,6 +36,19 @@ fn main() {
                         .with_pool(false),
                 )
                 .with_head_channels(128)
+                .with_head_kernel(3),
+            256,
+        ),
+        // The width-table candidate: dense, 32/64 branch, head 256.
+        "wide" => (
+            MultiPatchNetConfig::new()
+                .with_branch(
+                    BranchConfig::new()
+                        .with_channels1(32)
+                        .with_channels2(64)
+                        .with_pool(false),
+                )
+                .with_head_channels(256)
                 .with_head_kernel(3),
             256,
         ),
