@@ -5,7 +5,8 @@
 //! - [`model`]: the network (shared tanh branch, mean/concat fusion, fully convolutional head).
 //! - [`data`]: per-view normalisation and patch cutting through the sweep's plane homography;
 //!   [`augment`]: photometric augmentation of training patches (`[augment]`, off by default).
-//! - [`training`]: the training loop; [`checkpoint`]: model files and resumable checkpoints;
+//! - [`training`]: the training loop ([`train_branch`]: the branch's forward and backward on the host,
+//!   one chunk of patches per core); [`checkpoint`]: model files and resumable checkpoints;
 //!   [`curves`]: `log.csv` and `curves.png`.
 //! - [`inference`]: [`inference::LearnedCost`], the network as a [`crate::sweep::cost::PlaneCost`]
 //!   (128×128 tiles → 25×25 scores at stride 4, reference features once per depth map, the
@@ -36,5 +37,5 @@ pub mod inference;
 pub mod model;
 pub mod shipped;
 pub mod stereo;
-pub(crate) mod train_branch;
+pub mod train_branch;
 pub mod training;
