@@ -46,16 +46,7 @@ impl ConvLayer {
             return Err(Error::config(format!("{name}: non-square kernel {kh}×{kw}")));
         }
         let k = kh;
-        let mut weight = vec![0f32; k * k * cin * cout];
-        for o in 0..cout {
-            for c in 0..cin {
-                for ky in 0..k {
-                    for kx in 0..k {
-                        weight[((ky * k + kx) * cin + c) * cout + o] = w[((o * cin + c) * k + ky) * k + kx];
-                    }
-                }
-            }
-        }
+        let weight = gemm_layout(w, cout, cin, k * k);
         let bias = match params.get(&format!("{name}.bias")) {
             Ok((_, b)) if b.len() == cout => b.to_vec(),
             Ok((d, _)) => return Err(Error::config(format!("{name}.bias has shape {d:?}, expected [{cout}]"))),
@@ -73,6 +64,33 @@ impl ConvLayer {
     fn rows(&self) -> usize {
         self.k * self.k * self.cin
     }
+}
+
+/// A convolution weight from burn's `[cout, cin, k, k]` to the GEMM layout `[k·k·cin, cout]`
+/// (rows in (ky, kx, c) order: the im2col row layout of a channels-last map); `kk` = k·k.
+pub(crate) fn gemm_layout(w: &[f32], cout: usize, cin: usize, kk: usize) -> Vec<f32> {
+    let mut out = vec![0f32; kk * cin * cout];
+    for o in 0..cout {
+        for c in 0..cin {
+            for j in 0..kk {
+                out[(j * cin + c) * cout + o] = w[(o * cin + c) * kk + j];
+            }
+        }
+    }
+    out
+}
+
+/// The inverse of [`gemm_layout`]: `[k·k·cin, cout]` → burn's `[cout, cin, k, k]`.
+pub(crate) fn burn_layout(w: &[f32], cout: usize, cin: usize, kk: usize) -> Vec<f32> {
+    let mut out = vec![0f32; kk * cin * cout];
+    for o in 0..cout {
+        for c in 0..cin {
+            for j in 0..kk {
+                out[(o * cin + c) * kk + j] = w[(j * cin + c) * cout + o];
+            }
+        }
+    }
+    out
 }
 
 /// The model's float parameters by module path ("conv1.weight" → (dims, values)).

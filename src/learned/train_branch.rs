@@ -17,7 +17,7 @@
 //! rational approximation [`fast_tanh`](crate::learned::model) shares with the sweep; tests in
 //! `model.rs`). Partial gradients are summed in chunk order, so a step is deterministic.
 
-use crate::learned::host_net::{bias_tanh_dispatch, im2col, matmul_strided};
+use crate::learned::host_net::{bias_tanh_dispatch, burn_layout, gemm_layout, im2col, matmul_strided};
 use rayon::prelude::*;
 
 /// The branch's geometry and parameters in GEMM layout, for one patch size.
@@ -37,6 +37,9 @@ pub(crate) struct TrainBranch {
     b1: Vec<f32>, // [c1]
     w2: Vec<f32>, // [k·k·c1, c2], rows in (ky, kx, c) order
     b2: Vec<f32>, // [c2]
+    /// Every output position of conv 1 and conv 2 (y·o + x), the im2col row list of a map.
+    pos1: Vec<u32>,
+    pos2: Vec<u32>,
 }
 
 /// The branch parameters' gradients in burn's layouts.
@@ -92,21 +95,6 @@ impl TrainBranch {
         let p1 = if pool { o1 / 2 } else { o1 };
         let o2 = p1 + 1 - k;
         let p2 = if pool { o2 / 2 } else { o2 };
-        let kk = k * k;
-        let mut w1t = vec![0f32; kk * c1];
-        for o in 0..c1 {
-            for j in 0..kk {
-                w1t[j * c1 + o] = w1[o * kk + j];
-            }
-        }
-        let mut w2t = vec![0f32; kk * c1 * c2];
-        for o in 0..c2 {
-            for c in 0..c1 {
-                for j in 0..kk {
-                    w2t[(j * c1 + c) * c2 + o] = w2[(o * c1 + c) * kk + j];
-                }
-            }
-        }
         TrainBranch {
             k,
             c1,
@@ -117,10 +105,12 @@ impl TrainBranch {
             p1,
             o2,
             p2,
-            w1: w1t,
+            w1: gemm_layout(w1, c1, 1, k * k),
             b1,
-            w2: w2t,
+            w2: gemm_layout(w2, c2, c1, k * k),
             b2,
+            pos1: (0..(o1 * o1) as u32).collect(),
+            pos2: (0..(o2 * o2) as u32).collect(),
         }
     }
 
@@ -181,25 +171,11 @@ impl TrainBranch {
                 acc.iter_mut().zip(part.iter()).for_each(|(a, &v)| *a += v);
             }
         }
-        let (k, c1, c2, kk) = (self.k, self.c1, self.c2, self.k * self.k);
-        let mut w1 = vec![0f32; c1 * kk];
-        for o in 0..c1 {
-            for j in 0..kk {
-                w1[o * kk + j] = sum.w1[j * c1 + o];
-            }
-        }
-        let mut w2 = vec![0f32; c2 * c1 * kk];
-        for o in 0..c2 {
-            for c in 0..c1 {
-                for j in 0..k * k {
-                    w2[(o * c1 + c) * kk + j] = sum.w2[(j * c1 + c) * c2 + o];
-                }
-            }
-        }
+        let kk = self.k * self.k;
         BranchGrads {
-            w1,
+            w1: burn_layout(&sum.w1, self.c1, 1, kk),
             b1: sum.b1,
-            w2,
+            w2: burn_layout(&sum.w2, self.c2, self.c1, kk),
             b2: sum.b2,
         }
     }
@@ -268,23 +244,21 @@ impl TrainBranch {
     /// im2col of the patches for conv 1: `[n·o1·o1, k·k]`.
     fn cols1(&self, x: &[f32], n: usize, cols: &mut [f32]) {
         let (o, kk) = (self.o1, self.k * self.k);
-        let positions: Vec<u32> = (0..(o * o) as u32).collect();
         for (patch, rows) in x
             .chunks_exact(self.s * self.s)
             .zip(cols.chunks_exact_mut(o * o * kk))
             .take(n)
         {
-            im2col(patch, self.s, 1, self.k, o, &positions, rows);
+            im2col(patch, self.s, 1, self.k, o, &self.pos1, rows);
         }
     }
 
     /// im2col of conv 1's activations for conv 2: `[n·o2·o2, k·k·c1]`.
     fn cols2(&self, h1: &[f32], n: usize, cols: &mut [f32]) {
         let (o, r) = (self.o2, self.k * self.k * self.c1);
-        let positions: Vec<u32> = (0..(o * o) as u32).collect();
         let map = self.p1 * self.p1 * self.c1;
         for (m, rows) in h1.chunks_exact(map).zip(cols.chunks_exact_mut(o * o * r)).take(n) {
-            im2col(m, self.p1, self.c1, self.k, o, &positions, rows);
+            im2col(m, self.p1, self.c1, self.k, o, &self.pos2, rows);
         }
     }
 
