@@ -242,6 +242,70 @@ pub struct TrainSection {
     /// must be the config's `[model]`; the optimiser and the iteration count start fresh.
     /// `--resume` from a checkpoint of this run takes precedence.
     pub init_from: Option<std::path::PathBuf>,
+    /// Beyond the paper: train the plane sweep's own decision (`[train.ranking]`). Absent: the
+    /// paper's loss, a softmax over {similar, not} per tuple.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ranking: Option<RankingSection>,
+}
+
+/// `[train.ranking]`: each batch is cut as groups of one positive tuple and the same reference
+/// pixel's tuples at `offsets` (pixels of parallax in the source that moves most, signed: − is
+/// nearer), and the loss adds a softmax over each group's similarity margins (z₁ − z₀) with the
+/// ground-truth depth as the target: the sweep picks one plane among its neighbours at the
+/// same pixel, which the per-tuple loss only trains indirectly (a positive and a negative of
+/// the paper's batch come from different pixels). The photometric and geometric augmentation
+/// of a group is drawn once, as the sweep sees one set of images at every depth.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct RankingSection {
+    /// The group's other depths, in pixels of parallax from the ground truth (non-zero,
+    /// distinct, |δ| ≤ 64).
+    pub offsets: Vec<f64>,
+    /// Weight of the per-tuple loss (positives and negatives weighted to balance) beside the
+    /// ranking loss; 0 trains on the ranking alone.
+    #[serde(default = "RankingSection::default_binary_weight")]
+    pub binary_weight: f64,
+}
+
+impl RankingSection {
+    fn default_binary_weight() -> f64 {
+        1.0
+    }
+
+    /// Tuples per group: the positive and its offsets.
+    pub fn group(&self) -> usize {
+        1 + self.offsets.len()
+    }
+
+    pub fn validate(&self, batch_size: usize) -> std::result::Result<(), String> {
+        if self.offsets.is_empty() {
+            return Err("[train.ranking] offsets must name at least one offset".into());
+        }
+        for (i, &d) in self.offsets.iter().enumerate() {
+            if !(d.is_finite() && d != 0.0 && d.abs() <= 64.0) {
+                return Err(format!(
+                    "[train.ranking] offsets[{i}] = {d}: each offset must be a non-zero number of pixels, |δ| ≤ 64"
+                ));
+            }
+            if self.offsets[..i].contains(&d) {
+                return Err(format!("[train.ranking] offsets lists {d} twice"));
+            }
+        }
+        if !(self.binary_weight.is_finite() && self.binary_weight >= 0.0) {
+            return Err(format!(
+                "[train.ranking] binary_weight = {} must be ≥ 0",
+                self.binary_weight
+            ));
+        }
+        if batch_size < self.group() {
+            return Err(format!(
+                "[train.ranking] a group is {} tuples (the positive and {} offsets), more than [train] batch_size = {batch_size}",
+                self.group(),
+                self.offsets.len()
+            ));
+        }
+        Ok(())
+    }
 }
 
 impl Default for TrainSection {
@@ -263,6 +327,7 @@ impl Default for TrainSection {
             seed: 0,
             backend: crate::learned::backend::BackendKind::Flex,
             init_from: None,
+            ranking: None,
         }
     }
 }
@@ -421,6 +486,9 @@ impl TrainSection {
         }
         if self.keep_checkpoints == 0 {
             return Err("[train] keep_checkpoints must be ≥ 1".into());
+        }
+        if let Some(r) = &self.ranking {
+            r.validate(self.batch_size)?;
         }
         Ok(())
     }
@@ -709,6 +777,12 @@ impl TrainingConfig {
         cfg.augment.validate().map_err(|m| Error::invalid(path, m))?;
         let normalization_window = match &cfg.descriptor {
             Some(d) => {
+                if cfg.train.ranking.is_some() {
+                    return Err(Error::invalid(
+                        path,
+                        "[train.ranking] ranks the multi-patch network's depths; a [descriptor] run does not take it (remove it)",
+                    ));
+                }
                 if cfg.model != ModelSection::default() {
                     return Err(Error::invalid(
                         path,

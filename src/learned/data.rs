@@ -291,15 +291,74 @@ pub fn cut_training_batch(
     augmenter: &Augmenter,
     step: u64,
 ) -> PatchBatch {
+    cut_training_groups(scenes, specs, window, augmenter, step, 1)
+}
+
+/// [`cut_training_batch`] for a batch of groups of `group` consecutive tuples
+/// ([`ranking_group`]): every tuple of a group gets the same augmentation draws (the draws of
+/// the group's position), so a group shows one set of images at several depths, as the sweep
+/// does. `group` = 1 is [`cut_training_batch`].
+pub fn cut_training_groups(
+    scenes: &[PatchSource],
+    specs: &[SampleSpec],
+    window: usize,
+    augmenter: &Augmenter,
+    step: u64,
+    group: usize,
+) -> PatchBatch {
     cut(
         scenes,
         specs,
         window,
-        augmenter.is_active().then_some((augmenter, step)),
+        augmenter.is_active().then_some((augmenter, step, group.max(1))),
     )
 }
 
-fn cut(scenes: &[PatchSource], specs: &[SampleSpec], window: usize, augment: Option<(&Augmenter, u64)>) -> PatchBatch {
+/// The group of the positive `spec` for `[train.ranking]`: `spec` itself, then one negative
+/// per offset δ, at the depth where the source that moves most sees the reference pixel δ
+/// pixels along its epipolar line from the ground truth (− nearer, + farther; to first order
+/// the parallax is linear in inverse depth, which is what the sweep's planes are uniform in).
+pub fn ranking_group(source: &PatchSource, spec: &SampleSpec, offsets: &[f64], out: &mut Vec<SampleSpec>) {
+    let views = &source.scene.views;
+    let r = spec.reference as usize;
+    let (x, y, z) = (spec.x as f64, spec.y as f64, spec.depth as f64);
+    let rho = 1.0 / z;
+    let step = rho * 1e-3;
+    // Source pixels per unit of inverse depth, in the source that moves most.
+    let rate = spec
+        .sources()
+        .iter()
+        .map(|&s| {
+            let plane = PlaneHomography::new(&views[r].camera, &views[s as usize].camera);
+            let (u0, v0) = apply(&plane.at_depth(z), x, y);
+            let (u1, v1) = apply(&plane.at_depth(1.0 / (rho + step)), x, y);
+            (u1 - u0).hypot(v1 - v0) / step
+        })
+        .filter(|r| r.is_finite())
+        .fold(0.0, f64::max);
+    out.push(*spec);
+    for &d in offsets {
+        // A source that does not move with depth: 1 % of inverse depth per "pixel".
+        let rho_d = if rate > 0.0 {
+            rho - d / rate
+        } else {
+            rho * (1.0 - 0.01 * d)
+        };
+        out.push(SampleSpec {
+            label: 0,
+            // A far offset past infinity becomes the plane 20× farther.
+            depth: (1.0 / rho_d.max(rho * 0.05)) as f32,
+            ..*spec
+        });
+    }
+}
+
+fn cut(
+    scenes: &[PatchSource],
+    specs: &[SampleSpec],
+    window: usize,
+    augment: Option<(&Augmenter, u64, usize)>,
+) -> PatchBatch {
     let views = specs.first().map(|s| 1 + s.source_count as usize).unwrap_or(1);
     let per = views * window * window;
     let mut patches = vec![0f32; specs.len() * per];
@@ -310,8 +369,8 @@ fn cut(scenes: &[PatchSource], specs: &[SampleSpec], window: usize, augment: Opt
         .for_each(|(position, (out, spec))| {
             let source = &scenes[spec.scene as usize];
             match augment {
-                Some((augmenter, step)) if augmenter.shifts_sources() => {
-                    let mut rng = augmenter.shift_rng(step, position);
+                Some((augmenter, step, group)) if augmenter.shifts_sources() => {
+                    let mut rng = augmenter.shift_rng(step, position / group);
                     cut_tuple_shifted(
                         source,
                         spec,
@@ -322,12 +381,12 @@ fn cut(scenes: &[PatchSource], specs: &[SampleSpec], window: usize, augment: Opt
                 }
                 _ => cut_tuple(source, spec, window, out),
             }
-            if let Some((augmenter, step)) = augment {
+            if let Some((augmenter, step, group)) = augment {
                 let levels: Vec<&ViewLevels> = std::iter::once(spec.reference)
                     .chain(spec.sources().iter().copied())
                     .map(|v| &source.levels[v as usize])
                     .collect();
-                augmenter.augment_tuple(step, position, out, window, &levels);
+                augmenter.augment_tuple(step, position / group, out, window, &levels);
             }
         });
     PatchBatch {

@@ -12,9 +12,11 @@ use crate::error::{Error, Result};
 use crate::learned::augment::Augmenter;
 use crate::learned::backend::to_vec;
 use crate::learned::checkpoint::{self, LogRow, TrainState};
-use crate::learned::config::{Optimizer, TrainingConfig};
+use crate::learned::config::{Optimizer, RankingSection, TrainSection, TrainingConfig};
 use crate::learned::curves::{CurveLabels, write_curves_labelled, write_log_csv};
-use crate::learned::data::{InputNorm, PatchBatch, PatchSource, check_sample, cut_batch, cut_training_batch};
+use crate::learned::data::{
+    InputNorm, PatchBatch, PatchSource, check_sample, cut_batch, cut_training_groups, ranking_group,
+};
 use crate::learned::model::{MultiPatchNet, MultiPatchNetConfig, TrainBackward};
 use crate::prep::{IndexMetadata, TRAIN_INDEX, VAL_INDEX, ensure_index};
 use burn::module::Module;
@@ -193,6 +195,50 @@ pub fn train_loss(model: &MultiPatchNet, x: Tensor<4>, target: Tensor<2>) -> (Te
     (loss, logits, backward)
 }
 
+/// `[train.ranking]`'s loss of a batch of groups of `group` tuples (positive first; logits
+/// `[G·P, 2]`, one-hot targets `[G·P, 2]`): the softmax cross-entropy over each group's
+/// similarity margins z₁ − z₀ with the positive as the target, plus `binary_weight` × the
+/// per-tuple cross-entropy with positives and negatives weighted to balance. Shape `[1]`.
+pub fn ranking_loss(logits: Tensor<2>, target: Tensor<2>, group: usize, binary_weight: f64) -> Tensor<1> {
+    let [b, _] = logits.dims();
+    let g = b / group;
+    let margin = (logits.clone().narrow(1, 1, 1) - logits.clone().narrow(1, 0, 1)).reshape([g, group]); // [G, P]
+    let rank = log_softmax(margin, 1).narrow(1, 0, 1).mean().neg(); // [1]
+    let per_tuple = (log_softmax(logits, 1) * target).sum_dim(1).reshape([g, group]); // [G, P] log-likelihoods
+    let positives = per_tuple.clone().narrow(1, 0, 1).mean(); // [1]
+    let negatives = per_tuple.narrow(1, 1, group - 1).mean(); // [1]
+    rank - (positives + negatives) * (0.5 * binary_weight)
+}
+
+/// Mean of the positives' and the negatives' accuracy (the batch is not balanced).
+pub fn balanced_accuracy(logits: &[f32], labels: &[u8]) -> f64 {
+    let mut hits = [0usize; 2];
+    let mut counts = [0usize; 2];
+    for (i, &l) in labels.iter().enumerate() {
+        let c = (l == 1) as usize;
+        counts[c] += 1;
+        hits[c] += ((logits[2 * i + 1] > logits[2 * i]) == (l == 1)) as usize;
+    }
+    let rate = |c: usize| hits[c] as f64 / counts[c].max(1) as f64;
+    0.5 * (rate(0) + rate(1))
+}
+
+/// The tuples of one iteration from its records `ids` of the shuffled stream: the records
+/// themselves or, with `[train.ranking]`, one group per positive among them (as many as fit
+/// in the batch).
+fn batch_specs(set: &SampleSet, ids: &[u64], t: &TrainSection) -> Result<Vec<SampleSpec>> {
+    let specs = set.specs(ids)?;
+    let Some(r) = &t.ranking else {
+        return Ok(specs);
+    };
+    let groups = t.batch_size / r.group();
+    let mut out = Vec::with_capacity(groups * r.group());
+    for spec in specs.iter().filter(|s| s.label == 1).take(groups) {
+        ranking_group(&set.scenes[spec.scene as usize], spec, &r.offsets, &mut out);
+    }
+    Ok(out)
+}
+
 /// One training batch through a model: its mean loss, its accuracy and, when the loss is
 /// finite, the loss's gradients with respect to the parameters (a diverged step is not taken).
 pub struct BatchStep {
@@ -337,6 +383,8 @@ pub trait Trainee {
 /// The multi-patch similarity network of `[model]`: softmax cross-entropy on its two logits.
 pub struct MultiPatchTrainee {
     pub net: MultiPatchNetConfig,
+    /// `[train.ranking]` (None: the paper's per-tuple loss).
+    pub ranking: Option<RankingSection>,
 }
 
 impl Trainee for MultiPatchTrainee {
@@ -393,8 +441,14 @@ impl Trainee for MultiPatchTrainee {
 
     fn batch_step(&self, model: &MultiPatchNet, batch: &PatchBatch, device: &Device) -> Result<BatchStep> {
         let (x, target) = batch_tensors(batch, device);
-        let (loss, logits, backward) = train_loss(model, x, target);
-        let acc = accuracy(&to_vec(logits)?, &batch.labels);
+        let Some(r) = &self.ranking else {
+            let (loss, logits, backward) = train_loss(model, x, target);
+            let acc = accuracy(&to_vec(logits)?, &batch.labels);
+            return BatchStep::new(loss, acc, |loss| backward.gradients(loss, model));
+        };
+        let (logits, backward) = model.forward_train(x); // [G·P, 2]
+        let loss = ranking_loss(logits.clone(), target, r.group(), r.binary_weight); // [1]
+        let acc = balanced_accuracy(&to_vec(logits)?, &batch.labels);
         BatchStep::new(loss, acc, |loss| backward.gradients(loss, model))
     }
 
@@ -428,7 +482,14 @@ pub fn train(cfg: &TrainingConfig, opts: &TrainOptions) -> Result<TrainReport> {
                 .model
                 .net_config(cfg.data.views, cfg.data.window)
                 .map_err(Error::config)?;
-            run_training(cfg, opts, &MultiPatchTrainee { net })
+            run_training(
+                cfg,
+                opts,
+                &MultiPatchTrainee {
+                    net,
+                    ranking: cfg.train.ranking.clone(),
+                },
+            )
         }
     }
 }
@@ -543,11 +604,11 @@ pub fn run_training<T: Trainee>(cfg: &TrainingConfig, opts: &TrainOptions, train
     // The next batch is cut on the rayon pool while the network trains on the current one,
     // augmented (when [augment] is on) as a function of (run seed, step, position) only.
     let augmenter = Augmenter::new(&cfg.augment, state.order_seed).map_err(Error::config)?;
+    let group = t.ranking.as_ref().map_or(1, RankingSection::group);
     let mut next = (state.step < end)
         .then(|| {
-            train_set
-                .specs(&order.batch(state.step, t.batch_size))
-                .map(|s| cut_training_batch(&train_set.scenes, &s, window, &augmenter, state.step))
+            batch_specs(&train_set, &order.batch(state.step, t.batch_size), t)
+                .map(|s| cut_training_groups(&train_set.scenes, &s, window, &augmenter, state.step, group))
         })
         .transpose()?;
     while state.step < end {
@@ -572,13 +633,14 @@ pub fn run_training<T: Trainee>(cfg: &TrainingConfig, opts: &TrainOptions, train
                 prefetched = Some(
                     next_ids
                         .map(|ids| {
-                            let specs = train_set.specs(&ids)?;
-                            Ok(cut_training_batch(
+                            let specs = batch_specs(&train_set, &ids, t)?;
+                            Ok(cut_training_groups(
                                 &train_set.scenes,
                                 &specs,
                                 window,
                                 &augmenter,
                                 step + 1,
+                                group,
                             ))
                         })
                         .transpose(),
