@@ -30,7 +30,9 @@
 #   SCALE      one image scale for every part, overriding the three below
 #   SCALE_MB2005 (default 0.5), SCALE_MB2006 (default 1: the folders are ThirdSize already),
 #   SCALE_VIDEO (default 0.5)
-#   MB2005_SCENES "Art", MB2006_SCENES "Midd2 Rocks1 Wood2" (reference view 1 in both)
+#   MB2005_SCENES "Art", MB2006_SCENES "Midd2 Rocks1 Wood2"
+#   MB_REFS    Middlebury reference views (default "1"; "1 5": both views with GT, a scene's
+#              metric is then the mean over them, as over a video's frames)
 #   HOLOLENS_FRAMES "00110 00120 00130 00140 00150", SUN3D_FRAMES "000965 000970 000975 000980"
 #   VIEWS "3 5 9"; SIMS "sad zncc"; WINDOWS "5 9 15 32"; CONSENSUS "mean bestk:2"; BOXES "0 5"
 #   LEARNED    1 (default) runs the learned similarity, 0 the classic grid only
@@ -53,6 +55,7 @@ SCALE_MB2006=${SCALE:-${SCALE_MB2006:-1}}
 SCALE_VIDEO=${SCALE:-${SCALE_VIDEO:-0.5}}
 MB2005_SCENES=${MB2005_SCENES:-Art}
 MB2006_SCENES=${MB2006_SCENES:-Midd2 Rocks1 Wood2}
+MB_REFS=${MB_REFS:-1}
 HOLOLENS_FRAMES=${HOLOLENS_FRAMES:-00110 00120 00130 00140 00150}
 SUN3D_FRAMES=${SUN3D_FRAMES:-000965 000970 000975 000980}
 VIEWS=${VIEWS:-3 5 9}
@@ -139,15 +142,19 @@ if [ "$TABLE_ONLY" != 1 ]; then
       mb2005)
         start_part mb2005 $MB2005_SCENES
         for s in $MB2005_SCENES; do
-          for v in $(views_of 7); do
-            unit mb2005 "$s" "$DATA/middlebury2005/$s" middlebury2005 1 "$v" "$SCALE_MB2005" bad2
+          for r in $MB_REFS; do
+            for v in $(views_of 7); do
+              unit mb2005 "$s" "$DATA/middlebury2005/$s" middlebury2005 "$r" "$v" "$SCALE_MB2005" bad2
+            done
           done
         done ;;
       mb2006)
         start_part mb2006 $MB2006_SCENES
         for s in $MB2006_SCENES; do
-          for v in $(views_of 7); do
-            unit mb2006 "$s" "$DATA/middlebury2006/$s" middlebury2006 1 "$v" "$SCALE_MB2006" bad2
+          for r in $MB_REFS; do
+            for v in $(views_of 7); do
+              unit mb2006 "$s" "$DATA/middlebury2006/$s" middlebury2006 "$r" "$v" "$SCALE_MB2006" bad2
+            done
           done
         done ;;
       hololens)

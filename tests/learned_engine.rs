@@ -5,7 +5,7 @@
 //! it keeps, keeps every pixel's K best ZNCC planes ±1, and costs the rest +∞.
 
 use burn::prelude::*;
-use mpsim::learned::inference::{Cascade, Engine, LearnedCost, LearnedCostOptions};
+use mpsim::learned::inference::{Cascade, Engine, LearnedCost, LearnedCostOptions, ScoreCost};
 use mpsim::learned::model::{BranchConfig, Fusion, MultiPatchNetConfig};
 use mpsim::learned::stereo::LearnedStereo;
 use mpsim::readers::load_scene;
@@ -95,6 +95,34 @@ fn host_engine_equals_burn_forward_pooled_model() {
         .unwrap()
     });
     compare("tiny pooled, mean", &scene, &host, &burn, 120..123);
+    // `--learned-cost margin` (z₀ − z₁) on both engines, and its relation to −ln p:
+    // −ln p = softplus(z₀ − z₁) on the anchors (every 4th pixel of this pooled net; between
+    // them both are interpolated, which the softplus does not commute with).
+    let (host_margin, burn_margin) = both(|engine| {
+        LearnedCost::load(
+            &tiny(),
+            LearnedCostOptions {
+                engine,
+                cost: ScoreCost::Margin,
+                ..Default::default()
+            },
+        )
+        .unwrap()
+    });
+    compare("tiny pooled, margin", &scene, &host_margin, &burn_margin, 120..121);
+    let v = views(&scene);
+    let dp = DepthPlanes::new(scene.depth_range.unwrap(), 256).unwrap();
+    let w = v.reference.image.width;
+    let n = w * v.reference.image.height;
+    let (mut margin, mut neg_log) = (vec![0f32; n], vec![0f32; n]);
+    host_margin.cost_planes(&v, &dp, 120..121, &mut margin).unwrap();
+    host.cost_planes(&v, &dp, 120..121, &mut neg_log).unwrap();
+    let softplus = |d: f32| d.max(0.0) + (-d.abs()).exp().ln_1p();
+    let anchors = (0..n).filter(|i| i % w % 4 == 0 && i / w % 4 == 0);
+    for (m, l) in anchors.map(|i| (margin[i], neg_log[i])) {
+        assert_eq!(m.is_infinite(), l.is_infinite(), "{m} vs {l}");
+        assert!(m.is_infinite() || (softplus(m) - l).abs() < 1e-4, "{m} vs {l}");
+    }
     // The 2-view mode: pairs share the reference features, best-2 consensus per pixel.
     let host = LearnedStereo::new(host, Consensus::BestK(2)).unwrap();
     let burn = LearnedStereo::new(burn, Consensus::BestK(2)).unwrap();

@@ -87,8 +87,11 @@ pub struct SweepArgs {
     /// scores, per tile, only the planes its pixels nominated (±1); the others cost +∞.
     #[arg(long, value_name = "K")]
     pub prune: Option<usize>,
-    /// How the learned score p(similar) becomes a cost: neg-log (−ln p, the default) or
-    /// one-minus (1 − p, bounded, so one confident mismatch cannot dominate a --box-filter mean).
+    /// How the learned score p(similar) becomes a cost: neg-log (−ln p, the default), one-minus
+    /// (1 − p, bounded, so one confident mismatch cannot dominate a --box-filter mean) or margin
+    /// (z₀ − z₁ = ln p(not) − ln p(similar), what `[train.ranking]` trains; unbounded both
+    /// ways, so a confident match weighs more in a --box-filter mean; the confidence map, a
+    /// ratio of costs, is then only 0 or 1 where the costs are negative).
     #[arg(long, value_enum, default_value_t = ScoreCost::NegLog)]
     pub learned_cost: ScoreCost,
     /// Beyond the paper: add W × a small-window ZNCC (with --consensus) to the learned cost,

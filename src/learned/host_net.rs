@@ -791,6 +791,7 @@ fn logits_generic(hidden: &[f32], w0: &[f32], w1: &[f32], b: [f32; 2], cost: Sco
         *o = match cost {
             ScoreCost::NegLog => d.max(0.0) + (-d.abs()).exp().ln_1p(),
             ScoreCost::OneMinus => 1.0 / (1.0 + (-d).exp()),
+            ScoreCost::Margin => d,
         };
     }
 }

@@ -53,6 +53,10 @@ pub enum ScoreCost {
     NegLog,
     /// 1 − p(similar), bounded in [0, 1].
     OneMinus,
+    /// z₀ − z₁, the negated similarity margin (= ln p(not) − ln p(similar)): what
+    /// `[train.ranking]` ranks, unbounded both ways, so a confident match weighs more in a
+    /// --box-filter mean than −ln p, which saturates at 0.
+    Margin,
 }
 
 /// Which forward computes the scores (both give the same scores to ~1e-6).
@@ -400,12 +404,17 @@ impl LearnedCost {
         let fused = self.model.fuse_with_reference(fref, fsrc.reshape([planes, m, c, h, w])); // [P, C_f, h, w]
         let logits = self.model.head(fused); // [P, 2, S, S]
         let [_, _, s, _] = logits.dims();
-        let log_p = log_softmax(logits, 1).narrow(1, 1, 1).reshape([planes, s, s]); // [P, S, S]
-        let mut v = to_vec(log_p)?;
+        let log_p = log_softmax(logits, 1); // [P, 2, S, S]
+        let similar = log_p.clone().narrow(1, 1, 1).reshape([planes, s, s]); // [P, S, S]
+        if self.opts.cost == ScoreCost::Margin {
+            // ln p₀ − ln p₁ = z₀ − z₁.
+            return to_vec(log_p.narrow(1, 0, 1).reshape([planes, s, s]) - similar);
+        }
+        let mut v = to_vec(similar)?;
         for x in &mut v {
             *x = match self.opts.cost {
-                ScoreCost::NegLog => -*x,
                 ScoreCost::OneMinus => 1.0 - x.exp(),
+                _ => -*x,
             };
         }
         Ok(v)
@@ -499,6 +508,7 @@ impl PlaneCost for LearnedCost {
         let cost = match self.opts.cost {
             ScoreCost::NegLog => "",
             ScoreCost::OneMinus => "-one-minus",
+            ScoreCost::Margin => "-margin",
         };
         match self.opts.cascade {
             Some(c) => format!("learned-{}{cost}-prune{}", self.config.fusion, c.keep),
