@@ -219,6 +219,12 @@ impl CurveLabels {
         loss: "softmax cross-entropy (nats)",
         accuracy: "correctly classified tuples (%)",
     };
+    /// The multi-patch network with `[train.ranking]`: training rows are the ranking loss plus
+    /// the per-tuple one and the balanced accuracy; validation rows stay per-tuple.
+    pub const RANKING: CurveLabels = CurveLabels {
+        loss: "nats (training: ranking + tuple CE; validation: tuple CE)",
+        accuracy: "tuples classified right (%; training: balanced)",
+    };
     /// The learned descriptor (`learned::descriptor_training`).
     pub const CONTRASTIVE: CurveLabels = CurveLabels {
         loss: "contrastive loss (d², (m − d)₊²)",
@@ -461,6 +467,7 @@ pub fn read_run_info(run_dir: &Path) -> Result<RunInfo> {
         name: v.get("name").and_then(|n| n.as_str()).map(str::to_string),
         labels: match v.get("descriptor") {
             Some(d) if !d.is_null() => CurveLabels::CONTRASTIVE,
+            _ if v.pointer("/train/ranking").is_some_and(|r| !r.is_null()) => CurveLabels::RANKING,
             _ => CurveLabels::CROSS_ENTROPY,
         },
     })

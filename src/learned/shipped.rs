@@ -10,10 +10,10 @@ use burn::prelude::*;
 use std::path::Path;
 
 /// The run folder of the shipped model (relative to the repository root).
-pub const SHIPPED_RUN: &str = "runs/dense_mv3";
+pub const SHIPPED_RUN: &str = "runs/dense_rank2";
 
-static WEIGHTS: &[u8] = include_bytes!(concat!(env!("CARGO_MANIFEST_DIR"), "/runs/dense_mv3/model.bpk"));
-static CONFIG: &str = include_str!(concat!(env!("CARGO_MANIFEST_DIR"), "/runs/dense_mv3/model.json"));
+static WEIGHTS: &[u8] = include_bytes!(concat!(env!("CARGO_MANIFEST_DIR"), "/runs/dense_rank2/model.bpk"));
+static CONFIG: &str = include_str!(concat!(env!("CARGO_MANIFEST_DIR"), "/runs/dense_rank2/model.json"));
 
 /// Loads the shipped model onto `device`.
 pub fn load_shipped(device: &Device) -> Result<(MultiPatchNet, MultiPatchNetConfig)> {

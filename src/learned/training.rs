@@ -466,6 +466,13 @@ impl Trainee for MultiPatchTrainee {
     fn save_model(&self, path: &Path, model: &MultiPatchNet) -> Result<()> {
         checkpoint::save_model(path, model, &self.net)
     }
+
+    fn curve_labels(&self) -> CurveLabels {
+        match self.ranking {
+            Some(_) => CurveLabels::RANKING,
+            None => CurveLabels::CROSS_ENTROPY,
+        }
+    }
 }
 
 /// Trains the model of `cfg` (`[descriptor]` when present, else the multi-patch network of
