@@ -118,7 +118,7 @@ fn host_engine_equals_burn_forward_pooled_model() {
     host_margin.cost_planes(&v, &dp, 120..121, &mut margin).unwrap();
     host.cost_planes(&v, &dp, 120..121, &mut neg_log).unwrap();
     let softplus = |d: f32| d.max(0.0) + (-d.abs()).exp().ln_1p();
-    let anchors = (0..n).filter(|i| i % w % 4 == 0 && i / w % 4 == 0);
+    let anchors = (0..n).filter(|i| (i % w).is_multiple_of(4) && (i / w).is_multiple_of(4));
     for (m, l) in anchors.map(|i| (margin[i], neg_log[i])) {
         assert_eq!(m.is_infinite(), l.is_infinite(), "{m} vs {l}");
         assert!(m.is_infinite() || (softplus(m) - l).abs() < 1e-4, "{m} vs {l}");
