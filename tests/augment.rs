@@ -312,8 +312,7 @@ fn bad_augment_keys_name_the_file_and_the_key() {
         ("noisep.toml", "noise_probability = -0.5\n", "noise_probability"),
         ("gain.toml", "gain = [0.0, 1.0]\n", "gain"),
     ] {
-        let p = write(dir.path(), name, &format!("{base}{extra}"));
-        let e = TrainingConfig::load(&p).unwrap_err().to_string();
+        let e = common::config_error(dir.path(), name, &format!("{base}{extra}"));
         assert!(e.contains(name) && e.contains(want), "{name}: {e}");
     }
     // Every key of the section parses; the default is off.

@@ -8,11 +8,10 @@ use burn::prelude::*;
 use data_prep::sample::{MAX_SOURCES, SampleSpec};
 use mpsim::learned::augment::Augmenter;
 use mpsim::learned::backend::to_vec;
-use mpsim::learned::config::{AugmentSection, RankingSection, TrainingConfig};
+use mpsim::learned::config::{AugmentSection, RankingSection};
 use mpsim::learned::data::{PatchSource, cut_training_groups, ranking_group};
 use mpsim::learned::training::{TrainOptions, balanced_accuracy, ranking_loss, train};
 use mpsim::sweep::homography::{PlaneHomography, apply};
-use std::path::Path;
 use std::sync::OnceLock;
 
 const W: usize = 11;
@@ -171,13 +170,7 @@ fn ranking_loss_is_its_definition() {
 
 #[test]
 fn the_tiny_config_trains_with_the_ranking_loss() {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let mut cfg = TrainingConfig::load(&root.join("configs/tiny.toml")).unwrap();
-    let data = common::shared_data();
-    for s in cfg.data.scenes.iter_mut().chain(cfg.data.validation.iter_mut()) {
-        let name = s.path.file_name().unwrap().to_owned();
-        s.path = data.join("middlebury2005").join(name);
-    }
+    let mut cfg = common::tiny_config();
     cfg.train.iterations = 40;
     cfg.train.validate_every = 40;
     cfg.train.ranking = Some(RankingSection {
@@ -215,9 +208,7 @@ fn bad_ranking_sections_name_the_file_and_the_problem() {
         ("big.toml", "offsets = [1, 2, 3, 4, 5, 6, 7, 8]", "batch_size = 8"),
         ("weight.toml", "offsets = [1]\nbinary_weight = -1", "binary_weight"),
     ] {
-        let p = dir.path().join(name);
-        std::fs::write(&p, format!("{base}{body}\n")).unwrap();
-        let e = TrainingConfig::load(&p).unwrap_err().to_string();
+        let e = common::config_error(dir.path(), name, &format!("{base}{body}\n"));
         assert!(e.contains(name) && e.contains(want), "{name}: {e}");
     }
 }

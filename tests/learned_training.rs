@@ -8,18 +8,6 @@ use mpsim::learned::config::TrainingConfig;
 use mpsim::learned::training::{SampleSet, TrainOptions, evaluate, train};
 use std::path::Path;
 
-/// configs/tiny.toml with its scene paths pointed at the shared data folder.
-fn tiny_config() -> TrainingConfig {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let mut cfg = TrainingConfig::load(&root.join("configs/tiny.toml")).unwrap();
-    let data = common::shared_data();
-    for s in cfg.data.scenes.iter_mut().chain(cfg.data.validation.iter_mut()) {
-        let name = s.path.file_name().unwrap().to_owned();
-        s.path = data.join("middlebury2005").join(name);
-    }
-    cfg
-}
-
 fn options(dir: &Path) -> TrainOptions {
     TrainOptions {
         run_dir: dir.to_path_buf(),
@@ -31,7 +19,7 @@ fn options(dir: &Path) -> TrainOptions {
 
 #[test]
 fn tiny_config_learns_on_real_data() {
-    let cfg = tiny_config();
+    let cfg = common::tiny_config();
     let dir = tempfile::tempdir().unwrap();
     let report = train(&cfg, &options(dir.path())).unwrap();
     assert_eq!(report.steps, cfg.train.iterations);
@@ -94,7 +82,7 @@ fn tiny_config_learns_on_real_data() {
 
 #[test]
 fn resume_after_interruption_continues_exactly() {
-    let mut cfg = tiny_config();
+    let mut cfg = common::tiny_config();
     cfg.train.iterations = 6;
     cfg.train.batch_size = 16;
     cfg.train.checkpoint_every = 3;
@@ -142,7 +130,7 @@ fn resume_after_interruption_continues_exactly() {
 
 #[test]
 fn divergence_stops_with_a_clear_message() {
-    let mut cfg = tiny_config();
+    let mut cfg = common::tiny_config();
     cfg.train.optimizer = mpsim::learned::config::Optimizer::Sgd;
     cfg.train.learning_rate = 1e12;
     cfg.train.iterations = 50;
@@ -193,7 +181,7 @@ fn bad_configs_name_the_file_and_the_problem() {
 #[test]
 fn init_from_starts_at_the_given_model_and_refuses_another_architecture() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let mut cfg = tiny_config();
+    let mut cfg = common::tiny_config();
     cfg.train.init_from = Some(root.join("runs/tiny/model.bpk"));
     let dir = tempfile::tempdir().unwrap();
     let mut opts = options(dir.path());

@@ -2,7 +2,8 @@
 //! MPSIM_SHARED_DATA); CI has it too, so tests that need it fail loudly when it is missing.
 #![allow(dead_code)]
 
-use std::path::PathBuf;
+use mpsim::learned::config::TrainingConfig;
+use std::path::{Path, PathBuf};
 
 pub fn shared_data() -> PathBuf {
     let dir = std::env::var_os("MPSIM_SHARED_DATA")
@@ -18,4 +19,23 @@ pub fn shared_data() -> PathBuf {
 
 pub fn mpsim_bin() -> PathBuf {
     PathBuf::from(env!("CARGO_BIN_EXE_mpsim"))
+}
+
+/// configs/tiny.toml (the CI training run) with its scene paths pointed at the shared data.
+pub fn tiny_config() -> TrainingConfig {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut cfg = TrainingConfig::load(&root.join("configs/tiny.toml")).unwrap();
+    let data = shared_data();
+    for s in cfg.data.scenes.iter_mut().chain(cfg.data.validation.iter_mut()) {
+        let name = s.path.file_name().unwrap().to_owned();
+        s.path = data.join("middlebury2005").join(name);
+    }
+    cfg
+}
+
+/// Writes `text` as config `dir/name` and returns the error loading it gives (it must fail).
+pub fn config_error(dir: &Path, name: &str, text: &str) -> String {
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    TrainingConfig::load(&p).unwrap_err().to_string()
 }
