@@ -302,19 +302,20 @@ fn write(dir: &Path, name: &str, text: &str) -> std::path::PathBuf {
 fn bad_augment_keys_name_the_file_and_the_key() {
     let dir = tempfile::tempdir().unwrap();
     let base = "name = \"x\"\n[data]\nscenes = [{ path = \"a\" }]\n[augment]\nenabled = true\n";
-    for (name, extra, want) in [
-        ("p.toml", "gain_probability = 1.5\n", "gain_probability"),
-        ("unknown.toml", "gian = [1.0, 2.0]\n", "gian"),
-        ("order.toml", "gamma = [1.5, 0.8]\n", "gamma"),
-        ("gamma.toml", "gamma = [0.1, 1.0]\n", "gamma"),
-        ("blur.toml", "blur_sigma = [0.5, 4.0]\n", "blur_sigma"),
-        ("noise.toml", "noise_sigma = [-0.1, 0.1]\n", "noise_sigma"),
-        ("noisep.toml", "noise_probability = -0.5\n", "noise_probability"),
-        ("gain.toml", "gain = [0.0, 1.0]\n", "gain"),
-    ] {
-        let e = common::config_error(dir.path(), name, &format!("{base}{extra}"));
-        assert!(e.contains(name) && e.contains(want), "{name}: {e}");
-    }
+    common::assert_config_errors(
+        dir.path(),
+        base,
+        &[
+            ("p.toml", "gain_probability = 1.5\n", "gain_probability"),
+            ("unknown.toml", "gian = [1.0, 2.0]\n", "gian"),
+            ("order.toml", "gamma = [1.5, 0.8]\n", "gamma"),
+            ("gamma.toml", "gamma = [0.1, 1.0]\n", "gamma"),
+            ("blur.toml", "blur_sigma = [0.5, 4.0]\n", "blur_sigma"),
+            ("noise.toml", "noise_sigma = [-0.1, 0.1]\n", "noise_sigma"),
+            ("noisep.toml", "noise_probability = -0.5\n", "noise_probability"),
+            ("gain.toml", "gain = [0.0, 1.0]\n", "gain"),
+        ],
+    );
     // Every key of the section parses; the default is off.
     let p = write(
         dir.path(),

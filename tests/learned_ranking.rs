@@ -200,15 +200,16 @@ fn the_tiny_config_trains_with_the_ranking_loss() {
 fn bad_ranking_sections_name_the_file_and_the_problem() {
     let dir = tempfile::tempdir().unwrap();
     let base = "name = \"x\"\n[data]\nscenes = [{ path = \"a\" }]\n[train]\nbatch_size = 8\n[train.ranking]\n";
-    for (name, body, want) in [
-        ("zero.toml", "offsets = [1, 0]", "offsets[1] = 0"),
-        ("twice.toml", "offsets = [2, -1, 2]", "lists 2 twice"),
-        ("empty.toml", "offsets = []", "at least one offset"),
-        ("far.toml", "offsets = [100]", "|δ| ≤ 64"),
-        ("big.toml", "offsets = [1, 2, 3, 4, 5, 6, 7, 8]", "batch_size = 8"),
-        ("weight.toml", "offsets = [1]\nbinary_weight = -1", "binary_weight"),
-    ] {
-        let e = common::config_error(dir.path(), name, &format!("{base}{body}\n"));
-        assert!(e.contains(name) && e.contains(want), "{name}: {e}");
-    }
+    common::assert_config_errors(
+        dir.path(),
+        base,
+        &[
+            ("zero.toml", "offsets = [1, 0]\n", "offsets[1] = 0"),
+            ("twice.toml", "offsets = [2, -1, 2]\n", "lists 2 twice"),
+            ("empty.toml", "offsets = []\n", "at least one offset"),
+            ("far.toml", "offsets = [100]\n", "|δ| ≤ 64"),
+            ("big.toml", "offsets = [1, 2, 3, 4, 5, 6, 7, 8]\n", "batch_size = 8"),
+            ("weight.toml", "offsets = [1]\nbinary_weight = -1\n", "binary_weight"),
+        ],
+    );
 }

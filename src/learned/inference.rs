@@ -405,19 +405,13 @@ impl LearnedCost {
         let logits = self.model.head(fused); // [P, 2, S, S]
         let [_, _, s, _] = logits.dims();
         let log_p = log_softmax(logits, 1); // [P, 2, S, S]
-        let similar = log_p.clone().narrow(1, 1, 1).reshape([planes, s, s]); // [P, S, S]
-        if self.opts.cost == ScoreCost::Margin {
+        let similar = log_p.clone().narrow(1, 1, 1).reshape([planes, s, s]); // [P, S, S] ln p₁
+        to_vec(match self.opts.cost {
+            ScoreCost::NegLog => similar.neg(),
+            ScoreCost::OneMinus => similar.exp().neg().add_scalar(1.0),
             // ln p₀ − ln p₁ = z₀ − z₁.
-            return to_vec(log_p.narrow(1, 0, 1).reshape([planes, s, s]) - similar);
-        }
-        let mut v = to_vec(similar)?;
-        for x in &mut v {
-            *x = match self.opts.cost {
-                ScoreCost::OneMinus => 1.0 - x.exp(),
-                _ => -*x,
-            };
-        }
-        Ok(v)
+            ScoreCost::Margin => log_p.narrow(1, 0, 1).reshape([planes, s, s]) - similar,
+        }) // [P, S, S]
     }
 
     /// One call of the burn engine: normalise, tile uniformly, [`Self::burn_score_tile`] per tile,

@@ -39,3 +39,12 @@ pub fn config_error(dir: &Path, name: &str, text: &str) -> String {
     std::fs::write(&p, text).unwrap();
     TrainingConfig::load(&p).unwrap_err().to_string()
 }
+
+/// Loads each `(file name, body, expected text)` as config `base + body` in `dir` and checks
+/// that it fails with an error naming the file and containing the expected text.
+pub fn assert_config_errors(dir: &Path, base: &str, cases: &[(&str, &str, &str)]) {
+    for &(name, body, want) in cases {
+        let e = config_error(dir, name, &format!("{base}{body}"));
+        assert!(e.contains(name) && e.contains(want), "{name}: {e}");
+    }
+}
