@@ -1,13 +1,16 @@
 #!/usr/bin/env bash
 # The learned cascade's speed against quality, in one run: ZNCC 9×9, the learned sweep with
-# `--prune 16` and `--prune 8` (ZNCC nominates each pixel's K best planes, the network scores only
+# `--prune 16`, `--prune 8` and `--prune 4` (ZNCC nominates each pixel's K best planes, the network scores only
 # those ±1), and the exact learned sweep, all with the shipped model, one after the other, ROUNDS
 # times; wall time of each `mpsim infer` (scene loading included) and bad-2 against the GT.
 #
 #   scripts/bench_cascade.sh [OUT_DIR]      (default out/bench_cascade)
 #
 # Environment: SCENE (default data/sample/Art-third), REF (1), ROUNDS (2), BOX (5: the box filter
-# of the learned rows), MODEL (default: the shipped model), MPSIM.
+# of the learned rows), ARGS (more infer arguments of the learned rows, e.g. the README demo's
+# "--learned-cost margin --blend-zncc 2 --blend-window 5 --consensus bestk:2"), MODEL (default:
+# the shipped model), MPSIM. With a box filter the cascade spreads each pixel's nominations over
+# the box (`Cascade::spread`), so the box mean at a nominated plane is the exact sweep's.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 MPSIM=${MPSIM:-target/release/mpsim}
@@ -24,9 +27,10 @@ times="$OUT/times.tsv"
 rm -f "$OUT"/metrics-*.csv
 for round in $(seq 1 "$ROUNDS"); do
   for cfg in "zncc-9x9|--similarity zncc --window 9" \
-    "learned-prune16|--similarity learned --prune 16 --box-filter $BOX" \
-    "learned-prune8|--similarity learned --prune 8 --box-filter $BOX" \
-    "learned-exact|--similarity learned --box-filter $BOX"; do
+    "learned-prune16|--similarity learned --prune 16 --box-filter $BOX ${ARGS:-}" \
+    "learned-prune8|--similarity learned --prune 8 --box-filter $BOX ${ARGS:-}" \
+    "learned-prune4|--similarity learned --prune 4 --box-filter $BOX ${ARGS:-}" \
+    "learned-exact|--similarity learned --box-filter $BOX ${ARGS:-}"; do
     IFS='|' read -r name args <<<"$cfg"
     extra=()
     [ "$name" != zncc-9x9 ] && extra=("${model[@]}")

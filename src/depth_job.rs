@@ -249,7 +249,7 @@ pub fn build_cost(spec: &DepthJobSpec, sources: usize) -> Result<Box<dyn PlaneCo
                 planes_per_call: spec.planes_per_call,
                 backend: spec.backend,
                 engine: spec.engine,
-                cascade: spec.prune.map(Cascade::new),
+                cascade: spec.prune.map(|k| Cascade::new(k).for_box_filter(spec.box_filter)),
                 cost: spec.learned_cost,
             };
             let cost = match &spec.model {

@@ -166,6 +166,9 @@ fn host_engine_equals_burn_forward_dense_models() {
     }
 }
 
+/// The cascade on real Art tiles: every score it computes is the exact sweep's, bit for bit;
+/// every plane a pixel nominated (±1) is scored at that pixel and, with a spread r (the box
+/// filter's radius), at every pixel within r of it; and some scores are skipped.
 #[test]
 fn cascade_scores_the_kept_planes_exactly_and_the_rest_never() {
     let scene = art();
@@ -184,41 +187,57 @@ fn cascade_scores_the_kept_planes_exactly_and_the_rest_never() {
         )
         .unwrap()
     };
-    let (exact, pruned) = (build(None), build(Some(Cascade::new(keep))));
-    assert_eq!(pruned.name(), "learned-mean-prune2");
+    let exact = build(None);
     let mut a = vec![0f32; n * w * h];
-    let mut b = vec![0f32; n * w * h];
     exact.cost_planes(&v, &dp, 0..n, &mut a).unwrap();
-    pruned.cost_planes(&v, &dp, 0..n, &mut b).unwrap();
     let zncc = PairwiseConsensus::new(Zncc::new(Cascade::DEFAULT_WINDOW).unwrap(), Consensus::Mean);
     let candidates = PlaneCandidates::from_cost(&zncc, &v, &dp, keep).unwrap();
-    let mut skipped = 0;
-    for (i, (&x, &y)) in a.iter().zip(&b).enumerate() {
-        if y.is_infinite() && x.is_finite() {
-            skipped += 1;
-        } else {
-            assert_eq!(x.to_bits(), y.to_bits(), "a kept plane's score changed at {i}");
+    let mut skipped_by_spread = Vec::new();
+    for (box_filter, name) in [(0, "learned-mean-prune2"), (7, "learned-mean-prune2-spread3")] {
+        let cascade = Cascade::new(keep).for_box_filter(box_filter);
+        let pruned = build(Some(cascade));
+        assert_eq!(pruned.name(), name);
+        let mut b = vec![0f32; n * w * h];
+        pruned.cost_planes(&v, &dp, 0..n, &mut b).unwrap();
+        let mut skipped = 0;
+        for (i, (&x, &y)) in a.iter().zip(&b).enumerate() {
+            if y.is_infinite() && x.is_finite() {
+                skipped += 1;
+            } else {
+                assert_eq!(x.to_bits(), y.to_bits(), "a kept plane's score changed at {i}");
+            }
         }
-    }
-    for py in 0..h {
-        for px in 0..w {
-            for c in candidates.of_pixel(px, py) {
-                for p in c.saturating_sub(1)..=(c + 1).min(n - 1) {
-                    let i = p * w * h + py * w + px;
-                    assert!(
-                        b[i].is_finite() || a[i].is_infinite(),
-                        "({px},{py}) plane {p} was nominated but not scored"
-                    );
+        let r = cascade.spread;
+        // Spot-check every 7th pixel's nominations over its whole spread square.
+        for py in (0..h).step_by(7) {
+            for px in (0..w).step_by(7) {
+                for c in candidates.of_pixel(px, py) {
+                    for p in c.saturating_sub(1)..=(c + 1).min(n - 1) {
+                        for qy in py.saturating_sub(r)..=(py + r).min(h - 1) {
+                            for qx in px.saturating_sub(r)..=(px + r).min(w - 1) {
+                                let i = p * w * h + qy * w + qx;
+                                assert!(
+                                    b[i].is_finite() || a[i].is_infinite(),
+                                    "({px},{py}) nominated plane {p}, not scored at ({qx},{qy}) (spread {r})"
+                                );
+                            }
+                        }
+                    }
                 }
             }
         }
+        let scores = a.iter().filter(|c| c.is_finite()).count();
+        eprintln!(
+            "cascade K={keep}, spread {r}: {:.1} % of the scores skipped",
+            100.0 * skipped as f64 / scores as f64
+        );
+        assert!(skipped > 0, "the cascade scored every plane");
+        skipped_by_spread.push(skipped);
     }
-    let scores = a.iter().filter(|c| c.is_finite()).count();
-    eprintln!(
-        "cascade K={keep}: {:.1} % of the scores skipped",
-        100.0 * skipped as f64 / scores as f64
+    assert!(
+        skipped_by_spread[1] < skipped_by_spread[0],
+        "a spread scores more: {skipped_by_spread:?}"
     );
-    assert!(skipped > 0, "the cascade scored every plane");
 }
 
 /// `--blend-zncc W`: on real Art tiles the blended cost is the learned cost plus W × ZNCC 5×5

@@ -17,7 +17,9 @@
 //!
 //! The cascade ([`Cascade`], `--prune K`): a ZNCC sweep nominates each pixel's K best planes;
 //! a tile scores the union of its pixels' nominations (±1 plane for the sub-plane parabola) and
-//! every other plane costs `INFINITY` there, so winner-take-all never picks it.
+//! every other plane costs `INFINITY` there, so winner-take-all never picks it. Under a box
+//! filter of side N each nomination also covers the pixels within ⌊N/2⌋ ([`Cascade::spread`]),
+//! so the filtered cost of a nominated plane is the exact sweep's.
 //!
 //! Cost = −log p(similar) (or 1 − p), lower is better; `INFINITY` where the pixel's ray at
 //! that depth falls outside every source image.
@@ -78,6 +80,12 @@ pub struct Cascade {
     pub keep: usize,
     /// Side of the ZNCC window (mean consensus over the sources).
     pub window: usize,
+    /// Radius in pixels over which a nomination spreads: a pixel's candidates are also scored
+    /// for every pixel within this distance (Chebyshev). The sweep's box filter of side N
+    /// averages each plane over an N×N neighbourhood; with spread ⌊N/2⌋ that mean is the exact
+    /// sweep's at every plane the pixel nominated, instead of a mean over whichever neighbours
+    /// happened to be scored there (which lets sparsely scored planes win).
+    pub spread: usize,
 }
 
 impl Cascade {
@@ -88,7 +96,15 @@ impl Cascade {
         Cascade {
             keep,
             window: Self::DEFAULT_WINDOW,
+            spread: 0,
         }
+    }
+
+    /// Nominations spread over the box filter of side `box_filter` the sweep applies (0 or 1:
+    /// none), see [`Cascade::spread`].
+    pub fn for_box_filter(mut self, box_filter: usize) -> Self {
+        self.spread = box_filter / 2;
+        self
     }
 }
 
@@ -505,6 +521,10 @@ impl PlaneCost for LearnedCost {
             ScoreCost::Margin => "-margin",
         };
         match self.opts.cascade {
+            Some(c) if c.spread > 0 => format!(
+                "learned-{}{cost}-prune{}-spread{}",
+                self.config.fusion, c.keep, c.spread
+            ),
             Some(c) => format!("learned-{}{cost}-prune{}", self.config.fusion, c.keep),
             None => format!("learned-{}{cost}", self.config.fusion),
         }
@@ -648,8 +668,9 @@ impl AnchorPlanes {
 }
 
 /// Runs the cascade's ZNCC pass and marks, for every anchor, the planes some pixel reading it
-/// nominated (each pixel's K best, ±1): a pixel's own candidates are then scored at every
-/// anchor it interpolates from, and nothing else is.
+/// nominated (each pixel's K best, ±1), spread over [`Cascade::spread`]: a pixel's own
+/// candidates are then scored at every anchor it or a pixel within the spread interpolates
+/// from, and nothing else is.
 fn cascade_anchors(
     c: Cascade,
     views: &SweepViews,
@@ -664,18 +685,30 @@ fn cascade_anchors(
     let n = depth_planes.len();
     let words = n.div_ceil(64);
     let mut bits = vec![0u64; layout.gx * layout.gy * words];
+    let r = c.spread;
+    // The anchors read by the pixels in [v − r, v + r] (clipped): contiguous, since a pixel
+    // reads its anchor a0 and a0 + 1.
+    let span = |v: usize, len: usize, n_anchors: usize| {
+        let (lo, _, _) = anchors(v.saturating_sub(r), layout.stride, n_anchors);
+        let (a0, a1, t) = anchors((v + r).min(len - 1), layout.stride, n_anchors);
+        (lo, if t > 0.0 { a1 } else { a0 })
+    };
+    let mut wanted = vec![0u64; words]; // one pixel's candidates ±1
     for y in 0..h {
-        let (y0, y1, wy) = anchors(y, layout.stride, layout.gy);
-        let ys = if wy > 0.0 { [y0, y1] } else { [y0, y0] };
+        let (ay0, ay1) = span(y, h, layout.gy);
         for x in 0..w {
-            let (x0, x1, wx) = anchors(x, layout.stride, layout.gx);
-            let xs = if wx > 0.0 { [x0, x1] } else { [x0, x0] };
+            let (ax0, ax1) = span(x, w, layout.gx);
+            wanted.fill(0);
             for p in candidates.of_pixel(x, y) {
                 for q in p.saturating_sub(1)..=(p + 1).min(n - 1) {
-                    for &ay in &ys {
-                        for &ax in &xs {
-                            bits[(ay * layout.gx + ax) * words + q / 64] |= 1 << (q % 64);
-                        }
+                    wanted[q / 64] |= 1 << (q % 64);
+                }
+            }
+            for ay in ay0..=ay1 {
+                for ax in ax0..=ax1 {
+                    let a = (ay * layout.gx + ax) * words;
+                    for (b, &m) in bits[a..a + words].iter_mut().zip(&wanted) {
+                        *b |= m;
                     }
                 }
             }
@@ -683,9 +716,10 @@ fn cascade_anchors(
     }
     let kept: u64 = bits.iter().map(|b| b.count_ones() as u64).sum();
     eprintln!(
-        "cascade: ZNCC {0}×{0} top-{1} (±1 plane) in {2:.2} s → the network scores {3:.1} % of the anchor·planes",
+        "cascade: ZNCC {0}×{0} top-{1} (±1 plane, spread {2} px) in {3:.2} s → the network scores {4:.1} % of the anchor·planes",
         c.window,
         c.keep,
+        c.spread,
         t0.elapsed().as_secs_f64(),
         100.0 * kept as f64 / (layout.gx * layout.gy * n).max(1) as f64,
     );
