@@ -12,6 +12,7 @@ use crate::io::pfm::write_pfm;
 use crate::learned::backend::BackendKind;
 use crate::learned::inference::{Cascade, Engine, LearnedCost, LearnedCostOptions, ScoreCost};
 use crate::learned::stereo::LearnedStereo;
+use crate::learned::view_groups::LearnedGroups;
 use crate::output::depth_png::{colorize_depth, encode_png};
 use crate::output::error_png::error_image;
 use crate::output::point_cloud::{depth_to_cloud, write_cloud};
@@ -101,6 +102,8 @@ pub struct DepthJobSpec {
     pub blend_zncc: Option<f32>,
     /// The blended ZNCC's window (`--blend-window`).
     pub blend_window: usize,
+    /// `--view-groups G`: the learned network on G groups of sources, combined by the consensus.
+    pub view_groups: Option<usize>,
     /// error.png saturation (None: [`default_error_threshold`]).
     pub error_threshold: Option<f64>,
     /// points.ply leaves out pixels below this confidence.
@@ -132,6 +135,7 @@ impl DepthJobSpec {
             learned_cost: ScoreCost::NegLog,
             blend_zncc: None,
             blend_window: 5,
+            view_groups: None,
             error_threshold: None,
             min_confidence: 0.0,
         }
@@ -216,6 +220,12 @@ pub fn build_cost(spec: &DepthJobSpec, sources: usize) -> Result<Box<dyn PlaneCo
             spec.similarity.name()
         )));
     }
+    if spec.view_groups.is_some() && spec.similarity != Similarity::Learned {
+        return Err(Error::config(format!(
+            "--view-groups splits the sources of --similarity learned; --similarity {} is not it",
+            spec.similarity.name()
+        )));
+    }
     if spec.blend_zncc.is_some() && !matches!(spec.similarity, Similarity::Learned | Similarity::LearnedStereo) {
         return Err(Error::config(format!(
             "--blend-zncc adds ZNCC to a learned cost; --similarity {} is not one",
@@ -258,6 +268,8 @@ pub fn build_cost(spec: &DepthJobSpec, sources: usize) -> Result<Box<dyn PlaneCo
             };
             if spec.similarity == Similarity::LearnedStereo {
                 Box::new(LearnedStereo::new(cost, consensus)?)
+            } else if let Some(groups) = spec.view_groups {
+                Box::new(LearnedGroups::new(cost, groups, consensus)?)
             } else {
                 Box::new(cost)
             }

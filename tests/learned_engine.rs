@@ -2,7 +2,8 @@
 //! (the implementation before it) on real tiles of the bundled Art sample: every score of every
 //! pixel must agree to 1e-4, for the pooled and dense geometries, both fusions and the 2-view
 //! mode. And the cascade (`--prune K`) scores exactly what the exact sweep scores on the planes
-//! it keeps, keeps every pixel's K best ZNCC planes ±1, and costs the rest +∞.
+//! it keeps, keeps every pixel's K best ZNCC planes ±1 (over the box filter's spread), and costs
+//! the rest +∞; `--view-groups G` combines the groups' plain costs.
 
 use burn::prelude::*;
 use mpsim::learned::inference::{Cascade, Engine, LearnedCost, LearnedCostOptions, ScoreCost};
@@ -283,4 +284,83 @@ fn blend_adds_weighted_zncc_to_the_learned_cost() {
     spec.blend_zncc = Some(-1.0);
     let err = build_cost(&spec, 4).err().expect("a negative weight is refused");
     assert!(err.to_string().contains("blend weight"), "{err}");
+}
+
+/// `--view-groups G` on real Art tiles: G = 1 is the plain learned cost bit for bit; G = 2 is,
+/// per pixel, the consensus of the plain cost on each group's views (sources 0, 3 and 2, 4 of
+/// the ranked 0, 2, 3, 4), for the tiny pooled mean-fusion model and the shipped dense
+/// mean/variance one.
+#[test]
+fn view_groups_combine_the_groups_plain_costs() {
+    use mpsim::depth_job::{DepthJobSpec, Similarity, build_cost};
+    use mpsim::learned::view_groups::LearnedGroups;
+    let scene = art();
+    let v = views(&scene);
+    let n = 4;
+    let dp = DepthPlanes::new(scene.depth_range.unwrap(), n).unwrap();
+    let (w, h) = (v.reference.image.width, v.reference.image.height);
+    let len = n * w * h;
+    type Build = fn() -> LearnedCost;
+    let models: [(&str, Build); 2] = [
+        ("tiny", || {
+            LearnedCost::load(&tiny(), LearnedCostOptions::default()).unwrap()
+        }),
+        ("shipped", || {
+            LearnedCost::load_shipped(LearnedCostOptions {
+                cost: ScoreCost::Margin,
+                ..Default::default()
+            })
+            .unwrap()
+        }),
+    ];
+    for (name, build) in models {
+        let run = |cost: &dyn PlaneCost, views: &SweepViews| {
+            let mut out = vec![0f32; len];
+            cost.cost_planes(views, &dp, 0..n, &mut out).unwrap();
+            out
+        };
+        let plain = run(&build(), &v);
+        let one = LearnedGroups::new(build(), 1, Consensus::Mean).unwrap();
+        let grouped1 = run(&one, &v);
+        for (i, (a, b)) in plain.iter().zip(&grouped1).enumerate() {
+            assert_eq!(a.to_bits(), b.to_bits(), "{name}: G = 1 changed value {i}");
+        }
+        for consensus in [Consensus::Mean, Consensus::BestK(1)] {
+            let two = LearnedGroups::new(build(), 2, consensus).unwrap();
+            assert!(two.name().ends_with(&format!("-groups2-{consensus}")), "{}", two.name());
+            let grouped = run(&two, &v);
+            let group = |ks: [usize; 2]| SweepViews {
+                reference: v.reference,
+                sources: ks.iter().map(|&k| v.sources[k]).collect(),
+            };
+            let (g0, g1) = (run(&build(), &group([0, 2])), run(&build(), &group([1, 3])));
+            let mut finite = 0;
+            for i in 0..len {
+                let expected = consensus.combine(&[g0[i], g1[i]]);
+                let got = grouped[i];
+                if expected.is_infinite() || got.is_infinite() {
+                    assert_eq!(expected, got, "{name} {consensus}: value {i}");
+                    continue;
+                }
+                finite += 1;
+                assert!(
+                    (expected - got).abs() <= 1e-5 * (1.0 + expected.abs()),
+                    "{name} {consensus}: value {i}: {got} vs {expected}"
+                );
+            }
+            assert!(finite > len / 2, "{name}: most scores are finite");
+        }
+    }
+    let err = LearnedGroups::new(
+        LearnedCost::load(&tiny(), LearnedCostOptions::default()).unwrap(),
+        0,
+        Consensus::Mean,
+    )
+    .err()
+    .expect("G = 0 is refused");
+    assert!(err.to_string().contains("--view-groups"), "{err}");
+    let mut spec = DepthJobSpec::new("unused", "1", Similarity::Zncc);
+    spec.view_groups = Some(2);
+    let err = build_cost(&spec, 4).err().expect("--view-groups on zncc is refused");
+    assert!(err.to_string().contains("--view-groups"), "{err}");
 }

@@ -87,6 +87,11 @@ pub struct SweepArgs {
     /// scores, per tile, only the planes its pixels nominated (±1); the others cost +∞.
     #[arg(long, value_name = "K")]
     pub prune: Option<usize>,
+    /// Beyond the paper: score the sources of --similarity learned in G groups (source k in
+    /// group k mod G), each fused with the reference alone, and combine the groups per pixel by
+    /// --consensus; robust to a source that spoils the fused score (occluded, drifted).
+    #[arg(long, value_name = "G")]
+    pub view_groups: Option<usize>,
     /// How the learned score p(similar) becomes a cost: neg-log (−ln p, the default), one-minus
     /// (1 − p, bounded, so one confident mismatch cannot dominate a --box-filter mean) or margin
     /// (z₀ − z₁ = ln p(not) − ln p(similar), what `[train.ranking]` trains; unbounded both
@@ -162,6 +167,7 @@ impl SweepArgs {
             learned_cost: self.learned_cost,
             blend_zncc: self.blend_zncc,
             blend_window: self.blend_window,
+            view_groups: self.view_groups,
             ..DepthJobSpec::new(scene, reference, self.similarity)
         })
     }

@@ -108,6 +108,30 @@ impl Cascade {
     }
 }
 
+/// Sources scored in groups, each group fused with the reference on its own, the groups'
+/// costs combined per pixel by a consensus (the classic costs' pairwise consensus, with groups
+/// for pairs).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Grouping {
+    /// Number of groups (source k joins group k mod G, so each group gets sources from the
+    /// whole ranking); None: one group per source, the 2-view mode.
+    pub groups: Option<usize>,
+    pub consensus: Consensus,
+}
+
+impl Grouping {
+    /// The number of groups for `m` sources; fails unless 1 ≤ G ≤ m.
+    pub fn groups_for(&self, m: usize) -> Result<usize> {
+        match self.groups {
+            None => Ok(m),
+            Some(g) if (1..=m).contains(&g) => Ok(g),
+            Some(g) => Err(Error::config(format!(
+                "--view-groups {g}: needs between 1 and the {m} source views"
+            ))),
+        }
+    }
+}
+
 #[derive(Clone, Debug)]
 pub struct LearnedCostOptions {
     /// Largest input tile side (≥ the model's patch size; the paper uses 128). The host engine
@@ -261,13 +285,14 @@ impl LearnedCost {
         self.cost_planes(&views, depth_planes, planes, out)
     }
 
-    /// The host engine's per-depth-map state; `pairs`: score each (reference, source) pair on
-    /// its own and combine the pairs per pixel (the 2-view mode) instead of fusing all views.
+    /// The host engine's per-depth-map state; `grouping`: split the sources into groups, score
+    /// each group fused with the reference on its own and combine the groups per pixel (one
+    /// source per group: the 2-view mode) instead of fusing all views.
     pub(crate) fn prepare_host<'a>(
         &'a self,
         views: &'a SweepViews<'a>,
         depth_planes: &'a DepthPlanes,
-        pairs: Option<Consensus>,
+        grouping: Option<Grouping>,
     ) -> Result<PreparedLearned<'a>> {
         let net = self
             .host
@@ -277,7 +302,11 @@ impl LearnedCost {
         if m == 0 {
             return Err(Error::config("the sweep needs at least one source view"));
         }
-        self.check_views(if pairs.is_some() { 2 } else { 1 + m })?;
+        let groups = match grouping {
+            None => 1,
+            Some(g) => g.groups_for(m)?,
+        };
+        self.check_views(1 + m.div_ceil(groups))?;
         let r = views.reference;
         let (w, h) = (r.image.width, r.image.height);
         let nw = self.config.input_norm();
@@ -327,7 +356,9 @@ impl LearnedCost {
             plans,
             ref_features,
             cascade,
-            pairs,
+            groups,
+            pairs: grouping.is_some_and(|g| g.groups.is_none()),
+            consensus: grouping.map(|g| g.consensus),
             blocks: Mutex::new(Vec::new()),
         })
     }
@@ -384,7 +415,7 @@ impl LearnedCost {
         let mut out = vec![0f32; homs.len() * s * s];
         out.par_chunks_mut(s * s).zip(homs.par_iter()).for_each(|(o, hp)| {
             TILE_SCRATCH.with_borrow_mut(|sc| {
-                host_tile_plane(net, self.opts.cost, &tile, &plan, &rf, sources, hp, false, o, sc)
+                host_tile_plane(net, self.opts.cost, &tile, &plan, &rf, sources, hp, 1, false, o, sc)
             })
         });
         Ok(out)
@@ -774,8 +805,9 @@ fn warp_positions(
 }
 
 /// Costs of one tile and plane on the host engine at the positions of `plan`: `out`
-/// `[groups, sh, sw]` with one group (all views fused) or, with `pairs`, one per source (the
-/// pair reference + that source); `INFINITY` at scores the plan leaves out.
+/// `[groups, sh, sw]`, group g fusing the reference with sources g, g + groups, … (1 group:
+/// all views fused; one per source: the pairs, reference + that source); `INFINITY` at scores
+/// the plan leaves out.
 #[allow(clippy::too_many_arguments)]
 fn host_tile_plane(
     net: &HostNet,
@@ -785,6 +817,7 @@ fn host_tile_plane(
     ref_feat: &[f32],
     sources: &[NormalizedImage],
     homs: &[Matrix3<f64>],
+    groups: usize,
     pairs: bool,
     out: &mut [f32],
     s: &mut TileScratch,
@@ -847,80 +880,95 @@ fn host_tile_plane(
         }
         return;
     }
-    match net.fusion() {
-        Fusion::Mean => {
-            fused.resize(fw * fh * c, 0.0);
-            for k in 0..m {
-                branch(k, feat, ns);
-                for &q in at {
-                    let r = rows(q, c);
-                    if k == 0 {
-                        copy_row(&mut fused[r.clone()], &feat[r]);
-                    } else {
-                        fused[r.clone()].iter_mut().zip(&feat[r]).for_each(|(f, &a)| *f += a); // Σ sources
+    let mut members = Vec::with_capacity(m);
+    for g in 0..groups {
+        members.clear();
+        members.extend((g..m).step_by(groups)); // this group's sources
+        match net.fusion() {
+            Fusion::Mean => {
+                fused.resize(fw * fh * c, 0.0);
+                for (slot, &k) in members.iter().enumerate() {
+                    branch(k, feat, ns);
+                    for &q in at {
+                        let r = rows(q, c);
+                        if slot == 0 {
+                            copy_row(&mut fused[r.clone()], &feat[r]);
+                        } else {
+                            fused[r.clone()].iter_mut().zip(&feat[r]).for_each(|(f, &a)| *f += a); // Σ sources
+                        }
                     }
                 }
-            }
-            let n = (m + 1) as f32;
-            for &q in at {
-                let r = rows(q, c);
-                fused[r.clone()]
-                    .iter_mut()
-                    .zip(&ref_feat[r])
-                    .for_each(|(f, &b)| *f = (*f + b) / n); // [fh·fw, c2]
-            }
-        }
-        Fusion::MeanVar => {
-            // [fh·fw, 2·c2]: Σ f in the first half, Σ f² in the second, then mean and
-            // variance E[f²] − mean² (features are tanh outputs in [−1, 1]: no cancellation
-            // worth a second pass).
-            let cf = 2 * c;
-            fused.resize(fw * fh * cf, 0.0);
-            for &q in at {
-                let (r, o) = (rows(q, c), rows(q, cf));
-                let f = &mut fused[o];
-                for (i, &b) in ref_feat[r].iter().enumerate() {
-                    f[i] = b;
-                    f[c + i] = b * b;
+                let n = (members.len() + 1) as f32;
+                for &q in at {
+                    let r = rows(q, c);
+                    fused[r.clone()]
+                        .iter_mut()
+                        .zip(&ref_feat[r])
+                        .for_each(|(f, &b)| *f = (*f + b) / n); // [fh·fw, c2]
                 }
             }
-            for k in 0..m {
-                branch(k, feat, ns);
+            Fusion::MeanVar => {
+                // [fh·fw, 2·c2]: Σ f in the first half, Σ f² in the second, then mean and
+                // variance E[f²] − mean² (features are tanh outputs in [−1, 1]: no cancellation
+                // worth a second pass).
+                let cf = 2 * c;
+                fused.resize(fw * fh * cf, 0.0);
                 for &q in at {
                     let (r, o) = (rows(q, c), rows(q, cf));
                     let f = &mut fused[o];
-                    for (i, &a) in feat[r].iter().enumerate() {
-                        f[i] += a;
-                        f[c + i] += a * a;
+                    for (i, &b) in ref_feat[r].iter().enumerate() {
+                        f[i] = b;
+                        f[c + i] = b * b;
+                    }
+                }
+                for &k in &members {
+                    branch(k, feat, ns);
+                    for &q in at {
+                        let (r, o) = (rows(q, c), rows(q, cf));
+                        let f = &mut fused[o];
+                        for (i, &a) in feat[r].iter().enumerate() {
+                            f[i] += a;
+                            f[c + i] += a * a;
+                        }
+                    }
+                }
+                let inv = 1.0 / (members.len() + 1) as f32;
+                for &q in at {
+                    let f = &mut fused[rows(q, cf)];
+                    for i in 0..c {
+                        let mean = f[i] * inv;
+                        f[i] = mean;
+                        f[c + i] = (f[c + i] * inv - mean * mean).max(0.0);
                     }
                 }
             }
-            let inv = 1.0 / (m + 1) as f32;
-            for &q in at {
-                let f = &mut fused[rows(q, cf)];
-                for i in 0..c {
-                    let mean = f[i] * inv;
-                    f[i] = mean;
-                    f[c + i] = (f[c + i] * inv - mean * mean).max(0.0);
-                }
-            }
-        }
-        Fusion::Concat => {
-            // Channels in view order, reference first: [fh·fw, (1 + m)·c2].
-            let cf = (m + 1) * c;
-            fused.resize(fw * fh * cf, 0.0);
-            for &q in at {
-                copy_row(&mut fused[rows(q, cf)][..c], &ref_feat[rows(q, c)]);
-            }
-            for k in 0..m {
-                branch(k, feat, ns);
+            Fusion::Concat => {
+                // Channels in view order, reference first: [fh·fw, (1 + group size)·c2].
+                let cf = (members.len() + 1) * c;
+                fused.resize(fw * fh * cf, 0.0);
                 for &q in at {
-                    copy_row(&mut fused[rows(q, cf)][(k + 1) * c..(k + 2) * c], &feat[rows(q, c)]);
+                    copy_row(&mut fused[rows(q, cf)][..c], &ref_feat[rows(q, c)]);
+                }
+                for (slot, &k) in members.iter().enumerate() {
+                    branch(k, feat, ns);
+                    for &q in at {
+                        copy_row(
+                            &mut fused[rows(q, cf)][(slot + 1) * c..(slot + 2) * c],
+                            &feat[rows(q, c)],
+                        );
+                    }
                 }
             }
         }
+        net.head_planned(
+            fused,
+            fw,
+            &plan.scores,
+            cost,
+            &mut out[g * scores..(g + 1) * scores],
+            ns,
+        );
     }
-    net.head_planned(fused, fw, &plan.scores, cost, &mut out[..scores], ns);
 }
 
 /// The host engine prepared for one depth map (see the module docs).
@@ -938,8 +986,13 @@ pub(crate) struct PreparedLearned<'a> {
     ref_features: Vec<Vec<f32>>,
     /// The cascade's choice of planes per anchor (None: all planes).
     cascade: Option<AnchorPlanes>,
-    /// 2-view mode: each pair scored alone, combined per pixel by this consensus.
-    pairs: Option<Consensus>,
+    /// Source groups scored alone (1: all views fused; one per source: the 2-view mode);
+    /// source k is in group k mod `groups`.
+    groups: usize,
+    /// One source per group, fused in the 2-view order of burn's mean (the stereo mode).
+    pairs: bool,
+    /// How the groups combine per pixel (None with one group).
+    consensus: Option<Consensus>,
     /// One call's tile scores, kept between calls.  // [P, groups · gx·gy] tile-major
     blocks: Mutex<Vec<f32>>,
 }
@@ -956,7 +1009,7 @@ impl PreparedCost for PreparedLearned<'_> {
             )));
         }
         let m = self.sources.len();
-        let groups = if self.pairs.is_some() { m } else { 1 };
+        let groups = self.groups;
         let layout = &self.layout;
         let per_plane = groups * layout.gx * layout.gy;
         let mut blocks = self.blocks.lock().unwrap_or_else(|p| p.into_inner());
@@ -983,7 +1036,8 @@ impl PreparedCost for PreparedLearned<'_> {
                     rf,
                     &self.sources,
                     homs,
-                    self.pairs.is_some(),
+                    groups,
+                    self.pairs,
                     block,
                     s,
                 )
@@ -1017,14 +1071,17 @@ impl PreparedCost for PreparedLearned<'_> {
             let p = planes.start + i;
             let plane = &blocks[i * per_plane..(i + 1) * per_plane];
             let homs = &self.homs[p * m..(p + 1) * m];
-            match self.pairs {
+            match self.consensus {
                 None => self.interpolate_row(plane, 0, 1, homs, &self.views.sources, y, dst),
-                Some(consensus) => ROW_CONSENSUS.with_borrow_mut(|(acc, pair)| {
+                Some(consensus) => ROW_CONSENSUS.with_borrow_mut(|(acc, group)| {
                     acc.reset(consensus, w);
-                    pair.resize(w, 0.0);
-                    for k in 0..m {
-                        self.interpolate_row(plane, k, m, &homs[k..k + 1], &self.views.sources[k..k + 1], y, pair);
-                        acc.add(pair); // [W] pair k → running consensus
+                    group.resize(w, 0.0);
+                    for g in 0..groups {
+                        let members = (g..m).step_by(groups);
+                        let gh: Vec<Matrix3<f64>> = members.clone().map(|k| homs[k]).collect();
+                        let gv: Vec<&View> = members.map(|k| self.views.sources[k]).collect();
+                        self.interpolate_row(plane, g, groups, &gh, &gv, y, group);
+                        acc.add(group); // [W] group g → running consensus
                     }
                     acc.finish(dst); // [W]
                 }),
@@ -1035,7 +1092,7 @@ impl PreparedCost for PreparedLearned<'_> {
 }
 
 thread_local! {
-    /// Per-thread consensus of the 2-view mode: the accumulator and one pair's row.
+    /// Per-thread consensus of the grouped modes: the accumulator and one group's row.
     static ROW_CONSENSUS: RefCell<(Accumulator, Vec<f32>)> = RefCell::new(Default::default());
 }
 

@@ -39,3 +39,4 @@ pub mod shipped;
 pub mod stereo;
 pub mod train_branch;
 pub mod training;
+pub mod view_groups;

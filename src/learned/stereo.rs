@@ -6,7 +6,7 @@
 //! pairs share it) and the pairs are combined per pixel through the classic consensus code.
 
 use crate::error::{Error, Result};
-use crate::learned::inference::LearnedCost;
+use crate::learned::inference::{Grouping, LearnedCost};
 use crate::sweep::consensus::Consensus;
 use crate::sweep::cost::{PlaneCost, PreparedCost, SweepViews};
 use crate::sweep::depth_planes::DepthPlanes;
@@ -46,7 +46,14 @@ impl PlaneCost for LearnedStereo {
 
     fn prepare<'a>(&'a self, views: &'a SweepViews<'a>, planes: &'a DepthPlanes) -> Result<Box<dyn PreparedCost + 'a>> {
         if self.pair.host_engine() {
-            return Ok(Box::new(self.pair.prepare_host(views, planes, Some(self.consensus))?));
+            return Ok(Box::new(self.pair.prepare_host(
+                views,
+                planes,
+                Some(Grouping {
+                    groups: None,
+                    consensus: self.consensus,
+                }),
+            )?));
         }
         // The burn engine: one pair at a time through the 2-view cost, as before the host engine.
         Ok(Box::new(PreparedBurnStereo {
