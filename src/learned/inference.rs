@@ -1072,15 +1072,16 @@ impl PreparedCost for PreparedLearned<'_> {
             let plane = &blocks[i * per_plane..(i + 1) * per_plane];
             let homs = &self.homs[p * m..(p + 1) * m];
             match self.consensus {
-                None => self.interpolate_row(plane, 0, 1, homs, &self.views.sources, y, dst),
-                Some(consensus) => ROW_CONSENSUS.with_borrow_mut(|(acc, group)| {
+                None => self.interpolate_row(plane, 0, 1, homs, y, dst),
+                Some(consensus) => ROW_CONSENSUS.with_borrow_mut(|(acc, group, hs)| {
                     acc.reset(consensus, w);
                     group.resize(w, 0.0);
                     for g in 0..groups {
-                        let members = (g..m).step_by(groups);
-                        let gh: Vec<Matrix3<f64>> = members.clone().map(|k| homs[k]).collect();
-                        let gv: Vec<&View> = members.map(|k| self.views.sources[k]).collect();
-                        self.interpolate_row(plane, g, groups, &gh, &gv, y, group);
+                        // The group's homographies in its sources' order, for the visibility
+                        // test (a reused buffer: no allocation per row).
+                        hs.clear();
+                        hs.extend((g..m).step_by(groups).map(|k| homs[k]));
+                        self.interpolate_row(plane, g, groups, hs, y, group);
                         acc.add(group); // [W] group g → running consensus
                     }
                     acc.finish(dst); // [W]
@@ -1092,24 +1093,25 @@ impl PreparedCost for PreparedLearned<'_> {
 }
 
 thread_local! {
-    /// Per-thread consensus of the grouped modes: the accumulator and one group's row.
-    static ROW_CONSENSUS: RefCell<(Accumulator, Vec<f32>)> = RefCell::new(Default::default());
+    /// Per-thread consensus of the grouped modes: the accumulator, one group's row and its
+    /// homographies.
+    static ROW_CONSENSUS: RefCell<(Accumulator, Vec<f32>, Vec<Matrix3<f64>>)> = RefCell::new(Default::default());
 }
 
 impl PreparedLearned<'_> {
     /// Row y of group `g` (of `groups`) of one plane's tile blocks, interpolated to pixels;
-    /// `INFINITY` where none of `sources` (with their homographies) sees the pixel's ray.
-    #[allow(clippy::too_many_arguments)]
+    /// `INFINITY` where none of the group's sources (g, g + groups, …, with their homographies
+    /// `homs` in that order) sees the pixel's ray.
     fn interpolate_row(
         &self,
         plane: &[f32],
         g: usize,
         groups: usize,
         homs: &[Matrix3<f64>],
-        sources: &[&View],
         y: usize,
         dst: &mut [f32],
     ) {
+        let sources = || self.views.sources.iter().skip(g).step_by(groups);
         let layout = &self.layout;
         let value = |gxi: usize, gyi: usize| {
             let ((i, a), (j, b)) = (layout.col[gxi], layout.row[gyi]);
@@ -1119,7 +1121,7 @@ impl PreparedLearned<'_> {
         };
         let (y0, y1, wy) = anchors(y, layout.stride, layout.gy);
         for (x, d) in dst.iter_mut().enumerate() {
-            *d = if !seen(homs, sources, x, y) {
+            *d = if !seen(homs, sources(), x, y) {
                 f32::INFINITY
             } else {
                 let (x0, x1, wx) = anchors(x, layout.stride, layout.gx);
@@ -1156,7 +1158,7 @@ fn lerp(a: f32, b: f32, t: f32) -> f32 {
 
 /// Whether some source sees reference pixel (x, y) at the plane of `homs`.
 #[inline]
-fn seen(homs: &[Matrix3<f64>], sources: &[&View], x: usize, y: usize) -> bool {
+fn seen<'v>(homs: &[Matrix3<f64>], sources: impl IntoIterator<Item = &'v &'v View>, x: usize, y: usize) -> bool {
     homs.iter().zip(sources).any(|(hm, v)| {
         let (u, vv) = apply(hm, x as f64, y as f64);
         u >= 0.0 && vv >= 0.0 && u <= (v.image.width - 1) as f64 && vv <= (v.image.height - 1) as f64
