@@ -529,7 +529,7 @@ impl LearnedCost {
             for y in 0..h {
                 let (y0, y1, wy) = anchors(y, stride, gy);
                 for x in 0..w {
-                    plane[y * w + x] = if !seen(&homs[p], &views.sources, x, y) {
+                    plane[y * w + x] = if !seen(homs[p].iter().zip(&views.sources), x, y) {
                         f32::INFINITY
                     } else {
                         let (x0, x1, wx) = anchors(x, stride, gx);
@@ -880,14 +880,14 @@ fn host_tile_plane(
         }
         return;
     }
-    let mut members = Vec::with_capacity(m);
     for g in 0..groups {
-        members.clear();
-        members.extend((g..m).step_by(groups)); // this group's sources
+        // This group's sources (no buffer: this runs once per tile and plane).
+        let members = || (g..m).step_by(groups);
+        let size = (m - g).div_ceil(groups);
         match net.fusion() {
             Fusion::Mean => {
                 fused.resize(fw * fh * c, 0.0);
-                for (slot, &k) in members.iter().enumerate() {
+                for (slot, k) in members().enumerate() {
                     branch(k, feat, ns);
                     for &q in at {
                         let r = rows(q, c);
@@ -898,7 +898,7 @@ fn host_tile_plane(
                         }
                     }
                 }
-                let n = (members.len() + 1) as f32;
+                let n = (size + 1) as f32;
                 for &q in at {
                     let r = rows(q, c);
                     fused[r.clone()]
@@ -921,7 +921,7 @@ fn host_tile_plane(
                         f[c + i] = b * b;
                     }
                 }
-                for &k in &members {
+                for k in members() {
                     branch(k, feat, ns);
                     for &q in at {
                         let (r, o) = (rows(q, c), rows(q, cf));
@@ -932,7 +932,7 @@ fn host_tile_plane(
                         }
                     }
                 }
-                let inv = 1.0 / (members.len() + 1) as f32;
+                let inv = 1.0 / (size + 1) as f32;
                 for &q in at {
                     let f = &mut fused[rows(q, cf)];
                     for i in 0..c {
@@ -944,12 +944,12 @@ fn host_tile_plane(
             }
             Fusion::Concat => {
                 // Channels in view order, reference first: [fh·fw, (1 + group size)·c2].
-                let cf = (members.len() + 1) * c;
+                let cf = (size + 1) * c;
                 fused.resize(fw * fh * cf, 0.0);
                 for &q in at {
                     copy_row(&mut fused[rows(q, cf)][..c], &ref_feat[rows(q, c)]);
                 }
-                for (slot, &k) in members.iter().enumerate() {
+                for (slot, k) in members().enumerate() {
                     branch(k, feat, ns);
                     for &q in at {
                         copy_row(
@@ -1073,15 +1073,11 @@ impl PreparedCost for PreparedLearned<'_> {
             let homs = &self.homs[p * m..(p + 1) * m];
             match self.consensus {
                 None => self.interpolate_row(plane, 0, 1, homs, y, dst),
-                Some(consensus) => ROW_CONSENSUS.with_borrow_mut(|(acc, group, hs)| {
+                Some(consensus) => ROW_CONSENSUS.with_borrow_mut(|(acc, group)| {
                     acc.reset(consensus, w);
                     group.resize(w, 0.0);
                     for g in 0..groups {
-                        // The group's homographies in its sources' order, for the visibility
-                        // test (a reused buffer: no allocation per row).
-                        hs.clear();
-                        hs.extend((g..m).step_by(groups).map(|k| homs[k]));
-                        self.interpolate_row(plane, g, groups, hs, y, group);
+                        self.interpolate_row(plane, g, groups, homs, y, group);
                         acc.add(group); // [W] group g → running consensus
                     }
                     acc.finish(dst); // [W]
@@ -1093,15 +1089,14 @@ impl PreparedCost for PreparedLearned<'_> {
 }
 
 thread_local! {
-    /// Per-thread consensus of the grouped modes: the accumulator, one group's row and its
-    /// homographies.
-    static ROW_CONSENSUS: RefCell<(Accumulator, Vec<f32>, Vec<Matrix3<f64>>)> = RefCell::new(Default::default());
+    /// Per-thread consensus of the grouped modes: the accumulator and one group's row.
+    static ROW_CONSENSUS: RefCell<(Accumulator, Vec<f32>)> = RefCell::new(Default::default());
 }
 
 impl PreparedLearned<'_> {
     /// Row y of group `g` (of `groups`) of one plane's tile blocks, interpolated to pixels;
-    /// `INFINITY` where none of the group's sources (g, g + groups, …, with their homographies
-    /// `homs` in that order) sees the pixel's ray.
+    /// `INFINITY` where none of the group's sources (g, g + groups, …; `homs` holds all m
+    /// sources' homographies of the plane) sees the pixel's ray.
     fn interpolate_row(
         &self,
         plane: &[f32],
@@ -1111,7 +1106,10 @@ impl PreparedLearned<'_> {
         y: usize,
         dst: &mut [f32],
     ) {
-        let sources = || self.views.sources.iter().skip(g).step_by(groups);
+        let group = || {
+            let sources = self.views.sources.iter().skip(g).step_by(groups);
+            homs.iter().skip(g).step_by(groups).zip(sources)
+        };
         let layout = &self.layout;
         let value = |gxi: usize, gyi: usize| {
             let ((i, a), (j, b)) = (layout.col[gxi], layout.row[gyi]);
@@ -1121,7 +1119,7 @@ impl PreparedLearned<'_> {
         };
         let (y0, y1, wy) = anchors(y, layout.stride, layout.gy);
         for (x, d) in dst.iter_mut().enumerate() {
-            *d = if !seen(homs, sources(), x, y) {
+            *d = if !seen(group(), x, y) {
                 f32::INFINITY
             } else {
                 let (x0, x1, wx) = anchors(x, layout.stride, layout.gx);
@@ -1156,10 +1154,10 @@ fn lerp(a: f32, b: f32, t: f32) -> f32 {
     if t == 0.0 { a } else { a * (1.0 - t) + b * t }
 }
 
-/// Whether some source sees reference pixel (x, y) at the plane of `homs`.
+/// Whether some source sees reference pixel (x, y), each with its homography of the plane.
 #[inline]
-fn seen<'v>(homs: &[Matrix3<f64>], sources: impl IntoIterator<Item = &'v &'v View>, x: usize, y: usize) -> bool {
-    homs.iter().zip(sources).any(|(hm, v)| {
+fn seen<'v>(sources: impl IntoIterator<Item = (&'v Matrix3<f64>, &'v &'v View)>, x: usize, y: usize) -> bool {
+    sources.into_iter().any(|(hm, v)| {
         let (u, vv) = apply(hm, x as f64, y as f64);
         u >= 0.0 && vv >= 0.0 && u <= (v.image.width - 1) as f64 && vv <= (v.image.height - 1) as f64
     })
