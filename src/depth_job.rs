@@ -268,7 +268,7 @@ pub fn build_cost(spec: &DepthJobSpec, sources: usize) -> Result<Box<dyn PlaneCo
             };
             if spec.similarity == Similarity::LearnedStereo {
                 Box::new(LearnedStereo::new(cost, consensus)?)
-            } else if let Some(groups) = spec.view_groups {
+            } else if let Some(groups) = spec.view_groups.or_else(|| auto_view_groups(&cost, sources)) {
                 Box::new(LearnedGroups::new(cost, groups, consensus)?)
             } else {
                 Box::new(cost)
@@ -287,6 +287,18 @@ pub fn build_cost(spec: &DepthJobSpec, sources: usize) -> Result<Box<dyn PlaneCo
             )?)
         }
     })
+}
+
+/// Without `--view-groups`: the groups a learned n-view model (mean or mean_var fusion) gets
+/// when the sweep has more sources than it was trained with, i.e. blocks of the ranking of at
+/// most its trained size ([`crate::learned::inference::rank_blocks`]). With the shipped model
+/// (5 views), 9 views score as 2 groups of 4: its fused score stays in the distribution it was
+/// trained on, and the 5-view sweep's sources form the first group. None otherwise (a fixed-view
+/// model, the burn engine, or no more sources than trained).
+fn auto_view_groups(cost: &LearnedCost, sources: usize) -> Option<usize> {
+    let config = cost.config();
+    let trained = config.views.saturating_sub(1).max(1);
+    (config.fusion.any_views() && cost.host_engine() && sources > trained).then(|| sources.div_ceil(trained))
 }
 
 /// A rayon pool with `threads` workers (all cores when None or 0).

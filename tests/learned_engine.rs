@@ -287,12 +287,14 @@ fn blend_adds_weighted_zncc_to_the_learned_cost() {
 }
 
 /// `--view-groups G` on real Art tiles: G = 1 is the plain learned cost bit for bit; G = 2 is,
-/// per pixel, the consensus of the plain cost on each group's views (sources 0, 3 and 2, 4 of
-/// the ranked 0, 2, 3, 4), for the tiny pooled mean-fusion model and the shipped dense
-/// mean/variance one.
+/// per pixel, the consensus of the plain cost on each group's views (blocks of the ranking:
+/// sources 0, 2 and 3, 4 of the ranked 0, 2, 3, 4), for the tiny pooled mean-fusion model and
+/// the shipped dense mean/variance one. More sources than the model's trained 4 get blocks of 4
+/// without `--view-groups`.
 #[test]
 fn view_groups_combine_the_groups_plain_costs() {
     use mpsim::depth_job::{DepthJobSpec, Similarity, build_cost};
+    use mpsim::learned::inference::rank_blocks;
     use mpsim::learned::view_groups::LearnedGroups;
     let scene = art();
     let v = views(&scene);
@@ -333,7 +335,7 @@ fn view_groups_combine_the_groups_plain_costs() {
                 reference: v.reference,
                 sources: ks.iter().map(|&k| v.sources[k]).collect(),
             };
-            let (g0, g1) = (run(&build(), &group([0, 2])), run(&build(), &group([1, 3])));
+            let (g0, g1) = (run(&build(), &group([0, 1])), run(&build(), &group([2, 3])));
             let mut finite = 0;
             for i in 0..len {
                 let expected = consensus.combine(&[g0[i], g1[i]]);
@@ -359,6 +361,21 @@ fn view_groups_combine_the_groups_plain_costs() {
     .err()
     .expect("G = 0 is refused");
     assert!(err.to_string().contains("--view-groups"), "{err}");
+    // The engine's strided groups (g, g + G, …) hold these ranks: blocks.
+    assert_eq!(rank_blocks(8, 2), [0, 4, 1, 5, 2, 6, 3, 7]);
+    assert_eq!(rank_blocks(5, 2), [0, 3, 1, 4, 2]);
+    assert_eq!(rank_blocks(4, 1), [0, 1, 2, 3]);
+    assert_eq!(rank_blocks(3, 3), [0, 1, 2]);
+    let learned = DepthJobSpec::new("unused", "1", Similarity::Learned);
+    let name = |spec: &DepthJobSpec, sources: usize| build_cost(spec, sources).unwrap().name();
+    assert!(!name(&learned, 4).contains("groups"), "{}", name(&learned, 4));
+    assert!(name(&learned, 8).contains("-groups2-mean"), "{}", name(&learned, 8));
+    assert!(name(&learned, 9).contains("-groups3-mean"), "{}", name(&learned, 9));
+    let all_fused = DepthJobSpec {
+        view_groups: Some(1),
+        ..learned.clone()
+    };
+    assert!(name(&all_fused, 8).contains("-groups1-"), "{}", name(&all_fused, 8));
     let mut spec = DepthJobSpec::new("unused", "1", Similarity::Zncc);
     spec.view_groups = Some(2);
     let err = build_cost(&spec, 4).err().expect("--view-groups on zncc is refused");

@@ -87,9 +87,11 @@ pub struct SweepArgs {
     /// scores, per tile, only the planes its pixels nominated (±1); the others cost +∞.
     #[arg(long, value_name = "K")]
     pub prune: Option<usize>,
-    /// Beyond the paper: score the sources of --similarity learned in G groups (source k in
-    /// group k mod G), each fused with the reference alone, and combine the groups per pixel by
-    /// --consensus; robust to a source that spoils the fused score (occluded, drifted).
+    /// Beyond the paper: score the sources of --similarity learned in G groups (blocks of the
+    /// source ranking: the first ⌈m/G⌉, the next, …), each fused with the reference alone, and
+    /// combine the groups per pixel by --consensus; robust to sources that spoil the fused score
+    /// (occluded, drifted). Default: blocks of the model's trained size when there are more
+    /// sources than that (9 views with a 5-view model: 2 groups of 4); 1 fuses all views.
     #[arg(long, value_name = "G")]
     pub view_groups: Option<usize>,
     /// How the learned score p(similar) becomes a cost: neg-log (−ln p, the default), one-minus

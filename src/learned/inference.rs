@@ -113,10 +113,30 @@ impl Cascade {
 /// for pairs).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Grouping {
-    /// Number of groups (source k joins group k mod G, so each group gets sources from the
-    /// whole ranking); None: one group per source, the 2-view mode.
+    /// Number of groups, each a block of the selection's ranking (the first ⌈m/G⌉ sources,
+    /// the next, …; [`rank_blocks`]); None: one group per source, the 2-view mode.
     pub groups: Option<usize>,
     pub consensus: Consensus,
+}
+
+/// Source order that makes the engine's strided groups (group g = positions g, g + G, …)
+/// contiguous blocks of the ranking: `order[position]` = rank. Group g gets ⌈(m − g)/G⌉
+/// sources, ranks after group g − 1's. Why blocks: the best-ranked sources stay together (with
+/// G = 2 and 8 sources, the first group is the 5-view sweep's), and a run of bad views (a
+/// tracking break on one side of a video) spoils one group, not all. Interleaved groups
+/// measured 16.62 / 14.35 % within 5 % of the depth on SUN3D 000957 / 000959 at 9 views,
+/// blocks 29.72 / 22.84 (5 views: 29.51 / 20.98).
+pub fn rank_blocks(m: usize, groups: usize) -> Vec<usize> {
+    let groups = groups.clamp(1, m.max(1));
+    let mut order = vec![0; m];
+    let mut rank = 0;
+    for g in 0..groups {
+        for position in (g..m).step_by(groups) {
+            order[position] = rank;
+            rank += 1;
+        }
+    }
+    order
 }
 
 impl Grouping {
@@ -307,21 +327,21 @@ impl LearnedCost {
             Some(g) => g.groups_for(m)?,
         };
         self.check_views(1 + m.div_ceil(groups))?;
+        // The engine groups by stride; this order makes its groups blocks of the ranking.
+        let ordered: Vec<&'a View> = rank_blocks(m, groups).into_iter().map(|k| views.sources[k]).collect();
         let r = views.reference;
         let (w, h) = (r.image.width, r.image.height);
         let nw = self.config.input_norm();
         let (reference, sources) = rayon::join(
             || NormalizedImage::for_net(&r.image, nw),
             || {
-                views
-                    .sources
+                ordered
                     .par_iter()
                     .map(|v| NormalizedImage::for_net(&v.image, nw))
                     .collect::<Vec<_>>()
             },
         );
-        let base: Vec<PlaneHomography> = views
-            .sources
+        let base: Vec<PlaneHomography> = ordered
             .iter()
             .map(|v| PlaneHomography::new(&r.camera, &v.camera))
             .collect();
@@ -350,6 +370,7 @@ impl LearnedCost {
             net,
             cost: self.opts.cost,
             views,
+            ordered,
             sources,
             homs,
             layout,
@@ -976,6 +997,8 @@ pub(crate) struct PreparedLearned<'a> {
     net: &'a HostNet,
     cost: ScoreCost,
     views: &'a SweepViews<'a>,
+    /// The sources in the engine's order ([`rank_blocks`]); `sources` and `homs` follow it.
+    ordered: Vec<&'a View>,
     sources: Vec<NormalizedImage>,
     /// Plane homographies, `m` per plane.  // [planes · m]
     homs: Vec<Matrix3<f64>>,
@@ -987,7 +1010,7 @@ pub(crate) struct PreparedLearned<'a> {
     /// The cascade's choice of planes per anchor (None: all planes).
     cascade: Option<AnchorPlanes>,
     /// Source groups scored alone (1: all views fused; one per source: the 2-view mode);
-    /// source k is in group k mod `groups`.
+    /// source k of `ordered` is in group k mod `groups`.
     groups: usize,
     /// One source per group, fused in the 2-view order of burn's mean (the stereo mode).
     pairs: bool,
@@ -1107,7 +1130,7 @@ impl PreparedLearned<'_> {
         dst: &mut [f32],
     ) {
         let group = || {
-            let sources = self.views.sources.iter().skip(g).step_by(groups);
+            let sources = self.ordered.iter().skip(g).step_by(groups);
             homs.iter().skip(g).step_by(groups).zip(sources)
         };
         let layout = &self.layout;

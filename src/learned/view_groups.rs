@@ -1,16 +1,21 @@
 //! `--view-groups G` (beyond the paper): the learned n-view network on groups of sources. The
-//! sources are split into G groups (source k, in the selection's order, joins group k mod G, so
-//! every group spans the ranking), each group is fused with the reference and scored on its
-//! own, and `--consensus` combines the G group costs per pixel, as it combines pairs for the
-//! classic costs.
+//! sources are split into G blocks of the selection's ranking (the first ⌈m/G⌉ sources, then
+//! the next, …; [`crate::learned::inference::rank_blocks`]), each group is fused with the
+//! reference and scored on its own, and `--consensus` combines the G group costs per pixel, as
+//! it combines pairs for the classic costs. Without `--view-groups`, a sweep with more sources
+//! than the model was trained with gets blocks of the trained size automatically
+//! (`depth_job::auto_view_groups`: 9 views with the shipped 5-view model are 2 groups of 4).
 //!
-//! Why: the network's mean/variance fusion weighs every view alike, so one source that is
-//! occluded, drifted or barely overlapping spoils the fused score of the whole tuple; more
-//! views then bring more such sources (on SUN3D, 9 views scored 19.32 % within 5 % of the
-//! depth against 21.27 % with 5, while ZNCC best-2 gained: 21.61 → 24.25). Groups the size the
-//! network was trained on (4 sources) keep each score in distribution, and a best-K
-//! consensus drops the spoilt groups. Each source's branch still runs once per plane; the
-//! head runs once per group.
+//! Why: the network's mean/variance fusion weighs every view alike, so sources that do not fit
+//! (occluded, drifted, a tracking break) spoil the fused score of the whole tuple, and more
+//! views bring more of them. On SUN3D 000957 the four frames before it are off (two-view ZNCC
+//! sweeps with any of 000941–000953 put ≤ 5 % of the pixels within 5 % of the GT depth); fused
+//! with the four good ones (9 views) the learned map fell from 29.5 to 15.0 % within 5 %, ZNCC's
+//! mean only from 30.9 to 30.3. As two blocks of 4 with the mean consensus: 29.7 %. The spoilt
+//! group's cost is nearly flat over the planes, so it shifts the mean without moving its
+//! minimum; the good group keeps its trained-size score. Interleaved groups (source k in group
+//! k mod G) put bad views in every group and gave 16.6 %. Each source's branch still runs
+//! once per plane; the head runs once per group.
 //!
 //! Host engine only (the CPU path); `G = 1` is the plain learned cost.
 
