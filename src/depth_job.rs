@@ -22,6 +22,7 @@ use crate::scene::{DepthRange, Scene};
 use crate::sweep::blend::BlendedCost;
 use crate::sweep::consensus::{Consensus, PairwiseConsensus};
 use crate::sweep::cost::{PlaneCost, SweepViews};
+use crate::sweep::cost_filter::TexturedBox;
 use crate::sweep::depth_planes::DepthPlanes;
 use crate::sweep::descriptor::DescriptorCost;
 use crate::sweep::pairwise::{check_window, check_window_fits};
@@ -86,6 +87,8 @@ pub struct DepthJobSpec {
     pub scale: f64,
     pub consensus: Consensus,
     pub box_filter: usize,
+    /// `--textured-box M --texture-std T`: box M instead of `box_filter` on textured pixels.
+    pub textured_box: Option<TexturedBox>,
     pub subpixel: bool,
     /// Learned model (None: the shipped one).
     pub model: Option<PathBuf>,
@@ -125,6 +128,7 @@ impl DepthJobSpec {
             scale: 1.0,
             consensus: Consensus::Mean,
             box_filter: 0,
+            textured_box: None,
             subpixel: true,
             model: None,
             backend: BackendKind::Flex,
@@ -403,6 +407,7 @@ pub fn prepare_scene(spec: &DepthJobSpec, full: Scene) -> Result<PreparedSweep> 
     SweepOptions {
         box_filter: spec.box_filter,
         subpixel: spec.subpixel,
+        textured_box: spec.textured_box,
     }
     .validate_for(reference.width, reference.height)?;
     Ok(PreparedSweep {
@@ -593,6 +598,7 @@ pub fn sweep(spec: &DepthJobSpec) -> Result<DepthJob> {
     let options = SweepOptions {
         box_filter: spec.box_filter,
         subpixel: spec.subpixel,
+        textured_box: spec.textured_box,
     };
     let views = prep.views();
     let (w, h) = (views.reference.image.width, views.reference.image.height);
@@ -647,6 +653,7 @@ pub fn sweep(spec: &DepthJobSpec) -> Result<DepthJob> {
         window: Some(spec.window()),
         consensus: Some(spec.consensus.to_string()),
         box_filter: Some(spec.box_filter),
+        textured_box: spec.textured_box.map(|t| (t.size, t.min_std)),
         subpixel: Some(spec.subpixel),
         seconds: Some(seconds),
         width: Some(w),

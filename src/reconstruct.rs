@@ -117,6 +117,7 @@ fn settings(args: &DepthJobSpec) -> serde_json::Value {
         "scale": args.scale,
         "consensus": args.consensus.to_string(),
         "box_filter": args.box_filter,
+        "textured_box": args.textured_box.map(|t| (t.size, t.min_std)),
         "depth_range": args.depth_range.map(|r| [r.min, r.max]),
         "model": args.model.as_ref().map(|m| m.display().to_string()),
         "prune": args.prune,
@@ -308,6 +309,7 @@ impl ReconstructJob {
         let result = PlaneSweep::new(SweepOptions {
             box_filter: args.box_filter,
             subpixel: args.subpixel,
+            textured_box: args.textured_box,
         })
         .run(&prep.views(), &prep.planes, cost)?;
         let seconds = t.elapsed().as_secs_f64();

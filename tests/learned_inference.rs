@@ -154,6 +154,7 @@ fn tiny_model_recovers_depth_on_held_out_dolls() {
     let sweep = PlaneSweep::new(SweepOptions {
         box_filter: 0,
         subpixel: false,
+        ..Default::default()
     });
     let depth = sweep.run(&views, &planes, &cost).unwrap().depth;
     let gt = reference.gt_depth.as_ref().unwrap();

@@ -260,9 +260,89 @@ fn textured_plane_is_recovered_to_sub_plane_accuracy() {
     let result = PlaneSweep::new(SweepOptions {
         box_filter: 5,
         subpixel: false,
+        ..Default::default()
     })
     .run(&sweep_views, &planes, &cost)
     .unwrap();
     let good = result.plane.iter().filter(|p| p.is_finite() && **p == 21.0).count();
     assert!(good > w * h * 8 / 10, "{good} of {} pixels at the nearest plane", w * h);
+}
+
+/// `--textured-box`: every pixel's cost curve gets one box, so on the real Art sample each pixel
+/// of the adaptive sweep has the depth of the large-box sweep where the reference is weakly
+/// textured and of the small-box sweep where it is textured, bit for bit; thresholds 0 and ∞
+/// are the two plain sweeps. Sizes it cannot run are refused.
+#[test]
+fn textured_box_takes_each_pixels_box_from_the_texture_mask() {
+    use mpsim::scene::Scene;
+    use mpsim::sweep::cost_filter::{TexturedBox, texture_mask};
+    let scene: Scene = mpsim::readers::load_scene(
+        &std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("data/sample/Art-third"),
+        None,
+    )
+    .unwrap();
+    let at = |n: &str| &scene.views[scene.view_index(n).unwrap()];
+    let views = SweepViews {
+        reference: at("1"),
+        sources: vec![at("0"), at("2"), at("3"), at("4")],
+    };
+    let planes = DepthPlanes::new(scene.depth_range.unwrap(), 48).unwrap();
+    let cost = PairwiseConsensus::new(Zncc::new(5).unwrap(), Consensus::Mean);
+    let sweep = |box_filter: usize, textured_box: Option<TexturedBox>| {
+        PlaneSweep::new(SweepOptions {
+            box_filter,
+            subpixel: true,
+            textured_box,
+        })
+        .quiet()
+        .run(&views, &planes, &cost)
+        .unwrap()
+        .depth
+        .data
+    };
+    let (large, small) = (sweep(9, None), sweep(5, None));
+    let textured = |min_std: f32| Some(TexturedBox { size: 5, min_std });
+    assert_eq!(sweep(9, textured(0.0)), small, "every pixel is textured at threshold 0");
+    assert_eq!(sweep(9, textured(1e9)), large, "no pixel is textured at threshold 10⁹");
+    let mask = texture_mask(&views.reference.image, 9, 12.0);
+    let share = mask.iter().filter(|&&t| t).count() as f64 / mask.len() as f64;
+    assert!((0.1..0.9).contains(&share), "the threshold splits the sample: {share}");
+    let adaptive = sweep(9, textured(12.0));
+    let mut differ = 0;
+    for (i, &d) in adaptive.iter().enumerate() {
+        let expected = if mask[i] { small[i] } else { large[i] };
+        assert_eq!(d.to_bits(), expected.to_bits(), "pixel {i} (textured: {})", mask[i]);
+        differ += usize::from(small[i] != large[i]);
+    }
+    assert!(differ > 1000, "the two boxes disagree somewhere: {differ}");
+    for bad in [
+        TexturedBox { size: 9, min_std: 8.0 },
+        TexturedBox { size: 0, min_std: 8.0 },
+        TexturedBox {
+            size: 5,
+            min_std: f32::NAN,
+        },
+    ] {
+        let options = SweepOptions {
+            box_filter: 9,
+            subpixel: true,
+            textured_box: Some(bad),
+        };
+        let err = options.validate_for(100, 100).expect_err("refused");
+        assert!(err.to_string().contains("--textured-box"), "{err}");
+    }
+}
+
+/// The texture mask: a flat image has none, a checkerboard is textured everywhere.
+#[test]
+fn texture_mask_marks_the_grey_level_spread() {
+    use mpsim::sweep::cost_filter::texture_mask;
+    let mut flat = GrayImage::new(20, 10);
+    flat.data.fill(100.0);
+    assert!(texture_mask(&flat, 5, 1.0).iter().all(|&t| !t));
+    let mut checker = GrayImage::new(20, 10);
+    for (i, v) in checker.data.iter_mut().enumerate() {
+        *v = if (i % 20 + i / 20) % 2 == 0 { 0.0 } else { 50.0 };
+    }
+    assert!(texture_mask(&checker, 5, 20.0).iter().all(|&t| t));
 }

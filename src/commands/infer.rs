@@ -3,12 +3,13 @@
 //! PLY, the COLMAP dense array and `sweep.json`. The job is [`crate::depth_job`]; this file is
 //! its arguments.
 
-pub use crate::depth_job::Similarity;
+use crate::depth_job::Similarity;
 use crate::depth_job::{DepthJobSpec, OUTPUT_FILES, default_error_threshold, sweep, thread_pool, write_outputs};
 use crate::error::{Error, Result};
 use crate::learned::backend::BackendKind;
 use crate::learned::inference::{Engine, ScoreCost};
 use crate::scene::DepthRange;
+pub use crate::sweep::cost_filter::TexturedBox;
 use std::path::PathBuf;
 
 #[derive(clap::Args, Debug, Clone)]
@@ -65,6 +66,15 @@ pub struct SweepArgs {
     /// Box filter side on each plane's costs (0 = off).
     #[arg(long, default_value_t = 0)]
     pub box_filter: usize,
+    /// Beyond the paper: box side M (smaller than --box-filter; 1 = none) on the pixels where
+    /// the reference is textured, i.e. its grey-level standard deviation over the --box-filter
+    /// window reaches --texture-std.
+    #[arg(long, value_name = "M", requires = "box_filter")]
+    pub textured_box: Option<usize>,
+    /// Grey-level standard deviation (0–255) from which a pixel counts as textured for
+    /// --textured-box.
+    #[arg(long, value_name = "T", default_value_t = 8.0, requires = "textured_box")]
+    pub texture_std: f32,
     /// Depth range to sweep, in the scene's unit (default: the scene's own range).
     #[arg(long, num_args = 2, value_names = ["MIN", "MAX"], allow_negative_numbers = true)]
     pub depth_range: Option<Vec<f64>>,
@@ -159,6 +169,10 @@ impl SweepArgs {
             scale: self.scale,
             consensus: self.consensus.parse()?,
             box_filter: self.box_filter,
+            textured_box: self.textured_box.map(|size| TexturedBox {
+                size,
+                min_std: self.texture_std,
+            }),
             subpixel: !self.no_subpixel,
             model: self.model.clone(),
             backend: self.backend,

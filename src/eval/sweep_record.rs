@@ -46,6 +46,9 @@ pub struct SweepRecord {
     pub consensus: Option<String>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub box_filter: Option<usize>,
+    /// `--textured-box M --texture-std T` as [M, T].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub textured_box: Option<(usize, f32)>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub subpixel: Option<bool>,
     /// Sweep time.

@@ -10,7 +10,7 @@
 use crate::depth_map::DepthMap;
 use crate::error::{Error, Result};
 use crate::sweep::cost::{PlaneCost, SweepViews};
-use crate::sweep::cost_filter::box_filter_plane;
+use crate::sweep::cost_filter::{TexturedBox, adaptive_box_filter_plane, box_filter_plane, texture_mask};
 use crate::sweep::depth_planes::DepthPlanes;
 use crate::sweep::winner::RunningWinner;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -22,6 +22,8 @@ pub struct SweepOptions {
     pub box_filter: usize,
     /// Parabola refinement of the winning plane.
     pub subpixel: bool,
+    /// A smaller box on textured pixels (with `box_filter` > 1).
+    pub textured_box: Option<TexturedBox>,
 }
 
 impl Default for SweepOptions {
@@ -29,6 +31,7 @@ impl Default for SweepOptions {
         SweepOptions {
             box_filter: 0,
             subpixel: true,
+            textured_box: None,
         }
     }
 }
@@ -40,6 +43,14 @@ impl SweepOptions {
             return Err(Error::config(format!(
                 "box filter {0}×{0} is larger than the {width}×{height} reference image",
                 self.box_filter
+            )));
+        }
+        if let Some(t) = self.textured_box
+            && (t.size == 0 || t.size >= self.box_filter || !(t.min_std.is_finite() && t.min_std >= 0.0))
+        {
+            return Err(Error::config(format!(
+                "--textured-box {} must be ≥ 1 and smaller than --box-filter {}, and --texture-std ≥ 0 (got {})",
+                t.size, self.box_filter, t.min_std
             )));
         }
         Ok(())
@@ -89,6 +100,10 @@ impl PlaneSweep {
         self.options.validate_for(w, h)?;
         // Once per depth map: everything that does not depend on the plane being scored.
         let prepared = cost.prepare(views, planes)?;
+        let textured = self
+            .options
+            .textured_box
+            .map(|t| (t, texture_mask(&reference.image, self.options.box_filter, t.min_std)));
         let per_call = cost.planes_per_call().max(1);
         let concurrent = cost.concurrent_calls();
         let calls_per_chunk = if concurrent {
@@ -122,7 +137,12 @@ impl PlaneSweep {
                 prepared.cost_planes(first..first + n, out)?;
                 if self.options.box_filter > 1 {
                     for slice in out.chunks_exact_mut(pixels) {
-                        box_filter_plane(slice, w, h, self.options.box_filter);
+                        match &textured {
+                            Some((t, mask)) => {
+                                adaptive_box_filter_plane(slice, w, h, self.options.box_filter, *t, mask)
+                            }
+                            None => box_filter_plane(slice, w, h, self.options.box_filter),
+                        }
                     }
                 }
                 Ok(())
