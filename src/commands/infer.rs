@@ -3,13 +3,13 @@
 //! PLY, the COLMAP dense array and `sweep.json`. The job is [`crate::depth_job`]; this file is
 //! its arguments.
 
-use crate::depth_job::Similarity;
+pub use crate::depth_job::Similarity;
 use crate::depth_job::{DepthJobSpec, OUTPUT_FILES, default_error_threshold, sweep, thread_pool, write_outputs};
 use crate::error::{Error, Result};
 use crate::learned::backend::BackendKind;
 use crate::learned::inference::{Engine, ScoreCost};
 use crate::scene::DepthRange;
-pub use crate::sweep::cost_filter::TexturedBox;
+use crate::sweep::cost_filter::TexturedBox;
 use std::path::PathBuf;
 
 #[derive(clap::Args, Debug, Clone)]
