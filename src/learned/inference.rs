@@ -369,7 +369,7 @@ impl LearnedCost {
         Ok(PreparedLearned {
             net,
             cost: self.opts.cost,
-            views,
+            reference: r,
             ordered,
             sources,
             homs,
@@ -996,7 +996,7 @@ fn host_tile_plane(
 pub(crate) struct PreparedLearned<'a> {
     net: &'a HostNet,
     cost: ScoreCost,
-    views: &'a SweepViews<'a>,
+    reference: &'a View,
     /// The sources in the engine's order ([`rank_blocks`]); `sources` and `homs` follow it.
     ordered: Vec<&'a View>,
     sources: Vec<NormalizedImage>,
@@ -1022,7 +1022,7 @@ pub(crate) struct PreparedLearned<'a> {
 
 impl PreparedCost for PreparedLearned<'_> {
     fn cost_planes(&self, planes: Range<usize>, out: &mut [f32]) -> Result<()> {
-        let r = self.views.reference;
+        let r = self.reference;
         let (w, h) = (r.image.width, r.image.height);
         let np = planes.len();
         if out.len() != np * w * h {
