@@ -63,6 +63,7 @@
 //! `LearnedCost::sweep_flops`), and with `--prune K` adds the ZNCC 9×9 pass and scores at most
 //! the share 3K / planes of the planes (each pixel's K nominations ±1).
 
+use crate::learned::host_net::head_block_rows;
 use crate::limits::format_bytes;
 
 /// The process before any image: binary, allocator arenas, thread stacks (measured: 21 MB peak
@@ -433,7 +434,9 @@ pub fn estimate_memory(s: &JobSizes) -> MemoryEstimate {
                 0.0
             };
             let kk = (net.head_kernel * net.head_kernel) as f64 * fused;
-            let head_block = HOST_BLOCK_FLOATS / kk.max(1.0) * net.head_channels as f64 * 2.0;
+            // One head GEMM's output and hidden layer, and its im2col rows beyond the block.
+            let head_rows = head_block_rows(kk as usize, net.head_channels) as f64;
+            let head_block = head_rows * net.head_channels as f64 * 2.0 + (head_rows * kk - HOST_BLOCK_FLOATS).max(0.0);
             let per_thread = f
                 * ((tw * th) as f64
                     + a1 * net.channels1 as f64
@@ -472,7 +475,7 @@ pub fn estimate_memory(s: &JobSizes) -> MemoryEstimate {
                     bytes: px * 8.0 * k as f64
                         + threads * px * (f + f + 6.0)
                         + px * 12.0
-                        + anchors * s.planes.div_ceil(64) as f64 * 8.0,
+                        + (anchors + px) * s.planes.div_ceil(64) as f64 * 8.0,
                     options: &["--prune", "--scale", "--planes"],
                 });
             }

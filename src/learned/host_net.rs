@@ -149,6 +149,25 @@ enum Act {
 /// packed kernel stay in the 2 MiB L2 while pooling and the activation run on them.
 const BLOCK_FLOATS: usize = 1 << 18;
 
+/// Fewest rows of one head GEMM when the head's weights outgrow [`BLOCK_FLOATS`] (the paper's
+/// 1600×2048 and 2048×2048 layers): the GEMM packs its whole weight operand once per call, and
+/// at the 163 rows a block would give, packing 13–16 MB costs about a fifth of the multiply.
+/// Measured on the 2-core VM, both cores each running a plane's paper head (625 rows), the
+/// chunk sizes interleaved in one process over 6 rounds: 97–112 GFLOP/s with 163-row chunks,
+/// 107–140 with 320, 115–140 with 640 (one chunk).
+const HEAD_MIN_ROWS: usize = 640;
+
+/// Rows per head GEMM for a layer of `kk` inputs and `cout` outputs: a block of
+/// [`BLOCK_FLOATS`] im2col floats, or at least [`HEAD_MIN_ROWS`] when the weights outgrow it.
+pub fn head_block_rows(kk: usize, cout: usize) -> usize {
+    let rows = (BLOCK_FLOATS / kk.max(1)).max(1);
+    if kk * cout > BLOCK_FLOATS {
+        rows.max(HEAD_MIN_ROWS)
+    } else {
+        rows
+    }
+}
+
 /// Reusable per-thread buffers of [`HostNet`] (grown on first use, never shrunk).
 #[derive(Default)]
 pub struct HostScratch {
@@ -451,7 +470,7 @@ impl HostNet {
         }
         let (hc, kk) = (l1.cout, l1.rows());
         let l2 = &self.head2;
-        for chunk in scores.positions().chunks((BLOCK_FLOATS / kk).max(1)) {
+        for chunk in scores.positions().chunks(head_block_rows(kk, hc)) {
             let m = chunk.len();
             // Head 1: k×k convolution of the fused map, as im2col + GEMM.  // [M, H]
             grow(&mut s.block, m * hc);

@@ -745,27 +745,35 @@ fn cascade_anchors(
         let (a0, a1, t) = anchors((v + r).min(len - 1), layout.stride, n_anchors);
         (lo, if t > 0.0 { a1 } else { a0 })
     };
-    let mut wanted = vec![0u64; words]; // one pixel's candidates ±1
-    for y in 0..h {
-        let (ay0, ay1) = span(y, h, layout.gy);
+    // Separably (a pixel's anchor span is a product of a column and a row range): first per
+    // pixel row, the planes each anchor column gets from that row, then per anchor row the
+    // union over the pixel rows that span it; both passes in parallel over rows.
+    let or_into = |dst: &mut [u64], src: &[u64]| dst.iter_mut().zip(src).for_each(|(b, &m)| *b |= m);
+    let row_words = layout.gx * words;
+    let mut by_row = vec![0u64; h * row_words]; // [H, gx, words]
+    by_row.par_chunks_mut(row_words).enumerate().for_each(|(y, out)| {
+        let mut wanted = vec![0u64; words]; // one pixel's candidates ±1
         for x in 0..w {
-            let (ax0, ax1) = span(x, w, layout.gx);
             wanted.fill(0);
             for p in candidates.of_pixel(x, y) {
                 for q in p.saturating_sub(1)..=(p + 1).min(n - 1) {
                     wanted[q / 64] |= 1 << (q % 64);
                 }
             }
-            for ay in ay0..=ay1 {
-                for ax in ax0..=ax1 {
-                    let a = (ay * layout.gx + ax) * words;
-                    for (b, &m) in bits[a..a + words].iter_mut().zip(&wanted) {
-                        *b |= m;
-                    }
-                }
+            let (ax0, ax1) = span(x, w, layout.gx);
+            for ax in ax0..=ax1 {
+                or_into(&mut out[ax * words..(ax + 1) * words], &wanted);
             }
         }
-    }
+    });
+    let row_spans: Vec<(usize, usize)> = (0..h).map(|y| span(y, h, layout.gy)).collect();
+    bits.par_chunks_mut(row_words).enumerate().for_each(|(ay, out)| {
+        for (y, &(ay0, ay1)) in row_spans.iter().enumerate() {
+            if (ay0..=ay1).contains(&ay) {
+                or_into(out, &by_row[y * row_words..(y + 1) * row_words]);
+            }
+        }
+    });
     let kept: u64 = bits.iter().map(|b| b.count_ones() as u64).sum();
     eprintln!(
         "cascade: ZNCC {0}×{0} top-{1} (±1 plane, spread {2} px) in {3:.2} s → the network scores {4:.1} % of the anchor·planes",
@@ -934,32 +942,33 @@ fn host_tile_plane(
                 // worth a second pass).
                 let cf = 2 * c;
                 fused.resize(fw * fh * cf, 0.0);
+                // Each row split into its two halves, so the loops vectorise (no index into the
+                // second half to bounds-check).
                 for &q in at {
-                    let (r, o) = (rows(q, c), rows(q, cf));
-                    let f = &mut fused[o];
-                    for (i, &b) in ref_feat[r].iter().enumerate() {
-                        f[i] = b;
-                        f[c + i] = b * b;
+                    let (sum, squares) = fused[rows(q, cf)].split_at_mut(c);
+                    let b = &ref_feat[rows(q, c)];
+                    for ((s, s2), &b) in sum.iter_mut().zip(squares.iter_mut()).zip(b) {
+                        *s = b;
+                        *s2 = b * b;
                     }
                 }
                 for k in members() {
                     branch(k, feat, ns);
                     for &q in at {
-                        let (r, o) = (rows(q, c), rows(q, cf));
-                        let f = &mut fused[o];
-                        for (i, &a) in feat[r].iter().enumerate() {
-                            f[i] += a;
-                            f[c + i] += a * a;
+                        let (sum, squares) = fused[rows(q, cf)].split_at_mut(c);
+                        let a = &feat[rows(q, c)];
+                        for ((s, s2), &a) in sum.iter_mut().zip(squares.iter_mut()).zip(a) {
+                            *s += a;
+                            *s2 += a * a;
                         }
                     }
                 }
                 let inv = 1.0 / (size + 1) as f32;
                 for &q in at {
-                    let f = &mut fused[rows(q, cf)];
-                    for i in 0..c {
-                        let mean = f[i] * inv;
-                        f[i] = mean;
-                        f[c + i] = (f[c + i] * inv - mean * mean).max(0.0);
+                    let (mean, var) = fused[rows(q, cf)].split_at_mut(c);
+                    for (m, v) in mean.iter_mut().zip(var.iter_mut()) {
+                        *m *= inv;
+                        *v = (*v * inv - *m * *m).max(0.0);
                     }
                 }
             }
@@ -1142,19 +1151,21 @@ impl PreparedLearned<'_> {
         };
         let (y0, y1, wy) = anchors(y, layout.stride, layout.gy);
         for (x, d) in dst.iter_mut().enumerate() {
-            *d = if !seen(group(), x, y) {
+            let (x0, x1, wx) = anchors(x, layout.stride, layout.gx);
+            // Only the anchors with a weight are read (the dense net: one per pixel).
+            let row = |yi: usize| match wx == 0.0 {
+                true => value(x0, yi),
+                false => lerp(value(x0, yi), value(x1, yi), wx),
+            };
+            let v = match wy == 0.0 {
+                true => row(y0),
+                false => lerp(row(y0), row(y1), wy),
+            };
+            // Unscored (+∞, most of a cascade's planes) needs no visibility test: +∞ either way.
+            *d = if v == f32::INFINITY || !seen(group(), x, y) {
                 f32::INFINITY
             } else {
-                let (x0, x1, wx) = anchors(x, layout.stride, layout.gx);
-                // Only the anchors with a weight are read (the dense net: one per pixel).
-                let row = |yi: usize| match wx == 0.0 {
-                    true => value(x0, yi),
-                    false => lerp(value(x0, yi), value(x1, yi), wx),
-                };
-                match wy == 0.0 {
-                    true => row(y0),
-                    false => lerp(row(y0), row(y1), wy),
-                }
+                v
             };
         }
     }
