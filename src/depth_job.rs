@@ -105,6 +105,9 @@ pub struct DepthJobSpec {
     pub blend_zncc: Option<f32>,
     /// The blended ZNCC's window (`--blend-window`).
     pub blend_window: usize,
+    /// `--blend-box M`: the blended ZNCC box-filtered with M on its own, the learned term with
+    /// `box_filter`, before the sum (None: the sum gets `box_filter`).
+    pub blend_box: Option<usize>,
     /// `--view-groups G`: the learned network on G groups of sources, combined by the consensus.
     pub view_groups: Option<usize>,
     /// error.png saturation (None: [`default_error_threshold`]).
@@ -139,6 +142,7 @@ impl DepthJobSpec {
             learned_cost: ScoreCost::NegLog,
             blend_zncc: None,
             blend_window: 5,
+            blend_box: None,
             view_groups: None,
             error_threshold: None,
             min_confidence: 0.0,
@@ -236,6 +240,16 @@ pub fn build_cost(spec: &DepthJobSpec, sources: usize) -> Result<Box<dyn PlaneCo
             spec.similarity.name()
         )));
     }
+    if spec.blend_box.is_some() && spec.blend_zncc.is_none() {
+        return Err(Error::config(
+            "--blend-box filters the ZNCC of --blend-zncc W; give --blend-zncc",
+        ));
+    }
+    if spec.blend_box.is_some() && spec.textured_box.is_some() {
+        return Err(Error::config(
+            "--blend-box and --textured-box both choose box filters; use one of them",
+        ));
+    }
     let cost: Box<dyn PlaneCost> = match spec.similarity {
         Similarity::Sad => Box::new(PairwiseConsensus::new(Sad::new(spec.window())?, consensus)),
         Similarity::Zncc => Box::new(PairwiseConsensus::new(Zncc::new(spec.window())?, consensus)),
@@ -284,11 +298,11 @@ pub fn build_cost(spec: &DepthJobSpec, sources: usize) -> Result<Box<dyn PlaneCo
         Some(weight) => {
             let window = Zncc::new(spec.blend_window)
                 .map_err(|e| Error::config(format!("--blend-window {}: {e}", spec.blend_window)))?;
-            Box::new(BlendedCost::new(
-                cost,
-                Box::new(PairwiseConsensus::new(window, consensus)),
-                weight,
-            )?)
+            let blend = BlendedCost::new(cost, Box::new(PairwiseConsensus::new(window, consensus)), weight)?;
+            Box::new(match spec.blend_box {
+                Some(m) => blend.with_filters(spec.box_filter, m),
+                None => blend,
+            })
         }
     })
 }
@@ -596,7 +610,8 @@ pub fn sweep(spec: &DepthJobSpec) -> Result<DepthJob> {
     let prep = prepare(spec)?;
     let cost = build_cost(spec, prep.sources.len())?;
     let options = SweepOptions {
-        box_filter: spec.box_filter,
+        // With --blend-box the blend filters its two terms itself.
+        box_filter: if spec.blend_box.is_some() { 0 } else { spec.box_filter },
         subpixel: spec.subpixel,
         textured_box: spec.textured_box,
     };

@@ -123,6 +123,7 @@ fn settings(args: &DepthJobSpec) -> serde_json::Value {
         "prune": args.prune,
         "learned_cost": format!("{:?}", args.learned_cost),
         "blend_zncc": args.blend_zncc.map(|w| (w, args.blend_window)),
+        "blend_box": args.blend_box,
         "subpixel": args.subpixel,
         "version": env!("CARGO_PKG_VERSION"),
     })

@@ -5,7 +5,7 @@ use mpsim::scene::{DepthRange, View};
 use mpsim::sweep::consensus::{Consensus, PairwiseConsensus};
 use mpsim::sweep::cost::SweepViews;
 use mpsim::sweep::depth_planes::DepthPlanes;
-use mpsim::sweep::homography::apply;
+use mpsim::sweep::homography::{PlaneHomography, apply};
 use mpsim::sweep::pairwise::PairwiseCost;
 use mpsim::sweep::plane_sweep::{PlaneSweep, SweepOptions};
 use mpsim::sweep::sad::Sad;
@@ -345,4 +345,131 @@ fn texture_mask_marks_the_grey_level_spread() {
         *v = if (i % 20 + i / 20) % 2 == 0 { 0.0 } else { 50.0 };
     }
     assert!(texture_mask(&checker, 5, 20.0).iter().all(|&t| t));
+}
+
+/// `--blend-box M` (`BlendedCost::with_filters`): each term is box-filtered on its own before
+/// the weighted sum, bit for bit `box_N(primary) + W · box_M(secondary)` per plane on the real
+/// Art sample; with M = N it is the sweep-filtered blend up to rounding (box filters are
+/// linear), and a different M moves winners. `mpsim infer` refuses it without a blend and
+/// beside `--textured-box`.
+#[test]
+fn blend_box_filters_each_term_on_its_own() {
+    use mpsim::scene::Scene;
+    use mpsim::sweep::blend::BlendedCost;
+    use mpsim::sweep::cost::PlaneCost;
+    use mpsim::sweep::cost_filter::box_filter_plane;
+    let scene: Scene = mpsim::readers::load_scene(
+        &std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("data/sample/Art-third"),
+        None,
+    )
+    .unwrap();
+    let at = |n: &str| &scene.views[scene.view_index(n).unwrap()];
+    let views = SweepViews {
+        reference: at("1"),
+        sources: vec![at("0"), at("2"), at("3"), at("4")],
+    };
+    let (w, h) = (views.reference.image.width, views.reference.image.height);
+    let planes = DepthPlanes::new(scene.depth_range.unwrap(), 32).unwrap();
+    let primary = || Box::new(PairwiseConsensus::new(Zncc::new(9).unwrap(), Consensus::Mean));
+    let secondary = || Box::new(PairwiseConsensus::new(Sad::new(5).unwrap(), Consensus::Mean));
+    let weight = 0.01;
+    let blend = |filters: Option<(usize, usize)>| {
+        let b = BlendedCost::new(primary(), secondary(), weight).unwrap();
+        match filters {
+            Some((n, m)) => b.with_filters(n, m),
+            None => b,
+        }
+    };
+
+    // One plane, by hand.
+    let split = blend(Some((9, 5)));
+    assert!(
+        split.name().contains("box9(") && split.name().contains("box5("),
+        "{}",
+        split.name()
+    );
+    let prepared = split.prepare(&views, &planes).unwrap();
+    let (p1, p2) = (primary(), secondary());
+    let (q1, q2) = (
+        p1.prepare(&views, &planes).unwrap(),
+        p2.prepare(&views, &planes).unwrap(),
+    );
+    let mut got = vec![0f32; w * h];
+    let (mut a, mut b) = (vec![0f32; w * h], vec![0f32; w * h]);
+    prepared.cost_planes(12..13, &mut got).unwrap();
+    q1.cost_planes(12..13, &mut a).unwrap();
+    q2.cost_planes(12..13, &mut b).unwrap();
+    box_filter_plane(&mut a, w, h, 9);
+    box_filter_plane(&mut b, w, h, 5);
+    for (i, (&g, (&x, &y))) in got.iter().zip(a.iter().zip(&b)).enumerate() {
+        let want = x + weight * y;
+        assert!(g.to_bits() == want.to_bits(), "pixel {i}: {g} vs {want}");
+    }
+
+    // Whole sweeps: M = N against the sweep's own filter of the sum, then M = 5.
+    let run = |cost: &BlendedCost, box_filter: usize| {
+        PlaneSweep::new(SweepOptions {
+            box_filter,
+            subpixel: true,
+            textured_box: None,
+        })
+        .quiet()
+        .run(&views, &planes, cost)
+        .unwrap()
+    };
+    // Only where every source sees the whole window can the two agree: elsewhere each term
+    // averages its own scored pixels (a box mean skips +∞), the sum only those both scored.
+    let summed = run(&blend(None), 9);
+    let same = run(&blend(Some((9, 9))), 0);
+    let seen_by_all = |i: usize| {
+        let (x, y) = ((i % w) as f64, (i / w) as f64);
+        let depths = [planes.depth(0), planes.depth(planes.len() - 1)];
+        views.sources.iter().all(|s| {
+            let homs = PlaneHomography::new(&views.reference.camera, &s.camera);
+            depths.iter().all(|&d| {
+                let hom = homs.at_depth(d);
+                let ok = |dx: f64, dy: f64| {
+                    let (u, v) = apply(&hom, x + dx, y + dy);
+                    u >= 6.0 && v >= 6.0 && u <= (w - 7) as f64 && v <= (h - 7) as f64
+                };
+                ok(-5.0, -5.0) && ok(5.0, 5.0) && ok(-5.0, 5.0) && ok(5.0, -5.0)
+            })
+        })
+    };
+    let (mut inside, mut agree) = (0, 0);
+    for (i, (a, b)) in summed.plane.iter().zip(&same.plane).enumerate() {
+        if seen_by_all(i) {
+            inside += 1;
+            agree += usize::from((a - b).abs() < 1e-3);
+        }
+    }
+    assert!(inside as f64 > 0.5 * (w * h) as f64, "{inside} pixels seen by all");
+    assert!(
+        agree as f64 >= 0.999 * inside as f64,
+        "{agree} of {inside} pixels agree"
+    );
+    let five = run(&blend(Some((9, 5))), 0);
+    let moved = summed
+        .plane
+        .iter()
+        .zip(&five.plane)
+        .filter(|(a, b)| (*a - *b).abs() >= 0.5)
+        .count();
+    assert!(moved > 100, "a 5×5 box for the secondary moves winners: {moved}");
+
+    // The job refuses what makes no sense.
+    let sample = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("data/sample/Art-third");
+    let mut spec = mpsim::depth_job::DepthJobSpec::new(&sample, "1", mpsim::depth_job::Similarity::Learned);
+    spec.planes = 8;
+    spec.blend_box = Some(5);
+    let err = mpsim::depth_job::sweep(&spec).err().expect("no blend").to_string();
+    assert!(err.contains("--blend-box") && err.contains("--blend-zncc"), "{err}");
+    spec.blend_zncc = Some(2.0);
+    spec.textured_box = Some(mpsim::sweep::cost_filter::TexturedBox { size: 5, min_std: 8.0 });
+    spec.box_filter = 9;
+    let err = mpsim::depth_job::sweep(&spec)
+        .err()
+        .expect("two box choices")
+        .to_string();
+    assert!(err.contains("--blend-box") && err.contains("--textured-box"), "{err}");
 }

@@ -119,6 +119,10 @@ pub struct SweepArgs {
     /// The window of --blend-zncc's ZNCC.
     #[arg(long, default_value_t = 5, requires = "blend_zncc")]
     pub blend_window: usize,
+    /// Beyond the paper: box-filter --blend-zncc's ZNCC with side M on its own, and the learned
+    /// cost with --box-filter, before the sum (default: the sum gets --box-filter).
+    #[arg(long, value_name = "M", requires = "blend_zncc")]
+    pub blend_box: Option<usize>,
     /// What computes the learned scores: host GEMMs (auto on CPU) or burn's own forward.
     #[arg(long, value_enum, default_value_t = Engine::Auto)]
     pub engine: Engine,
@@ -183,6 +187,7 @@ impl SweepArgs {
             learned_cost: self.learned_cost,
             blend_zncc: self.blend_zncc,
             blend_window: self.blend_window,
+            blend_box: self.blend_box,
             view_groups: self.view_groups,
             ..DepthJobSpec::new(scene, reference, self.similarity)
         })

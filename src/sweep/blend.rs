@@ -12,6 +12,7 @@
 
 use crate::error::{Error, Result};
 use crate::sweep::cost::{PlaneCost, PreparedCost, SweepViews};
+use crate::sweep::cost_filter::box_filter_plane;
 use crate::sweep::depth_planes::DepthPlanes;
 use std::ops::Range;
 
@@ -20,6 +21,9 @@ pub struct BlendedCost {
     primary: Box<dyn PlaneCost>,
     secondary: Box<dyn PlaneCost>,
     weight: f32,
+    /// Box filters of the two terms, applied here before the sum (`--blend-box M`: the
+    /// learned term keeps `--box-filter N`, ZNCC gets M); None: the sweep filters the sum.
+    filters: Option<(usize, usize)>,
 }
 
 impl BlendedCost {
@@ -35,13 +39,33 @@ impl BlendedCost {
             primary,
             secondary,
             weight,
+            filters: None,
         })
+    }
+
+    /// Box-filters each term on its own before the sum: the primary with side `primary_box`,
+    /// the secondary with `secondary_box` (≤ 1: unfiltered). The sweep must then not filter the
+    /// sum again (`--blend-box` sets its box filter to none).
+    ///
+    /// Why: on textured Middlebury scenes ZNCC's best box is 5 and the network's 9; one box for
+    /// the sum makes one of the two terms pay.
+    pub fn with_filters(mut self, primary_box: usize, secondary_box: usize) -> Self {
+        self.filters = Some((primary_box, secondary_box));
+        self
     }
 }
 
 impl PlaneCost for BlendedCost {
     fn name(&self) -> String {
-        format!("{}+{}·{}", self.primary.name(), self.weight, self.secondary.name())
+        match self.filters {
+            None => format!("{}+{}·{}", self.primary.name(), self.weight, self.secondary.name()),
+            Some((a, b)) => format!(
+                "box{a}({})+{}·box{b}({})",
+                self.primary.name(),
+                self.weight,
+                self.secondary.name()
+            ),
+        }
     }
 
     fn planes_per_call(&self) -> usize {
@@ -57,8 +81,10 @@ impl PlaneCost for BlendedCost {
             primary: self.primary.prepare(views, planes)?,
             secondary: self.secondary.prepare(views, planes)?,
             secondary_parallel: self.secondary.concurrent_calls(),
+            width: views.reference.image.width,
             pixels: views.reference.image.width * views.reference.image.height,
             weight: self.weight,
+            filters: self.filters,
         }))
     }
 }
@@ -69,8 +95,10 @@ struct PreparedBlend<'a> {
     /// Whether the secondary may be called on several planes at once (a pairwise cost): its
     /// planes then run in parallel, after the primary (which parallelises inside its call).
     secondary_parallel: bool,
+    width: usize,
     pixels: usize,
     weight: f32,
+    filters: Option<(usize, usize)>,
 }
 
 impl PreparedCost for PreparedBlend<'_> {
@@ -85,6 +113,15 @@ impl PreparedCost for PreparedBlend<'_> {
                 .try_for_each(|(slice, p)| self.secondary.cost_planes(p..p + 1, slice))?;
         } else {
             self.secondary.cost_planes(planes, &mut second)?;
+        }
+        if let Some((a, b)) = self.filters {
+            let (width, height) = (self.width, self.pixels / self.width.max(1));
+            out.par_chunks_mut(self.pixels.max(1))
+                .zip(second.par_chunks_mut(self.pixels.max(1)))
+                .for_each(|(p, s)| {
+                    box_filter_plane(p, width, height, a);
+                    box_filter_plane(s, width, height, b);
+                });
         }
         let w = self.weight;
         // +∞ + finite stays +∞ (an unscored plane stays unscored); a secondary +∞ (the pixel
