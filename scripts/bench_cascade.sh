@@ -8,7 +8,7 @@
 #
 # Environment: SCENE (default data/sample/Art-third), REF (1), ROUNDS (2), BOX (5: the box filter
 # of the learned rows), ARGS (more infer arguments of the learned rows, e.g. the README demo's
-# "--learned-cost margin --blend-zncc 6 --blend-window 5 --consensus bestk:2"), MODEL (default:
+# "--learned-cost margin --blend-zncc 8 --blend-window 5 --consensus bestk:2"), MODEL (default:
 # the shipped model), MPSIM. With a box filter the cascade spreads each pixel's nominations over
 # the box (`Cascade::spread`), so the box mean at a nominated plane is the exact sweep's.
 set -euo pipefail
