@@ -268,24 +268,32 @@ fn textured_plane_is_recovered_to_sub_plane_accuracy() {
     assert!(good > w * h * 8 / 10, "{good} of {} pixels at the nearest plane", w * h);
 }
 
+/// The bundled Art sample (Middlebury 2005 Art, third size) and its 5-view sweep of view 1.
+fn art_sample() -> mpsim::scene::Scene {
+    mpsim::readers::load_scene(
+        &std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("data/sample/Art-third"),
+        None,
+    )
+    .unwrap()
+}
+
+fn art_views(scene: &mpsim::scene::Scene) -> SweepViews<'_> {
+    let at = |n: &str| &scene.views[scene.view_index(n).unwrap()];
+    SweepViews {
+        reference: at("1"),
+        sources: vec![at("0"), at("2"), at("3"), at("4")],
+    }
+}
+
 /// `--textured-box`: every pixel's cost curve gets one box, so on the real Art sample each pixel
 /// of the adaptive sweep has the depth of the large-box sweep where the reference is weakly
 /// textured and of the small-box sweep where it is textured, bit for bit; thresholds 0 and ∞
 /// are the two plain sweeps. Sizes it cannot run are refused.
 #[test]
 fn textured_box_takes_each_pixels_box_from_the_texture_mask() {
-    use mpsim::scene::Scene;
     use mpsim::sweep::cost_filter::{TexturedBox, texture_mask};
-    let scene: Scene = mpsim::readers::load_scene(
-        &std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("data/sample/Art-third"),
-        None,
-    )
-    .unwrap();
-    let at = |n: &str| &scene.views[scene.view_index(n).unwrap()];
-    let views = SweepViews {
-        reference: at("1"),
-        sources: vec![at("0"), at("2"), at("3"), at("4")],
-    };
+    let scene = art_sample();
+    let views = art_views(&scene);
     let planes = DepthPlanes::new(scene.depth_range.unwrap(), 48).unwrap();
     let cost = PairwiseConsensus::new(Zncc::new(5).unwrap(), Consensus::Mean);
     let sweep = |box_filter: usize, textured_box: Option<TexturedBox>| {
@@ -354,20 +362,11 @@ fn texture_mask_marks_the_grey_level_spread() {
 /// beside `--textured-box`.
 #[test]
 fn blend_box_filters_each_term_on_its_own() {
-    use mpsim::scene::Scene;
     use mpsim::sweep::blend::BlendedCost;
     use mpsim::sweep::cost::PlaneCost;
     use mpsim::sweep::cost_filter::box_filter_plane;
-    let scene: Scene = mpsim::readers::load_scene(
-        &std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("data/sample/Art-third"),
-        None,
-    )
-    .unwrap();
-    let at = |n: &str| &scene.views[scene.view_index(n).unwrap()];
-    let views = SweepViews {
-        reference: at("1"),
-        sources: vec![at("0"), at("2"), at("3"), at("4")],
-    };
+    let scene = art_sample();
+    let views = art_views(&scene);
     let (w, h) = (views.reference.image.width, views.reference.image.height);
     let planes = DepthPlanes::new(scene.depth_range.unwrap(), 32).unwrap();
     let primary = || Box::new(PairwiseConsensus::new(Zncc::new(9).unwrap(), Consensus::Mean));
