@@ -63,7 +63,7 @@
 //! `LearnedCost::sweep_flops`), and with `--prune K` adds the ZNCC 9×9 pass and scores at most
 //! the share 3K / planes of the planes (each pixel's K nominations ±1).
 
-use crate::learned::host_net::head_block_rows;
+use crate::learned::host_net::{BLOCK_FLOATS, head_block_rows};
 use crate::limits::format_bytes;
 
 /// The process before any image: binary, allocator arenas, thread stacks (measured: 21 MB peak
@@ -73,8 +73,8 @@ pub const BASE_BYTES: f64 = 16.0 * 1024.0 * 1024.0;
 /// Bytes per pixel of one loaded view: grey f32, RGB, GT depth f32.
 pub const VIEW_BYTES_PER_PIXEL: f64 = 4.0 + 3.0 + 4.0;
 
-/// Floats of one im2col block of the host engine (`host_net::BLOCK_FLOATS`).
-const HOST_BLOCK_FLOATS: f64 = (1u64 << 18) as f64;
+/// Floats of one im2col block of the host engine.
+const HOST_BLOCK_FLOATS: f64 = BLOCK_FLOATS as f64;
 
 /// Conservative throughputs per worker thread: the lowest rates measured on this 2-core machine
 /// with a training and builds running beside it, rounded down (`mpsim infer` on Art, 2 threads:

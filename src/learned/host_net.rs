@@ -147,7 +147,7 @@ enum Act {
 
 /// Floats of im2col rows one GEMM block holds: ~512 KiB, so the block, its GEMM output and the
 /// packed kernel stay in the 2 MiB L2 while pooling and the activation run on them.
-const BLOCK_FLOATS: usize = 1 << 18;
+pub const BLOCK_FLOATS: usize = 1 << 18;
 
 /// Fewest rows of one head GEMM when the head's weights outgrow [`BLOCK_FLOATS`] (the paper's
 /// 1600×2048 and 2048×2048 layers): the GEMM packs its whole weight operand once per call, and
