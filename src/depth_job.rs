@@ -117,6 +117,16 @@ pub struct DepthJobSpec {
 }
 
 impl DepthJobSpec {
+    /// The sweep's own options for this job (`mpsim infer` and `mpsim reconstruct` alike). With
+    /// `--blend-box` the blend box-filters its two terms itself, so the sweep filters nothing.
+    pub fn sweep_options(&self) -> SweepOptions {
+        SweepOptions {
+            box_filter: if self.blend_box.is_some() { 0 } else { self.box_filter },
+            subpixel: self.subpixel,
+            textured_box: self.textured_box,
+        }
+    }
+
     pub fn new(scene: impl Into<PathBuf>, reference: impl Into<String>, similarity: Similarity) -> Self {
         DepthJobSpec {
             scene: scene.into(),
@@ -609,12 +619,7 @@ pub fn check_reconstruction(spec: &DepthJobSpec, scene: &Scene, views: &[&str], 
 pub fn sweep(spec: &DepthJobSpec) -> Result<DepthJob> {
     let prep = prepare(spec)?;
     let cost = build_cost(spec, prep.sources.len())?;
-    let options = SweepOptions {
-        // With --blend-box the blend filters its two terms itself.
-        box_filter: if spec.blend_box.is_some() { 0 } else { spec.box_filter },
-        subpixel: spec.subpixel,
-        textured_box: spec.textured_box,
-    };
+    let options = spec.sweep_options();
     let views = prep.views();
     let (w, h) = (views.reference.image.width, views.reference.image.height);
     let source_names: Vec<String> = views.sources.iter().map(|v| v.name.clone()).collect();

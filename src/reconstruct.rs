@@ -29,7 +29,7 @@ use crate::output::depth_png::{colorize_depth, encode_png};
 use crate::output::point_cloud::write_cloud;
 use crate::readers::load_scene;
 use crate::scene::Scene;
-use crate::sweep::plane_sweep::{PlaneSweep, SweepOptions};
+use crate::sweep::plane_sweep::PlaneSweep;
 use serde_json::json;
 use std::path::PathBuf;
 use std::time::Instant;
@@ -307,12 +307,7 @@ impl ReconstructJob {
         };
         let prep = prepare_scene(&args, sub)?;
         let t = Instant::now();
-        let result = PlaneSweep::new(SweepOptions {
-            box_filter: args.box_filter,
-            subpixel: args.subpixel,
-            textured_box: args.textured_box,
-        })
-        .run(&prep.views(), &prep.planes, cost)?;
+        let result = PlaneSweep::new(args.sweep_options()).run(&prep.views(), &prep.planes, cost)?;
         let seconds = t.elapsed().as_secs_f64();
         let dir = self.depth_dir();
         let s = stem(name);

@@ -460,7 +460,19 @@ fn blend_box_filters_each_term_on_its_own() {
     let sample = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("data/sample/Art-third");
     let mut spec = mpsim::depth_job::DepthJobSpec::new(&sample, "1", mpsim::depth_job::Similarity::Learned);
     spec.planes = 8;
+    spec.box_filter = 9;
+    assert_eq!(
+        spec.sweep_options().box_filter,
+        9,
+        "without --blend-box the sweep filters the sum"
+    );
     spec.blend_box = Some(5);
+    // infer and reconstruct both take the sweep's options from here: the blend filters its terms.
+    assert_eq!(
+        spec.sweep_options().box_filter,
+        0,
+        "with --blend-box the sweep filters nothing"
+    );
     let err = mpsim::depth_job::sweep(&spec).err().expect("no blend").to_string();
     assert!(err.contains("--blend-box") && err.contains("--blend-zncc"), "{err}");
     spec.blend_zncc = Some(2.0);
