@@ -97,6 +97,9 @@ pub struct DepthJobSpec {
     pub planes_per_call: usize,
     /// Learned cascade: each pixel's K best ZNCC planes.
     pub prune: Option<usize>,
+    /// `--feature-warp S`: each source's branch once (S positions per pixel and axis), its
+    /// features sampled per plane.
+    pub feature_warp: Option<usize>,
     pub engine: Engine,
     /// How the learned score becomes a cost (`--learned-cost`).
     pub learned_cost: ScoreCost,
@@ -148,6 +151,7 @@ impl DepthJobSpec {
             tile: 192,
             planes_per_call: 8,
             prune: None,
+            feature_warp: None,
             engine: Engine::Auto,
             learned_cost: ScoreCost::NegLog,
             blend_zncc: None,
@@ -238,6 +242,12 @@ pub fn build_cost(spec: &DepthJobSpec, sources: usize) -> Result<Box<dyn PlaneCo
             spec.similarity.name()
         )));
     }
+    if spec.feature_warp.is_some() && !matches!(spec.similarity, Similarity::Learned | Similarity::LearnedStereo) {
+        return Err(Error::config(format!(
+            "--feature-warp samples the learned branch's features; --similarity {} has none",
+            spec.similarity.name()
+        )));
+    }
     if spec.view_groups.is_some() && spec.similarity != Similarity::Learned {
         return Err(Error::config(format!(
             "--view-groups splits the sources of --similarity learned; --similarity {} is not it",
@@ -289,6 +299,7 @@ pub fn build_cost(spec: &DepthJobSpec, sources: usize) -> Result<Box<dyn PlaneCo
                 engine: spec.engine,
                 cascade: spec.prune.map(|k| Cascade::new(k).for_box_filter(spec.box_filter)),
                 cost: spec.learned_cost,
+                feature_warp: spec.feature_warp,
             };
             let cost = match &spec.model {
                 Some(model) => LearnedCost::load(model, opts)?,
@@ -487,6 +498,7 @@ pub fn job_sizes(
                 planes_per_call: spec.planes_per_call,
                 pairs,
                 prune: spec.prune,
+                feature_warp: spec.feature_warp,
             }
         }
     };

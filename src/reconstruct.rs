@@ -121,6 +121,7 @@ fn settings(args: &DepthJobSpec) -> serde_json::Value {
         "depth_range": args.depth_range.map(|r| [r.min, r.max]),
         "model": args.model.as_ref().map(|m| m.display().to_string()),
         "prune": args.prune,
+        "feature_warp": args.feature_warp,
         "learned_cost": format!("{:?}", args.learned_cost),
         "blend_zncc": args.blend_zncc.map(|w| (w, args.blend_window)),
         "blend_box": args.blend_box,

@@ -184,6 +184,8 @@ pub enum CostShape {
         pairs: bool,
         /// `--prune K`.
         prune: Option<usize>,
+        /// `--feature-warp S`: each source's branch once per depth map (S² maps), sampled per plane.
+        feature_warp: Option<usize>,
     },
 }
 
@@ -401,6 +403,7 @@ pub fn estimate_memory(s: &JobSizes) -> MemoryEstimate {
             planes_per_call,
             pairs,
             prune,
+            feature_warp,
         } => {
             let ppc = planes_per_call.max(1) as f64;
             let groups = if pairs { s.sources() as f64 } else { 1.0 };
@@ -469,6 +472,14 @@ pub fn estimate_memory(s: &JobSizes) -> MemoryEstimate {
                 bytes: 3.0 * net.parameters as f64 * f,
                 options: &[],
             });
+            if let Some(sub) = feature_warp {
+                let r = 2 * (net.kernel - 1); // the feature maps' margin, both sides
+                sweep.push(Part {
+                    what: "source branch features (--feature-warp)",
+                    bytes: s.sources() as f64 * ((s.width + r) * (s.height + r) * sub * sub * net.channels2) as f64 * f,
+                    options: &["--scale", "--views"],
+                });
+            }
             if let Some(k) = prune {
                 sweep.push(Part {
                     what: "cascade candidate lists (K per pixel)",
@@ -539,7 +550,10 @@ pub fn estimate_fusion_memory(views: usize, pixels: f64, min_views: usize, resid
 /// FLOPs the learned host engine executes for an exact sweep (`LearnedCost::sweep_flops`, from
 /// the sizes alone): per tile the reference branch once, then per plane the sources' branch and
 /// the head (per source in the 2-view mode).
-pub fn learned_sweep_flops(net: &NetShape, tile: usize, s: &JobSizes, pairs: bool) -> f64 {
+///
+/// With `feature_warp` the sources' branch runs once over each whole image (margin included)
+/// and each plane pays a bilinear sample of C₂ channels per source and branch position.
+pub fn learned_sweep_flops(net: &NetShape, tile: usize, s: &JobSizes, pairs: bool, feature_warp: Option<usize>) -> f64 {
     let (k, c1, c2) = (net.kernel, net.channels1 as f64, net.channels2 as f64);
     let m = s.sources() as f64;
     let fused = if pairs {
@@ -565,8 +579,18 @@ pub fn learned_sweep_flops(net: &NetShape, tile: usize, s: &JobSizes, pairs: boo
             let branch = 2.0 * (conv1 * (k * k) as f64 * c1 + conv2 * (k * k) as f64 * c1 * c2);
             let head = 2.0 * (sw * sh) as f64 * head_per;
             let groups = if pairs { m } else { 1.0 };
-            flops += branch + s.planes as f64 * (m * branch + groups * head);
+            let source = if feature_warp.is_some() {
+                8.0 * conv2 * c2
+            } else {
+                branch
+            };
+            flops += branch + s.planes as f64 * (m * source + groups * head);
         }
+    }
+    if let Some(sub) = feature_warp {
+        let r = 2 * (k - 1);
+        let px = ((s.width + r) * (s.height + r) * sub * sub) as f64;
+        flops += m * px * 2.0 * (k * k) as f64 * (c1 + c1 * c2);
     }
     flops
 }
@@ -643,9 +667,10 @@ pub fn estimate_time(s: &JobSizes) -> TimeEstimate {
             tile,
             pairs,
             prune,
+            feature_warp,
             ..
         } => {
-            let flops = learned_sweep_flops(&net, tile, s, pairs);
+            let flops = learned_sweep_flops(&net, tile, s, pairs, feature_warp);
             let rate = rates::LEARNED_FLOPS * workers;
             let (share, cascade) = match prune {
                 None => (1.0, 0.0),
@@ -710,6 +735,7 @@ mod tests {
             planes_per_call: 8,
             pairs: false,
             prune,
+            feature_warp: None,
         };
         let half = |s: JobSizes| JobSizes {
             width: s.full_width / 2,
@@ -722,6 +748,7 @@ mod tests {
             planes_per_call: 8,
             pairs: true,
             prune: None,
+            feature_warp: None,
         };
         let cases = [
             (
@@ -825,6 +852,7 @@ mod tests {
                 planes_per_call: 8,
                 pairs: false,
                 prune: Some(k),
+                feature_warp: None,
             },
             ..base
         };
@@ -844,6 +872,7 @@ mod tests {
                 planes_per_call: 8,
                 pairs: false,
                 prune: Some(8192),
+                feature_warp: None,
             },
             ..art(463, 370, CostShape::Zncc { window: 9 })
         };
@@ -892,6 +921,7 @@ mod tests {
                 planes_per_call: 8,
                 pairs: false,
                 prune,
+                feature_warp: None,
             },
             ..art(463, 370, CostShape::Zncc { window: 9 })
         };

@@ -381,3 +381,104 @@ fn view_groups_combine_the_groups_plain_costs() {
     let err = build_cost(&spec, 4).err().expect("--view-groups on zncc is refused");
     assert!(err.to_string().contains("--view-groups"), "{err}");
 }
+
+/// `--feature-warp S` where it must equal the exact sweep: sources whose warp is a translation
+/// by a multiple of 1/S pixel at every plane (each the Art sample's image of a real source, its
+/// camera the reference's with the principal point moved; same centre, so the plane homography
+/// is that translation). The branch of the translated image is then the translated branch,
+/// windows past the border included (both read 0 there). The cascade on top scores exactly
+/// the feature-warped sweep where it scores.
+#[test]
+fn feature_warp_equals_the_exact_sweep_on_translations_of_its_grid() {
+    let scene = art();
+    let v = views(&scene);
+    let dp = DepthPlanes::new(scene.depth_range.unwrap(), 256).unwrap();
+    let (w, h) = (v.reference.image.width, v.reference.image.height);
+    let planes = 100..102;
+    let len = planes.len() * w * h;
+    let run = |opts: LearnedCostOptions, views: &SweepViews| {
+        let cost = LearnedCost::load_shipped(LearnedCostOptions {
+            cost: ScoreCost::Margin,
+            ..opts
+        })
+        .unwrap();
+        let mut out = vec![0f32; len];
+        cost.cost_planes(views, &dp, planes.clone(), &mut out).unwrap();
+        out
+    };
+    for (sub, shifts) in [(1, [-3.0, 2.0, 5.0, 7.0]), (2, [-1.5, 0.5, 4.0, 6.5])] {
+        let moved: Vec<mpsim::scene::View> = v
+            .sources
+            .iter()
+            .zip(shifts)
+            .map(|(s, d)| {
+                let mut s = (*s).clone();
+                s.camera = v.reference.camera.clone();
+                s.camera.k[(0, 2)] += d; // source pixel u' = u + d at every depth
+                s
+            })
+            .collect();
+        let translated = SweepViews {
+            reference: v.reference,
+            sources: moved.iter().collect(),
+        };
+        let exact = run(LearnedCostOptions::default(), &translated);
+        let warped = run(
+            LearnedCostOptions {
+                feature_warp: Some(sub),
+                ..Default::default()
+            },
+            &translated,
+        );
+        // Where every source sees a score's whole 11×11 window with a pixel to spare: at the
+        // border the exact warp reads a sample the homography's rounding puts 1e-12 px outside
+        // the image as 0, where the feature map holds the pixel.
+        let inside = |i: usize| {
+            let (x, y) = ((i % w) as f64, ((i / w) % h) as f64);
+            let r = 6.0;
+            (r..=(h - 1) as f64 - r).contains(&y)
+                && shifts.iter().all(|d| x + d - r >= 0.0 && x + d + r <= (w - 1) as f64)
+        };
+        let keep = |v: &[f32]| -> Vec<f32> { (0..len).filter(|&i| inside(i)).map(|i| v[i]).collect() };
+        assert_same(
+            &format!("feature warp {sub} on shifts {shifts:?}"),
+            &keep(&warped),
+            &keep(&exact),
+        );
+    }
+    // The cascade on the real sources scores exactly the feature-warped sweep where it scores.
+    let warped = |cascade| LearnedCostOptions {
+        feature_warp: Some(2),
+        cascade,
+        ..Default::default()
+    };
+    let (all, pruned) = (run(warped(None), &v), run(warped(Some(Cascade::new(8))), &v));
+    let scored = pruned.iter().filter(|c| c.is_finite()).count();
+    assert!(
+        scored > 0 && scored < len,
+        "the cascade scores some values: {scored} of {len}"
+    );
+    for (i, (&c, &e)) in pruned.iter().zip(&all).enumerate() {
+        assert!(
+            c.is_infinite() || (c - e).abs() <= 1e-4,
+            "cascade value {i}: {c} vs {e}"
+        );
+    }
+    // Refused where it cannot run.
+    let pooled = LearnedCost::load(
+        &tiny(),
+        LearnedCostOptions {
+            feature_warp: Some(1),
+            ..Default::default()
+        },
+    );
+    let err = pooled.err().expect("a pooled net is refused");
+    assert!(err.to_string().contains("--feature-warp"), "{err}");
+    let err = LearnedCost::load_shipped(LearnedCostOptions {
+        feature_warp: Some(5),
+        ..Default::default()
+    })
+    .err()
+    .expect("S = 5 is refused");
+    assert!(err.to_string().contains("--feature-warp"), "{err}");
+}

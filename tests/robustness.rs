@@ -644,7 +644,7 @@ fn the_learned_flop_count_from_the_sizes_equals_the_engines() {
             let mpsim::resources::CostShape::Learned { net, .. } = sizes.cost else {
                 panic!("not learned")
             };
-            let ours = mpsim::resources::learned_sweep_flops(&net, tile, &sizes, false);
+            let ours = mpsim::resources::learned_sweep_flops(&net, tile, &sizes, false, None);
             let engine = cost.sweep_flops(w, h, 4, 24).unwrap();
             assert!(
                 (ours / engine - 1.0).abs() < 1e-12,

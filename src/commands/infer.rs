@@ -97,6 +97,12 @@ pub struct SweepArgs {
     /// scores, per tile, only the planes its pixels nominated (±1); the others cost +∞.
     #[arg(long, value_name = "K")]
     pub prune: Option<usize>,
+    /// Beyond the paper (MVSNet's way): run each source's branch once on its own image, at S
+    /// positions per pixel and axis (2: also at the half-pixel shifts), and sample its features
+    /// bilinearly where each plane warps a pixel, instead of warping the image and running the
+    /// branch for every plane. Dense networks, host engine; memory: S² feature maps per source.
+    #[arg(long, value_name = "S")]
+    pub feature_warp: Option<usize>,
     /// Beyond the paper: score the sources of --similarity learned in G groups (blocks of the
     /// source ranking: the first ⌈m/G⌉, the next, …), each fused with the reference alone, and
     /// combine the groups per pixel by --consensus; robust to sources that spoil the fused score
@@ -183,6 +189,7 @@ impl SweepArgs {
             tile: self.tile,
             planes_per_call: self.planes_per_call,
             prune: self.prune,
+            feature_warp: self.feature_warp,
             engine: self.engine,
             learned_cost: self.learned_cost,
             blend_zncc: self.blend_zncc,

@@ -331,6 +331,14 @@ impl HostNet {
         self.fusion
     }
 
+    /// Half the branch's window for a dense net (branch output (i, j) of an input is the window
+    /// centred on input pixel (i + r, j + r)); `None` for a pooled net, whose outputs lie on a
+    /// stride-4 grid.
+    pub fn branch_radius(&self) -> Option<usize> {
+        let span = self.conv1.k + self.conv2.k - 2;
+        (!self.pool && span.is_multiple_of(2)).then_some(span / 2)
+    }
+
     /// Side of the branch output for an input side (the inverse of the tile geometry).
     pub fn branch_output(&self, input: usize) -> usize {
         let pool = |s: usize| if self.pool { s / 2 } else { s };
@@ -351,6 +359,21 @@ impl HostNet {
         let hk = self.head1.k;
         plan.scores.set(fw + 1 - hk, fh + 1 - hk, wanted);
         plan.fused.dilate(&plan.scores, hk, tmp); // [fh, fw]
+        self.plan_branch_inputs(tw, th, plan, tmp);
+    }
+
+    /// The branch's part of a plan for every branch output of a `tw`×`th` input (no head: the
+    /// input may be smaller than a score's window).
+    pub fn plan_branch(&self, tw: usize, th: usize, plan: &mut Plan, tmp: &mut Vec<bool>) {
+        let (fw, fh) = (self.branch_output(tw), self.branch_output(th));
+        plan.scores.set(0, 0, |_, _| false);
+        plan.fused.set(fw, fh, |_, _| true);
+        self.plan_branch_inputs(tw, th, plan, tmp);
+    }
+
+    /// `plan`'s layers from `plan.fused` down to the input.
+    fn plan_branch_inputs(&self, tw: usize, th: usize, plan: &mut Plan, tmp: &mut Vec<bool>) {
+        let (fw, fh) = (plan.fused.w, plan.fused.h);
         let conv = |s: usize, k: usize| s + 1 - k; // valid convolution output side
         let (a1w, a1h) = (self.pooled_input(fw), self.pooled_input(fh)); // conv 2 input sides
         if self.pool {

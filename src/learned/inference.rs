@@ -15,6 +15,10 @@
 //! grid (no mostly empty border tiles). [`Engine::Burn`] keeps burn's own forward per call and
 //! tile (the implementation before the host engine; the GPU path).
 //!
+//! With `--feature-warp S` ([`crate::learned::feature_warp`]) each source's branch runs once per
+//! depth map on its own image and the per-(tile, plane) task samples those features at the
+//! warped positions instead of warping the source and running its branch.
+//!
 //! The cascade ([`Cascade`], `--prune K`): a ZNCC sweep nominates each pixel's K best planes;
 //! a tile scores the union of its pixels' nominations (±1 plane for the sub-plane parabola) and
 //! every other plane costs `INFINITY` there, so winner-take-all never picks it. Under a box
@@ -28,6 +32,7 @@ use crate::error::{Error, Result};
 use crate::learned::backend::{BackendKind, to_vec};
 use crate::learned::checkpoint::load_model;
 use crate::learned::data::{NormalizedImage, warp_window};
+use crate::learned::feature_warp::SourceFeatures;
 use crate::learned::host_net::{HostNet, HostScratch, Plan, copy_row};
 use crate::learned::model::{Fusion, MultiPatchNet, MultiPatchNetConfig};
 use crate::scene::View;
@@ -164,6 +169,11 @@ pub struct LearnedCostOptions {
     pub engine: Engine,
     /// Score only the planes a ZNCC pass nominates (None: every plane).
     pub cascade: Option<Cascade>,
+    /// Run each source's branch once and sample its features at the warped positions
+    /// ([`crate::learned::feature_warp`]) instead of the branch on every plane's warped image;
+    /// the value is the feature map's positions per pixel and axis (1: the pixels; 2: also the
+    /// half-pixel shifts).
+    pub feature_warp: Option<usize>,
 }
 
 impl Default for LearnedCostOptions {
@@ -175,6 +185,7 @@ impl Default for LearnedCostOptions {
             backend: BackendKind::Flex,
             engine: Engine::Auto,
             cascade: None,
+            feature_warp: None,
         }
     }
 }
@@ -199,6 +210,23 @@ impl LearnedCostOptions {
             if self.resolved_engine() == Engine::Burn {
                 return Err(Error::config(
                     "the cascade (--prune) runs on the host engine only (--engine host, CPU backends)",
+                ));
+            }
+        }
+        if let Some(sub) = self.feature_warp {
+            if !(1..=4).contains(&sub) {
+                return Err(Error::config(format!(
+                    "--feature-warp S: S (feature positions per pixel and axis) must be 1 to 4, got {sub}"
+                )));
+            }
+            if model.branch.pool {
+                return Err(Error::config(
+                    "--feature-warp needs a dense network (pool = false): a pooled net's features lie on a stride-4 grid",
+                ));
+            }
+            if self.resolved_engine() == Engine::Burn {
+                return Err(Error::config(
+                    "--feature-warp runs on the host engine only (--engine host, CPU backends)",
                 ));
             }
         }
@@ -366,6 +394,15 @@ impl LearnedCost {
             None => None,
             Some(c) => Some(cascade_anchors(c, views, depth_planes, &layout)?),
         };
+        let source_features = match self.opts.feature_warp {
+            Some(sub) => Some(
+                sources
+                    .iter()
+                    .map(|s| SourceFeatures::compute(net, s, sub))
+                    .collect::<Result<Vec<_>>>()?,
+            ),
+            None => None,
+        };
         Ok(PreparedLearned {
             net,
             cost: self.opts.cost,
@@ -376,6 +413,7 @@ impl LearnedCost {
             layout,
             plans,
             ref_features,
+            source_features,
             cascade,
             groups,
             pairs: grouping.is_some_and(|g| g.groups.is_none()),
@@ -436,7 +474,20 @@ impl LearnedCost {
         let mut out = vec![0f32; homs.len() * s * s];
         out.par_chunks_mut(s * s).zip(homs.par_iter()).for_each(|(o, hp)| {
             TILE_SCRATCH.with_borrow_mut(|sc| {
-                host_tile_plane(net, self.opts.cost, &tile, &plan, &rf, sources, hp, 1, false, o, sc)
+                host_tile_plane(
+                    net,
+                    self.opts.cost,
+                    &tile,
+                    &plan,
+                    &rf,
+                    sources,
+                    None,
+                    hp,
+                    1,
+                    false,
+                    o,
+                    sc,
+                )
             })
         });
         Ok(out)
@@ -572,13 +623,17 @@ impl PlaneCost for LearnedCost {
             ScoreCost::OneMinus => "-one-minus",
             ScoreCost::Margin => "-margin",
         };
+        let warp = match self.opts.feature_warp {
+            Some(sub) => format!("-feature-warp{sub}"),
+            None => String::new(),
+        };
         match self.opts.cascade {
             Some(c) if c.spread > 0 => format!(
-                "learned-{}{cost}-prune{}-spread{}",
+                "learned-{}{cost}{warp}-prune{}-spread{}",
                 self.config.fusion, c.keep, c.spread
             ),
-            Some(c) => format!("learned-{}{cost}-prune{}", self.config.fusion, c.keep),
-            None => format!("learned-{}{cost}", self.config.fusion),
+            Some(c) => format!("learned-{}{cost}{warp}-prune{}", self.config.fusion, c.keep),
+            None => format!("learned-{}{cost}{warp}", self.config.fusion),
         }
     }
 
@@ -845,6 +900,7 @@ fn host_tile_plane(
     plan: &Plan,
     ref_feat: &[f32],
     sources: &[NormalizedImage],
+    warped: Option<&[SourceFeatures]>,
     homs: &[Matrix3<f64>],
     groups: usize,
     pairs: bool,
@@ -866,7 +922,20 @@ fn host_tile_plane(
     let m = sources.len();
     let at = plan.fused.positions(); // the feature positions the head reads
     input.resize(tw * th, 0.0);
+    let rows = |q: u32, c: usize| (q as usize * c)..(q as usize + 1) * c;
+    let radius = net.branch_radius().unwrap_or(0) as f64;
     let mut branch = |k: usize, feat: &mut Vec<f32>, ns: &mut HostScratch| {
+        if let Some(features) = warped {
+            // Feature warping: fused position (i, j) is the window centred on tile pixel
+            // (i + r, j + r); its source features are sampled where that pixel's ray meets the plane.
+            feat.resize(fw * fh * c, 0.0);
+            for &q in at {
+                let (i, j) = (q as usize % fw, q as usize / fw);
+                let (u, v) = apply(&homs[k], tile.ox + i as f64 + radius, tile.oy + j as f64 + radius);
+                features[k].sample_into(u, v, &mut feat[rows(q, c)]);
+            } // [fh·fw, c2] at the plan's positions
+            return;
+        }
         warp_positions(
             &sources[k],
             &homs[k],
@@ -878,7 +947,6 @@ fn host_tile_plane(
         ); // [th·tw]
         net.branch_planned(input, plan, feat, ns); // [fh·fw, c2]
     };
-    let rows = |q: u32, c: usize| (q as usize * c)..(q as usize + 1) * c;
     if pairs {
         let mean_var = net.fusion() == Fusion::MeanVar;
         let cf = if mean_var { 2 * c } else { c };
@@ -1016,6 +1084,8 @@ pub(crate) struct PreparedLearned<'a> {
     plans: Vec<Plan>,
     /// The reference branch per tile.  // per tile [fh·fw, c2]
     ref_features: Vec<Vec<f32>>,
+    /// With `--feature-warp`: each source's branch over its whole image, in `sources`' order.
+    source_features: Option<Vec<SourceFeatures>>,
     /// The cascade's choice of planes per anchor (None: all planes).
     cascade: Option<AnchorPlanes>,
     /// Source groups scored alone (1: all views fused; one per source: the 2-view mode);
@@ -1067,6 +1137,7 @@ impl PreparedCost for PreparedLearned<'_> {
                     plan,
                     rf,
                     &self.sources,
+                    self.source_features.as_deref(),
                     homs,
                     groups,
                     self.pairs,

@@ -32,6 +32,7 @@ pub mod curves;
 pub mod data;
 pub mod descriptor;
 pub mod descriptor_training;
+pub mod feature_warp;
 pub mod host_net;
 pub mod inference;
 pub mod model;

@@ -1,0 +1,249 @@
+//! Feature warping (`--feature-warp`, beyond the paper): each source's branch runs once per
+//! depth map, on the source image in its own frame, and every plane samples those features at
+//! the plane-warped position, as MVSNet does, instead of warping the source image and running
+//! the branch again for every plane (the paper's way, the exact sweep).
+//!
+//! Why: the branch is 37 % of an exact sweep's FLOPs and about a third of a cascade's time
+//! (`--prune`), all of it spent on the sources, plane after plane. With feature warping a
+//! source costs one branch per depth map and 4 · C multiply-adds per pixel and plane.
+//!
+//! What changes: for a plane whose warp is locally a translation by an integer number of pixels
+//! (a rectified rig at integer disparity) the scores are the exact sweep's; otherwise the
+//! branch sees the source's own pixel grid, unrotated and unscaled, and its features are
+//! bilinearly interpolated, where the exact sweep resamples the image and runs the branch on
+//! that. Only the dense (`pool = false`) networks: the pooled ones' features lie on a stride-4
+//! grid.
+
+use crate::error::{Error, Result};
+use crate::learned::data::NormalizedImage;
+use crate::learned::host_net::{HostNet, HostScratch, Plan};
+use rayon::prelude::*;
+
+/// Output rows of the branch per parallel task when a source's features are computed (bounds
+/// the im2col buffers: ~16 · (W + 8) · 400 floats for the shipped net).
+const STRIP_ROWS: usize = 16;
+
+/// One source's branch features at every pixel, with a margin, plus the features of a window
+/// that lies wholly outside the image.
+pub struct SourceFeatures {
+    /// Feature-map side = image side + 2 · `margin`; pixel (x, y) of the image is map position
+    /// (x + margin, y + margin).
+    w: usize,
+    h: usize,
+    margin: usize,
+    /// Positions per source pixel along each axis: with 2 the map also holds the branch at the
+    /// half-pixel shifts (the image bilinearly resampled there first, as the exact warp does).
+    sub: usize,
+    channels: usize,
+    /// Channels-last  // [h · w, C]
+    data: Vec<f32>,
+    /// The branch of an all-zero window (the normalised mean, as windows beyond the image read). // [C]
+    outside: Vec<f32>,
+}
+
+impl SourceFeatures {
+    /// The branch of `net` at every pixel of `image` and `radius` pixels beyond, where
+    /// `radius` = the branch's half window: farther out every window reads only zeros and the
+    /// features equal [`Self::outside`].
+    pub fn compute(net: &HostNet, image: &NormalizedImage, subdivision: usize) -> Result<Self> {
+        let radius = net
+            .branch_radius()
+            .ok_or_else(|| Error::config("--feature-warp needs a dense network (pool = false)"))?;
+        if subdivision == 0 {
+            return Err(Error::config("--feature-subdivision must be ≥ 1"));
+        }
+        let (iw, ih) = (image.image.width, image.image.height);
+        let margin = radius;
+        let (cw, ch) = (iw + 2 * margin, ih + 2 * margin); // one phase's map
+        let c = net.feature_channels();
+        let sub = subdivision;
+        let (w, h) = (cw * sub, ch * sub);
+        let mut data = vec![0f32; w * h * c];
+        let mut phase = vec![0f32; cw * ch * c];
+        for py in 0..sub {
+            for px in 0..sub {
+                let (dx, dy) = (px as f64 / sub as f64, py as f64 / sub as f64);
+                branch_map(net, image, radius, (dx, dy), cw, &mut phase); // [ch, cw, C]
+                // Phase (px, py) is every sub-th position of the fine map, from (px, py).
+                data.par_chunks_mut(w * c)
+                    .skip(py)
+                    .step_by(sub)
+                    .zip(phase.par_chunks(cw * c))
+                    .for_each(|(fine, coarse)| {
+                        for (x, f) in coarse.chunks(c).enumerate() {
+                            let at = (x * sub + px) * c;
+                            fine[at..at + c].copy_from_slice(f);
+                        }
+                    });
+            }
+        }
+        let (mut outside, mut plan) = (Vec::new(), Plan::default());
+        let window = 2 * radius + 1;
+        net.plan_branch(window, window, &mut plan, &mut Vec::new());
+        net.branch_planned(
+            &vec![0.0; window * window],
+            &plan,
+            &mut outside,
+            &mut HostScratch::default(),
+        ); // [1, C]
+        Ok(SourceFeatures {
+            w,
+            h,
+            margin,
+            sub,
+            channels: c,
+            data,
+            outside,
+        })
+    }
+
+    /// The features at source position (u, v) (pixel coordinates), bilinear between the four
+    /// neighbouring pixels' features; a neighbour beyond the margin contributes [`Self::outside`].
+    #[inline]
+    pub fn sample_into(&self, u: f64, v: f64, out: &mut [f32]) {
+        let c = self.channels;
+        let sub = self.sub as f64;
+        let (x, y) = ((u + self.margin as f64) * sub, (v + self.margin as f64) * sub);
+        if !(x.is_finite() && y.is_finite()) {
+            out.copy_from_slice(&self.outside);
+            return;
+        }
+        let (x0, y0) = (x.floor(), y.floor());
+        let (fx, fy) = ((x - x0) as f32, (y - y0) as f32);
+        let row = |xi: f64, yi: f64| -> &[f32] {
+            if xi >= 0.0 && yi >= 0.0 && xi < self.w as f64 && yi < self.h as f64 {
+                let i = yi as usize * self.w + xi as usize;
+                &self.data[i * c..(i + 1) * c]
+            } else {
+                &self.outside
+            }
+        };
+        let (a, b) = (row(x0, y0), row(x0 + 1.0, y0));
+        let (d, e) = (row(x0, y0 + 1.0), row(x0 + 1.0, y0 + 1.0));
+        let (wa, wb) = ((1.0 - fx) * (1.0 - fy), fx * (1.0 - fy));
+        let (wd, we) = ((1.0 - fx) * fy, fx * fy);
+        for (i, o) in out[..c].iter_mut().enumerate() {
+            *o = wa * a[i] + wb * b[i] + wd * d[i] + we * e[i];
+        }
+    }
+}
+
+/// The branch at image positions (x + dx, y + dy) for x = −margin .. width + margin (and y
+/// alike, `margin` = `radius`), the image bilinearly sampled as the exact sweep's warp does
+/// (`dx = dy = 0`: its pixels) → `out` `[h, cw, C]`, computed in parallel strips of rows.
+fn branch_map(net: &HostNet, image: &NormalizedImage, radius: usize, (dx, dy): (f64, f64), cw: usize, out: &mut [f32]) {
+    let c = net.feature_channels();
+    let pad = 2 * radius; // input pixels left of / above the map's first position
+    let input_w = cw + 2 * radius;
+    out.par_chunks_mut(STRIP_ROWS * cw * c).enumerate().for_each_init(
+        || {
+            (
+                HostScratch::default(),
+                Vec::new(),
+                Vec::new(),
+                Plan::default(),
+                Vec::new(),
+            )
+        },
+        |(scratch, input, features, plan, tmp), (strip, dst)| {
+            let rows = dst.len() / (cw * c); // [rows, cw, C]
+            let input_h = rows + 2 * radius;
+            input.clear();
+            input.extend((0..input_h).flat_map(|j| {
+                let y = (strip * STRIP_ROWS + j) as isize - pad as isize;
+                (0..input_w).map(move |i| {
+                    let x = i as isize - pad as isize;
+                    if dx == 0.0 && dy == 0.0 {
+                        pixel(image, x, y)
+                    } else {
+                        image.sample(x as f64 + dx, y as f64 + dy)
+                    }
+                })
+            })); // [input_h, input_w]
+            net.plan_branch(input_w, input_h, plan, tmp);
+            debug_assert_eq!((plan.fused.w, plan.fused.h), (cw, rows));
+            net.branch_planned(input, plan, features, scratch); // [rows·cw, C]
+            dst.copy_from_slice(&features[..rows * cw * c]);
+        },
+    );
+}
+
+/// The normalised image at integer pixel (x, y); 0 outside, as [`NormalizedImage::sample`].
+fn pixel(image: &NormalizedImage, x: isize, y: isize) -> f32 {
+    let g = &image.image;
+    if x >= 0 && y >= 0 && (x as usize) < g.width && (y as usize) < g.height {
+        g.get(x as usize, y as usize)
+    } else {
+        0.0
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::gray_image::GrayImage;
+    use crate::learned::model::{BranchConfig, MultiPatchNetConfig};
+    use burn::prelude::*;
+
+    /// A small dense net with random weights and a textured image.
+    fn fixture() -> (HostNet, NormalizedImage) {
+        let device = Device::flex();
+        device.seed(3);
+        let config = MultiPatchNetConfig::new()
+            .with_branch(BranchConfig::new().with_channels1(4).with_channels2(8).with_pool(false))
+            .with_head_channels(8)
+            .with_head_kernel(3)
+            .with_views(3);
+        let model = config.init(&device);
+        let net = HostNet::new(&model, &config).expect("host net");
+        let (w, h) = (37, 29);
+        let data = (0..w * h)
+            .map(|i| {
+                let (x, y) = ((i % w) as f32, (i / w) as f32);
+                (x * 0.7).sin() * 40.0 + (y * 1.3).cos() * 30.0 + ((x * y) * 0.05).sin() * 20.0 + 128.0
+            })
+            .collect();
+        (net, NormalizedImage::new(&GrayImage::from_vec(w, h, data)))
+    }
+
+    #[test]
+    fn features_at_pixels_are_the_branch_of_their_window() {
+        let (net, image) = fixture();
+        let f = SourceFeatures::compute(&net, &image, 1).expect("features");
+        let r = net.branch_radius().expect("dense") as isize;
+        let window = (2 * r + 1) as usize;
+        let c = net.feature_channels();
+        let mut scratch = HostScratch::default();
+        let (mut got, mut want) = (vec![0f32; c], Vec::new());
+        // Inside, at the border, in the margin and beyond it (outside features).
+        for &(x, y) in &[
+            (10isize, 7isize),
+            (0, 0),
+            (36, 28),
+            (-3, 5),
+            (40, 30),
+            (-9, -9),
+            (50, 3),
+        ] {
+            let input: Vec<f32> = (-r..=r)
+                .flat_map(|dy| (-r..=r).map(move |dx| (dx, dy)))
+                .map(|(dx, dy)| pixel(&image, x + dx, y + dy))
+                .collect();
+            let mut plan = Plan::default();
+            net.plan_branch(window, window, &mut plan, &mut Vec::new());
+            net.branch_planned(&input, &plan, &mut want, &mut scratch);
+            f.sample_into(x as f64, y as f64, &mut got);
+            for (a, b) in got.iter().zip(&want) {
+                assert!((a - b).abs() <= 1e-5, "({x}, {y}): {a} vs {b}");
+            }
+        }
+        // Half way between two pixels: their mean.
+        let (mut a, mut b) = (vec![0f32; c], vec![0f32; c]);
+        f.sample_into(12.0, 9.0, &mut a);
+        f.sample_into(13.0, 9.0, &mut b);
+        f.sample_into(12.5, 9.0, &mut got);
+        for i in 0..c {
+            assert!((got[i] - (a[i] + b[i]) / 2.0).abs() <= 1e-6);
+        }
+    }
+}
