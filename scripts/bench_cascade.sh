@@ -6,7 +6,8 @@
 #
 #   scripts/bench_cascade.sh [OUT_DIR]      (default out/bench_cascade)
 #
-# Environment: SCENE (default data/sample/Art-third), REF (1), ROUNDS (2), BOX (5: the box filter
+# Environment: SCENE (default data/sample/Art-third), REF (1), ROUNDS (2), PRUNES (the K of the
+# cascade rows, default "16 8 4"), BOX (5: the box filter
 # of the learned rows), ARGS (more infer arguments of the learned rows, e.g. the README demo's
 # "--learned-cost margin --blend-zncc 8 --blend-window 5 --consensus bestk:2"), MODEL (default:
 # the shipped model), MPSIM. With a box filter the cascade spreads each pixel's nominations over
@@ -21,15 +22,17 @@ ROUNDS=${ROUNDS:-2}
 BOX=${BOX:-5}
 model=()
 [ -n "${MODEL:-}" ] && model=(--model "$MODEL")
+cascades=()
+for k in ${PRUNES:-16 8 4}; do
+  cascades+=("learned-prune$k|--similarity learned --prune $k --box-filter $BOX ${ARGS:-}")
+done
 mkdir -p "$OUT"
 times="$OUT/times.tsv"
 : >"$times"
 rm -f "$OUT"/metrics-*.csv
 for round in $(seq 1 "$ROUNDS"); do
   for cfg in "zncc-9x9|--similarity zncc --window 9" \
-    "learned-prune16|--similarity learned --prune 16 --box-filter $BOX ${ARGS:-}" \
-    "learned-prune8|--similarity learned --prune 8 --box-filter $BOX ${ARGS:-}" \
-    "learned-prune4|--similarity learned --prune 4 --box-filter $BOX ${ARGS:-}" \
+    "${cascades[@]}" \
     "learned-exact|--similarity learned --box-filter $BOX ${ARGS:-}"; do
     IFS='|' read -r name args <<<"$cfg"
     extra=()

@@ -387,10 +387,19 @@ fn depth_map_rows(
         tile: 192,
         ..LearnedCostOptions::default()
     };
-    let mut nets: Vec<(String, LearnedCost)> = vec![(
-        format!("shipped ({})", crate::learned::shipped::SHIPPED_RUN),
-        LearnedCost::load_shipped(opts_cost.clone())?,
-    )];
+    let mut nets: Vec<(String, LearnedCost)> = vec![
+        (
+            format!("shipped ({})", crate::learned::shipped::SHIPPED_RUN),
+            LearnedCost::load_shipped(opts_cost.clone())?,
+        ),
+        (
+            format!("shipped ({}), --feature-warp 1", crate::learned::shipped::SHIPPED_RUN),
+            LearnedCost::load_shipped(LearnedCostOptions {
+                feature_warp: Some(1),
+                ..opts_cost.clone()
+            })?,
+        ),
+    ];
     let dense = MultiPatchNetConfig::new()
         .with_branch(
             BranchConfig::new()
@@ -495,7 +504,7 @@ mod tests {
         })
         .unwrap();
         let maps: Vec<&LearnedRow> = t.rows.iter().filter(|r| r.seconds.is_some()).collect();
-        assert_eq!(maps.len(), 3, "zncc, shipped, dense");
+        assert_eq!(maps.len(), 4, "zncc, shipped, shipped with feature warping, dense");
         assert!(maps[0].model.starts_with("zncc") && maps[0].gflops == 0.0);
         for r in &maps[1..] {
             assert!(

@@ -398,6 +398,11 @@ impl HostNet {
         layer(&self.conv1, plan.conv1(self.pool)) + layer(&self.conv2, plan.conv2(self.pool))
     }
 
+    /// FLOPs of the (dense) branch per output position, its layer-1 halo left out.
+    pub fn branch_flops_per_position(&self) -> f64 {
+        2.0 * (self.conv1.rows() * self.conv1.cout + self.conv2.rows() * self.conv2.cout) as f64
+    }
+
     /// FLOPs of the head at the positions of `plan`.
     pub fn head_flops(&self, plan: &Plan) -> f64 {
         let per = self.head1.rows() * self.head1.cout + self.head2.rows() * self.head2.cout + 2 * self.head2.cout;

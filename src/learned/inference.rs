@@ -433,10 +433,21 @@ impl LearnedCost {
         let layout = TileLayout::new(&self.config, width, height, self.opts.tile);
         let (mut plan, mut tmp) = (Plan::default(), Vec::new());
         let mut flops = 0.0;
+        let c = net.feature_channels() as f64;
         for tile in &layout.tiles {
             net.plan(tile.tw, tile.th, |_, _| true, &mut plan, &mut tmp);
             let branch = net.branch_flops(&plan);
-            flops += branch + planes as f64 * (sources as f64 * branch + net.head_flops(&plan));
+            // Feature warping: a bilinear sample (4 multiply-adds per channel) per branch output.
+            let source = match self.opts.feature_warp {
+                Some(_) => 8.0 * c * plan.fused.positions().len() as f64,
+                None => branch,
+            };
+            flops += branch + planes as f64 * (sources as f64 * source + net.head_flops(&plan));
+        }
+        if let (Some(sub), Some(r)) = (self.opts.feature_warp, net.branch_radius()) {
+            // Each source's branch over its image and margin, at sub² phases.
+            let positions = (sub * (width + 2 * r)) * (sub * (height + 2 * r));
+            flops += sources as f64 * positions as f64 * net.branch_flops_per_position();
         }
         Ok(flops)
     }
