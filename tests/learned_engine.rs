@@ -464,7 +464,16 @@ fn feature_warp_equals_the_exact_sweep_on_translations_of_its_grid() {
             "cascade value {i}: {c} vs {e}"
         );
     }
-    // Refused where it cannot run.
+    // Refused where it cannot run: a classic similarity, a pooled net, S outside 1–4.
+    let sample = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("data/sample/Art-third");
+    let mut spec = mpsim::depth_job::DepthJobSpec::new(&sample, "1", mpsim::depth_job::Similarity::Zncc);
+    spec.planes = 8;
+    spec.feature_warp = Some(1);
+    let err = mpsim::depth_job::sweep(&spec)
+        .err()
+        .expect("zncc has no features")
+        .to_string();
+    assert!(err.contains("--feature-warp"), "{err}");
     let pooled = LearnedCost::load(
         &tiny(),
         LearnedCostOptions {
