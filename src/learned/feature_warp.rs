@@ -122,8 +122,9 @@ impl SourceFeatures {
         let (d, e) = (row(x0, y0 + 1.0), row(x0 + 1.0, y0 + 1.0));
         let (wa, wb) = ((1.0 - fx) * (1.0 - fy), fx * (1.0 - fy));
         let (wd, we) = ((1.0 - fx) * fy, fx * fy);
-        for (i, o) in out[..c].iter_mut().enumerate() {
-            *o = wa * a[i] + wb * b[i] + wd * d[i] + we * e[i];
+        // Zipped, not indexed: no bounds checks, so the loop vectorises.
+        for ((((o, &a), &b), &d), &e) in out[..c].iter_mut().zip(a).zip(b).zip(d).zip(e) {
+            *o = wa * a + wb * b + wd * d + we * e;
         }
     }
 }
