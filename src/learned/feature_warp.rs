@@ -7,12 +7,15 @@
 //! (`--prune`), all of it spent on the sources, plane after plane. With feature warping a
 //! source costs one branch per depth map and 4 · C multiply-adds per pixel and plane.
 //!
-//! What changes: for a plane whose warp is locally a translation by an integer number of pixels
-//! (a rectified rig at integer disparity) the scores are the exact sweep's; otherwise the
-//! branch sees the source's own pixel grid, unrotated and unscaled, and its features are
-//! bilinearly interpolated, where the exact sweep resamples the image and runs the branch on
-//! that. Only the dense (`pool = false`) networks: the pooled ones' features lie on a stride-4
-//! grid.
+//! What changes: for a plane whose warp is a translation by a multiple of 1/S pixel (S =
+//! `--feature-warp S`, the map's positions per pixel and axis; a rectified rig at such a
+//! disparity) the scores are the exact sweep's; otherwise the branch sees the source's own
+//! pixel grid, unrotated and unscaled, and its features are bilinearly interpolated, where the
+//! exact sweep resamples the image and runs the branch on that. Only the dense
+//! (`pool = false`) networks: the pooled ones' features lie on a stride-4 grid.
+//!
+//! Memory: S² maps of (W + 2r)·(H + 2r)·C₂ floats per source (r = the branch's half window;
+//! 22 MB per source for the 463×370 sample with the shipped net at S = 1).
 
 use crate::error::{Error, Result};
 use crate::learned::data::NormalizedImage;
@@ -50,7 +53,7 @@ impl SourceFeatures {
             .branch_radius()
             .ok_or_else(|| Error::config("--feature-warp needs a dense network (pool = false)"))?;
         if subdivision == 0 {
-            return Err(Error::config("--feature-subdivision must be ≥ 1"));
+            return Err(Error::config("--feature-warp S: S must be ≥ 1"));
         }
         let (iw, ih) = (image.image.width, image.image.height);
         let margin = radius;
