@@ -155,14 +155,8 @@ fn branch_map(net: &HostNet, image: &NormalizedImage, radius: usize, (dx, dy): (
             input.clear();
             input.extend((0..input_h).flat_map(|j| {
                 let y = (strip * STRIP_ROWS + j) as isize - pad as isize;
-                (0..input_w).map(move |i| {
-                    let x = i as isize - pad as isize;
-                    if dx == 0.0 && dy == 0.0 {
-                        pixel(image, x, y)
-                    } else {
-                        image.sample(x as f64 + dx, y as f64 + dy)
-                    }
-                })
+                // At integer positions the bilinear sample is the pixel itself (0 outside).
+                (0..input_w).map(move |i| image.sample((i as isize - pad as isize) as f64 + dx, y as f64 + dy))
             })); // [input_h, input_w]
             net.plan_branch(input_w, input_h, plan, tmp);
             debug_assert_eq!((plan.fused.w, plan.fused.h), (cw, rows));
@@ -170,16 +164,6 @@ fn branch_map(net: &HostNet, image: &NormalizedImage, radius: usize, (dx, dy): (
             dst.copy_from_slice(&features[..rows * cw * c]);
         },
     );
-}
-
-/// The normalised image at integer pixel (x, y); 0 outside, as [`NormalizedImage::sample`].
-fn pixel(image: &NormalizedImage, x: isize, y: isize) -> f32 {
-    let g = &image.image;
-    if x >= 0 && y >= 0 && (x as usize) < g.width && (y as usize) < g.height {
-        g.get(x as usize, y as usize)
-    } else {
-        0.0
-    }
 }
 
 #[cfg(test)]
@@ -231,7 +215,7 @@ mod tests {
         ] {
             let input: Vec<f32> = (-r..=r)
                 .flat_map(|dy| (-r..=r).map(move |dx| (dx, dy)))
-                .map(|(dx, dy)| pixel(&image, x + dx, y + dy))
+                .map(|(dx, dy)| image.sample((x + dx) as f64, (y + dy) as f64))
                 .collect();
             let mut plan = Plan::default();
             net.plan_branch(window, window, &mut plan, &mut Vec::new());
