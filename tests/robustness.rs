@@ -650,6 +650,23 @@ fn the_learned_flop_count_from_the_sizes_equals_the_engines() {
                 (ours / engine - 1.0).abs() < 1e-12,
                 "{model:?} tile {tile} {w}×{h}: {ours} vs {engine}"
             );
+            // `--feature-warp S` (dense nets only): the same count both ways.
+            if model.is_none() {
+                for sub in [1, 2] {
+                    let warped = LearnedCost::load_shipped(LearnedCostOptions {
+                        tile,
+                        feature_warp: Some(sub),
+                        ..LearnedCostOptions::default()
+                    })
+                    .unwrap();
+                    let ours = mpsim::resources::learned_sweep_flops(&net, tile, &sizes, false, Some(sub));
+                    let engine = warped.sweep_flops(w, h, 4, 24).unwrap();
+                    assert!(
+                        (ours / engine - 1.0).abs() < 1e-12,
+                        "feature warp {sub}, tile {tile} {w}×{h}: {ours} vs {engine}"
+                    );
+                }
+            }
         }
     }
 }
