@@ -19,7 +19,7 @@
 
 use crate::error::{Error, Result};
 use crate::learned::data::NormalizedImage;
-use crate::learned::host_net::{HostNet, HostScratch, Plan};
+use crate::learned::host_net::{HostNet, HostScratch};
 use rayon::prelude::*;
 
 /// Output rows of the branch per parallel task when a source's features are computed (bounds
@@ -80,12 +80,12 @@ impl SourceFeatures {
                     });
             }
         }
-        let (mut outside, mut plan) = (Vec::new(), Plan::default());
+        let mut outside = Vec::new();
         let window = 2 * radius + 1;
-        net.plan_branch(window, window, &mut plan, &mut Vec::new());
-        net.branch_planned(
+        net.branch(
             &vec![0.0; window * window],
-            &plan,
+            window,
+            window,
             &mut outside,
             &mut HostScratch::default(),
         ); // [1, C]
@@ -140,16 +140,8 @@ fn branch_map(net: &HostNet, image: &NormalizedImage, radius: usize, (dx, dy): (
     let pad = 2 * radius; // input pixels left of / above the map's first position
     let input_w = cw + 2 * radius;
     out.par_chunks_mut(STRIP_ROWS * cw * c).enumerate().for_each_init(
-        || {
-            (
-                HostScratch::default(),
-                Vec::new(),
-                Vec::new(),
-                Plan::default(),
-                Vec::new(),
-            )
-        },
-        |(scratch, input, features, plan, tmp), (strip, dst)| {
+        || (HostScratch::default(), Vec::new(), Vec::new()),
+        |(scratch, input, features), (strip, dst)| {
             let rows = dst.len() / (cw * c); // [rows, cw, C]
             let input_h = rows + 2 * radius;
             input.clear();
@@ -158,9 +150,8 @@ fn branch_map(net: &HostNet, image: &NormalizedImage, radius: usize, (dx, dy): (
                 // At integer positions the bilinear sample is the pixel itself (0 outside).
                 (0..input_w).map(move |i| image.sample((i as isize - pad as isize) as f64 + dx, y as f64 + dy))
             })); // [input_h, input_w]
-            net.plan_branch(input_w, input_h, plan, tmp);
-            debug_assert_eq!((plan.fused.w, plan.fused.h), (cw, rows));
-            net.branch_planned(input, plan, features, scratch); // [rows·cw, C]
+            let (fw, fh) = net.branch(input, input_w, input_h, features, scratch); // [rows·cw, C]
+            debug_assert_eq!((fw, fh), (cw, rows));
             dst.copy_from_slice(&features[..rows * cw * c]);
         },
     );
@@ -217,9 +208,7 @@ mod tests {
                 .flat_map(|dy| (-r..=r).map(move |dx| (dx, dy)))
                 .map(|(dx, dy)| image.sample((x + dx) as f64, (y + dy) as f64))
                 .collect();
-            let mut plan = Plan::default();
-            net.plan_branch(window, window, &mut plan, &mut Vec::new());
-            net.branch_planned(&input, &plan, &mut want, &mut scratch);
+            net.branch(&input, window, window, &mut want, &mut scratch);
             f.sample_into(x as f64, y as f64, &mut got);
             for (a, b) in got.iter().zip(&want) {
                 assert!((a - b).abs() <= 1e-5, "({x}, {y}): {a} vs {b}");

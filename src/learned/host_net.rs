@@ -426,7 +426,7 @@ impl HostNet {
         s: &mut HostScratch,
     ) -> (usize, usize) {
         let mut plan = Plan::default();
-        self.plan(iw, ih, |_, _| true, &mut plan, &mut s.mask);
+        self.plan_branch(iw, ih, &mut plan, &mut s.mask);
         self.branch_planned(input, &plan, out, s);
         (plan.fused.w, plan.fused.h)
     }
