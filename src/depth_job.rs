@@ -300,6 +300,7 @@ pub fn build_cost(spec: &DepthJobSpec, sources: usize) -> Result<Box<dyn PlaneCo
                 cascade: spec.prune.map(|k| Cascade::new(k).for_box_filter(spec.box_filter)),
                 cost: spec.learned_cost,
                 feature_warp: spec.feature_warp,
+                winograd: true,
             };
             let cost = match &spec.model {
                 Some(model) => LearnedCost::load(model, opts)?,

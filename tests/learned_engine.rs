@@ -491,3 +491,52 @@ fn feature_warp_equals_the_exact_sweep_on_translations_of_its_grid() {
     .expect("S = 5 is refused");
     assert!(err.to_string().contains("--feature-warp"), "{err}");
 }
+
+/// The head's 3×3 convolution by Winograd's F(4×4, 3×3) against im2col, with the shipped
+/// model on real Art tiles: every score agrees to 1e-4, every plane scored and through the
+/// cascade, and the cascade's Winograd scores are the exact sweep's to 1e-5 (its blocks read
+/// their whole input window, so a score does not depend on what the cascade's plan leaves out;
+/// the GEMMs' shapes still differ).
+#[test]
+fn winograd_head_equals_im2col_on_real_tiles() {
+    let scene = art();
+    let v = views(&scene);
+    let dp = DepthPlanes::new(scene.depth_range.unwrap(), 256).unwrap();
+    let (w, h) = (v.reference.image.width, v.reference.image.height);
+    let planes = 60..63;
+    let run = |winograd: bool, cascade: Option<Cascade>| {
+        let cost = LearnedCost::load_shipped(LearnedCostOptions {
+            cost: ScoreCost::Margin,
+            feature_warp: Some(1),
+            winograd,
+            cascade,
+            ..Default::default()
+        })
+        .unwrap();
+        let mut out = vec![0f32; planes.len() * w * h];
+        cost.cost_planes(&v, &dp, planes.clone(), &mut out).unwrap();
+        out
+    };
+    let (fast, direct) = (run(true, None), run(false, None));
+    assert_same("Winograd head, every plane", &fast, &direct);
+    let cascade = Some(Cascade::new(8));
+    let (fast_pruned, direct_pruned) = (run(true, cascade), run(false, cascade));
+    let scored = fast_pruned.iter().filter(|c| c.is_finite()).count();
+    assert!(
+        scored > 0 && scored < fast.len(),
+        "the cascade scores some values: {scored}"
+    );
+    let (mut worst_direct, mut worst_exact) = (0f32, 0f32);
+    for (i, ((&c, &d), &e)) in fast_pruned.iter().zip(&direct_pruned).zip(&fast).enumerate() {
+        assert_eq!(c.is_finite(), d.is_finite(), "cascade value {i}: {c} vs im2col's {d}");
+        if c.is_finite() {
+            assert!((c - d).abs() <= 1e-4, "cascade value {i}: {c} vs im2col's {d}");
+            assert!((c - e).abs() <= 1e-5, "cascade value {i}: {c} vs the exact sweep's {e}");
+            worst_direct = worst_direct.max((c - d).abs());
+            worst_exact = worst_exact.max((c - e).abs());
+        }
+    }
+    eprintln!(
+        "cascade, {scored} scores: largest difference {worst_direct:.2e} to im2col, {worst_exact:.2e} to the exact sweep"
+    );
+}

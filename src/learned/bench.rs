@@ -399,6 +399,18 @@ fn depth_map_rows(
                 ..opts_cost.clone()
             })?,
         ),
+        // The head's 3×3 convolution by im2col instead of Winograd: the speed-up in this run.
+        (
+            format!(
+                "shipped ({}), --feature-warp 1, head 1 by im2col",
+                crate::learned::shipped::SHIPPED_RUN
+            ),
+            LearnedCost::load_shipped(LearnedCostOptions {
+                feature_warp: Some(1),
+                winograd: false,
+                ..opts_cost.clone()
+            })?,
+        ),
     ];
     let dense = MultiPatchNetConfig::new()
         .with_branch(
@@ -504,7 +516,11 @@ mod tests {
         })
         .unwrap();
         let maps: Vec<&LearnedRow> = t.rows.iter().filter(|r| r.seconds.is_some()).collect();
-        assert_eq!(maps.len(), 4, "zncc, shipped, shipped with feature warping, dense");
+        assert_eq!(
+            maps.len(),
+            5,
+            "zncc, shipped, shipped with feature warping (Winograd and im2col), dense"
+        );
         assert!(maps[0].model.starts_with("zncc") && maps[0].gflops == 0.0);
         for r in &maps[1..] {
             assert!(

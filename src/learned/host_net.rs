@@ -18,6 +18,7 @@
 use crate::error::{Error, Result};
 use crate::learned::inference::ScoreCost;
 use crate::learned::model::{Fusion, MultiPatchNet, MultiPatchNetConfig, fast_tanh};
+use crate::learned::winograd::{BLOCK, Winograd3x3, WinogradScratch};
 use burn::module::{Module, ModuleVisitor, Param};
 use burn::prelude::*;
 use std::collections::HashMap;
@@ -171,13 +172,17 @@ pub fn head_block_rows(kk: usize, cout: usize) -> usize {
 /// Reusable per-thread buffers of [`HostNet`] (grown on first use, never shrunk).
 #[derive(Default)]
 pub struct HostScratch {
-    cols: Vec<f32>,   // im2col rows of one block  [M, k·k·C]
-    block: Vec<f32>,  // GEMM output of one block  [M, C_out]
-    conv: Vec<f32>,   // a layer's output before pooling [ch·cw, C_out]
-    act1: Vec<f32>,   // first branch layer        [h1·w1, c1]
-    hidden: Vec<f32>, // second head layer         [M, H]
-    costs: Vec<f32>,  // one block's costs         [M]
-    mask: Vec<bool>,  // dilation's intermediate
+    cols: Vec<f32>,          // im2col rows of one block  [M, k·k·C]
+    block: Vec<f32>,         // GEMM output of one block  [M, C_out]
+    conv: Vec<f32>,          // a layer's output before pooling [ch·cw, C_out]
+    act1: Vec<f32>,          // first branch layer        [h1·w1, c1]
+    hidden: Vec<f32>,        // second head layer         [M, H]
+    costs: Vec<f32>,         // one block's costs         [M]
+    mask: Vec<bool>,         // dilation's intermediate
+    blocks: Vec<(u32, u32)>, // head 1's Winograd blocks (top-left score)
+    positions: Vec<u32>,     // the scores of one chunk of blocks
+    rest: Vec<u32>,          // the scores head 1 computes by im2col
+    winograd: WinogradScratch,
 }
 
 /// The positions of one map that a [`Plan`] computes: a `[h, w]` bitmap and its set positions
@@ -242,6 +247,25 @@ impl Needed {
         self.index();
     }
 
+    /// `self` = `src` with every b×b block (from the origin; the last rows and columns that
+    /// make no whole block stay as they are) wholly set where `src` sets one of its positions.
+    fn fill_blocks(&mut self, src: &Needed, b: usize) {
+        let (bw, bh) = (src.w / b, src.h / b);
+        let any: Vec<bool> = (0..bw * bh)
+            .map(|i| {
+                let (x, y) = (b * (i % bw), b * (i / bw));
+                (0..b).any(|dy| src.mask[(y + dy) * src.w + x..][..b].iter().any(|&m| m))
+            })
+            .collect();
+        self.set(src.w, src.h, |x, y| {
+            if x < b * bw && y < b * bh {
+                any[(y / b) * bw + x / b]
+            } else {
+                src.mask[y * src.w + x]
+            }
+        });
+    }
+
     /// `self` = the w×h positions before a 2×2 max-pool of `src`: (x, y) set when (x/2, y/2) is.
     fn unpool(&mut self, src: &Needed, w: usize, h: usize) {
         self.set(w, h, |x, y| {
@@ -255,6 +279,7 @@ impl Needed {
 #[derive(Clone, Debug, Default)]
 pub struct Plan {
     pub scores: Needed, // head output       [sh, sw]
+    head_reads: Needed, // the scores' Winograd blocks, filled (partial plans only)
     pub fused: Needed,  // branch output     [fh, fw]
     conv2: Needed,      // conv 2 before pooling (unused without pooling)
     act1: Needed,       // branch layer 1 output
@@ -284,6 +309,8 @@ pub struct HostNet {
     head3: [Vec<f32>; 2],
     head3_bias: [f32; 2],
     fusion: Fusion,
+    /// Head 1 by F(2×2, 3×3) (a 3×3 kernel over whole vectors of channels), else im2col.
+    winograd: Option<Winograd3x3>,
 }
 
 impl HostNet {
@@ -310,7 +337,11 @@ impl HostNet {
             )));
         }
         let row = |o: usize| (0..head3.cin).map(|c| head3.weight[c * 2 + o]).collect::<Vec<f32>>();
+        let winograd = (head1.k == 3)
+            .then(|| Winograd3x3::new(&head1.weight, head1.cin, head1.cout))
+            .flatten();
         Ok(HostNet {
+            winograd,
             head3: [row(0), row(1)],
             head3_bias: [head3.bias[0], head3.bias[1]],
             conv1,
@@ -358,7 +389,15 @@ impl HostNet {
         let (fw, fh) = (self.branch_output(tw), self.branch_output(th));
         let hk = self.head1.k;
         plan.scores.set(fw + 1 - hk, fh + 1 - hk, wanted);
-        plan.fused.dilate(&plan.scores, hk, tmp); // [fh, fw]
+        if self.winograd.is_some() && !plan.scores.is_full() {
+            // Winograd's blocks read their whole input window (its transforms cancel the terms
+            // of inputs outside an output's support only in exact arithmetic): computing them
+            // keeps every score a function of its own window, equal to the full plan's.
+            plan.head_reads.fill_blocks(&plan.scores, BLOCK);
+            plan.fused.dilate(&plan.head_reads, hk, tmp); // [fh, fw]
+        } else {
+            plan.fused.dilate(&plan.scores, hk, tmp); // [fh, fw]
+        }
         self.plan_branch_inputs(tw, th, plan, tmp);
     }
 
@@ -403,10 +442,42 @@ impl HostNet {
         2.0 * (self.conv1.rows() * self.conv1.cout + self.conv2.rows() * self.conv2.cout) as f64
     }
 
-    /// FLOPs of the head at the positions of `plan`.
+    /// FLOPs the head executes at the positions of `plan`: with Winograd, head 1's GEMMs on
+    /// every 2×2 block with a wanted score (its transforms' adds not counted) and im2col's on
+    /// the rest.
     pub fn head_flops(&self, plan: &Plan) -> f64 {
+        let scores = &plan.scores;
+        let n = scores.positions().len() as f64;
+        let rest = 2.0 * (self.head2.rows() * self.head2.cout + 2 * self.head2.cout) as f64 * n;
+        let direct = 2.0 * (self.head1.rows() * self.head1.cout) as f64;
+        match &self.winograd {
+            None => rest + direct * n,
+            Some(wino) => {
+                let (mut blocks, mut outside) = (Vec::new(), Vec::new());
+                winograd_blocks(scores, &mut blocks, &mut outside);
+                let outputs = (BLOCK * BLOCK * blocks.len()) as f64;
+                rest + 2.0 * wino.macs_per_output() * outputs + direct * outside.len() as f64
+            }
+        }
+    }
+
+    /// FLOPs of the head at the positions of `plan` computed directly (head 1 by im2col): the
+    /// network's own count, whatever algorithm runs it.
+    pub fn head_flops_direct(&self, plan: &Plan) -> f64 {
         let per = self.head1.rows() * self.head1.cout + self.head2.rows() * self.head2.cout + 2 * self.head2.cout;
         2.0 * (plan.scores.positions().len() * per) as f64
+    }
+
+    /// Whether head 1 runs by Winograd's F(2×2, 3×3).
+    pub fn uses_winograd(&self) -> bool {
+        self.winograd.is_some()
+    }
+
+    /// The same net with head 1 by im2col only: the reference the Winograd path is tested and
+    /// timed against.
+    pub fn without_winograd(mut self) -> Self {
+        self.winograd = None;
+        self
     }
 
     /// Side of layer 1's output (= conv 2's input) that yields a branch output of side `f`.
@@ -497,8 +568,44 @@ impl HostNet {
             out.fill(f32::INFINITY);
         }
         let (hc, kk) = (l1.cout, l1.rows());
-        let l2 = &self.head2;
-        for chunk in scores.positions().chunks(head_block_rows(kk, hc)) {
+        let mut rest = std::mem::take(&mut s.rest);
+        rest.clear();
+        match &self.winograd {
+            Some(wino) => {
+                // Head 1 by F(4×4, 3×3) on the whole 4×4 blocks with a wanted score; the
+                // scores of the last rows and columns that make no whole block go the im2col
+                // way below.
+                let mut blocks = std::mem::take(&mut s.blocks);
+                winograd_blocks(scores, &mut blocks, &mut rest);
+                let outputs = BLOCK * BLOCK;
+                let per_chunk = (BLOCK_FLOATS / (outputs * hc)).max(1);
+                let mut positions = std::mem::take(&mut s.positions);
+                for chunk in blocks.chunks(per_chunk) {
+                    let m = outputs * chunk.len();
+                    grow(&mut s.block, m * hc);
+                    wino.conv_blocks(fused, fw, chunk, &mut s.block[..m * hc], &mut s.winograd); // [16·T, H]
+                    // Keep the wanted rows, in place (a full plan keeps all of them).
+                    positions.clear();
+                    for (i, &(x, y)) in chunk.iter().enumerate() {
+                        for q in 0..outputs {
+                            let pos = (y as usize + q / BLOCK) * scores.w + x as usize + q % BLOCK;
+                            if scores.mask[pos] {
+                                let (from, to) = (outputs * i + q, positions.len());
+                                if from != to {
+                                    s.block.copy_within(from * hc..(from + 1) * hc, to * hc);
+                                }
+                                positions.push(pos as u32);
+                            }
+                        }
+                    }
+                    self.head_rest(&positions, None, cost, out, s);
+                }
+                s.positions = positions;
+                s.blocks = blocks;
+            }
+            None => rest.extend_from_slice(scores.positions()),
+        }
+        for chunk in rest.chunks(head_block_rows(kk, hc)) {
             let m = chunk.len();
             // Head 1: k×k convolution of the fused map, as im2col + GEMM.  // [M, H]
             grow(&mut s.block, m * hc);
@@ -518,32 +625,65 @@ impl HostNet {
                     matmul(&mut s.block[..m * hc], &s.cols[..m * kk], &l1.weight, m, kk, hc);
                 }
             }
-            bias_act(&mut s.block[..m * hc], &l1.bias, Act::Relu);
-            // Head 2: 1×1 convolution = matmul on the hidden rows.  // [M, H]
-            grow(&mut s.hidden, m * l2.cout);
-            matmul(
-                &mut s.hidden[..m * l2.cout],
-                &s.block[..m * hc],
-                &l2.weight,
-                m,
-                hc,
-                l2.cout,
-            );
-            bias_act(&mut s.hidden[..m * l2.cout], &l2.bias, Act::Relu);
-            // Head 3: two logits per score, then the cost of log-softmax's "similar" entry.
-            let hidden = &s.hidden[..m * l2.cout];
-            match run {
-                Some(first) => logits_to_cost(hidden, &self.head3, self.head3_bias, cost, &mut out[first..first + m]),
-                None => {
-                    grow(&mut s.costs, m);
-                    logits_to_cost(hidden, &self.head3, self.head3_bias, cost, &mut s.costs[..m]);
-                    for (&pos, &c) in chunk.iter().zip(&s.costs) {
-                        out[pos as usize] = c;
-                    }
+            self.head_rest(chunk, run, cost, out, s);
+        }
+        s.rest = rest;
+    }
+
+    /// The head after layer 1's convolution: `s.block` holds it (no bias) for the scores at
+    /// `positions` `[M, H]`; layer 1's bias and ReLU, layer 2, the logits and the cost of each
+    /// → `out[position]` (`run`: the positions are the consecutive run from this one).
+    fn head_rest(&self, positions: &[u32], run: Option<usize>, cost: ScoreCost, out: &mut [f32], s: &mut HostScratch) {
+        let (l1, l2) = (&self.head1, &self.head2);
+        let (m, hc) = (positions.len(), l1.cout);
+        bias_act(&mut s.block[..m * hc], &l1.bias, Act::Relu);
+        // Head 2: 1×1 convolution = matmul on the hidden rows.  // [M, H]
+        grow(&mut s.hidden, m * l2.cout);
+        matmul(
+            &mut s.hidden[..m * l2.cout],
+            &s.block[..m * hc],
+            &l2.weight,
+            m,
+            hc,
+            l2.cout,
+        );
+        bias_act(&mut s.hidden[..m * l2.cout], &l2.bias, Act::Relu);
+        // Head 3: two logits per score, then the cost of log-softmax's "similar" entry.
+        let hidden = &s.hidden[..m * l2.cout];
+        match run {
+            Some(first) => logits_to_cost(hidden, &self.head3, self.head3_bias, cost, &mut out[first..first + m]),
+            None => {
+                grow(&mut s.costs, m);
+                logits_to_cost(hidden, &self.head3, self.head3_bias, cost, &mut s.costs[..m]);
+                for (&pos, &c) in positions.iter().zip(&s.costs) {
+                    out[pos as usize] = c;
                 }
             }
         }
     }
+}
+
+/// The F(4×4, 3×3) blocks of `scores` with a wanted score (top-left score, row-major) in
+/// `blocks`, and the wanted scores in no whole block (the last rows and columns) in `rest`.
+fn winograd_blocks(scores: &Needed, blocks: &mut Vec<(u32, u32)>, rest: &mut Vec<u32>) {
+    let (bw, bh) = (scores.w / BLOCK, scores.h / BLOCK);
+    blocks.clear();
+    for by in 0..bh {
+        for bx in 0..bw {
+            let (x, y) = (BLOCK * bx, BLOCK * by);
+            let wanted = (0..BLOCK).any(|dy| scores.mask[(y + dy) * scores.w + x..][..BLOCK].iter().any(|&m| m));
+            if wanted {
+                blocks.push((x as u32, y as u32));
+            }
+        }
+    }
+    rest.clear();
+    rest.extend(
+        scores
+            .positions()
+            .iter()
+            .filter(|&&q| q as usize % scores.w >= BLOCK * bw || q as usize / scores.w >= BLOCK * bh),
+    );
 }
 
 /// Makes `v` hold at least `n` values (keeps its allocation otherwise).
@@ -976,6 +1116,28 @@ mod tests {
         let mut c = vec![0f32; n * n];
         let t = time(&mut || matmul(&mut c, &a, &b, n, n, n));
         eprintln!("gemm {n}³ 1 thread: {:.1} GFLOP/s", 2.0 * (n as f64).powi(3) / t / 1e9);
+        for (m, k, n) in [
+            (455, 576, 128),
+            (64, 64, 128),
+            (128, 64, 128),
+            (256, 64, 128),
+            (455, 128, 128),
+            (96, 64, 128),
+        ] {
+            let a = vec![0.5f32; m * k];
+            let b = vec![0.25f32; k * n];
+            let mut c = vec![0f32; m * n];
+            let reps = 20;
+            let t = time(&mut || {
+                for _ in 0..reps {
+                    matmul(&mut c, &a, &b, m, k, n)
+                }
+            });
+            eprintln!(
+                "gemm {m}×{k}×{n}: {:.1} GFLOP/s",
+                2.0 * (m * k * n * reps) as f64 / t / 1e9
+            );
+        }
         let device = Device::flex();
         let dense = MultiPatchNetConfig::new()
             .with_branch(
@@ -985,7 +1147,8 @@ mod tests {
                     .with_pool(false),
             )
             .with_head_channels(128)
-            .with_head_kernel(3);
+            .with_head_kernel(3)
+            .with_fusion(Fusion::MeanVar);
         let pooled = MultiPatchNetConfig::new()
             .with_branch(BranchConfig::new().with_channels1(16).with_channels2(32))
             .with_head_channels(256);
@@ -1002,18 +1165,34 @@ mod tests {
             });
             let fw = host.branch_output(side);
             let sw = fw + 1 - cfg.head_kernel;
+            if host.fusion() == Fusion::MeanVar {
+                // [fw·fw, 2·c2]: the features and their squares, for the head's width.
+                let c = host.feature_channels();
+                f = f
+                    .chunks(c)
+                    .flat_map(|r| r.iter().copied().chain(r.iter().map(|v| v * v)))
+                    .collect();
+            }
             let mut out = vec![0f32; sw * sw];
             let th = time(&mut || {
                 host.head(&f, fw, fw, ScoreCost::NegLog, &mut out, &mut s);
             });
+            let direct = host.clone().without_winograd();
+            let td = time(&mut || {
+                direct.head(&f, fw, fw, ScoreCost::NegLog, &mut out, &mut s);
+            });
             let bf = cfg.branch_flops(side);
             let hf = cfg.head_flops(sw, 5);
             eprintln!(
-                "{name}: branch {:.2} ms ({:.1} GFLOP/s), head {:.2} ms ({:.1} GFLOP/s)",
+                "{name}: branch {:.2} ms ({:.1} GFLOP/s), head {:.2} ms ({:.1} GFLOP/s direct-count; \
+                 Winograd {}), head by im2col {:.2} ms ({:.1} GFLOP/s)",
                 tb * 1e3,
                 bf / tb / 1e9,
                 th * 1e3,
-                hf / th / 1e9
+                hf / th / 1e9,
+                host.uses_winograd(),
+                td * 1e3,
+                hf / td / 1e9
             );
         }
     }

@@ -174,6 +174,10 @@ pub struct LearnedCostOptions {
     /// the value is the feature map's positions per pixel and axis (1: the pixels; 2: also the
     /// half-pixel shifts).
     pub feature_warp: Option<usize>,
+    /// The host engine computes the head's 3×3 convolution by Winograd's F(4×4, 3×3)
+    /// ([`crate::learned::winograd`]; 2.25× fewer multiply-adds, the same scores to float
+    /// rounding); false: by im2col, the reference it is tested and timed against.
+    pub winograd: bool,
 }
 
 impl Default for LearnedCostOptions {
@@ -186,6 +190,7 @@ impl Default for LearnedCostOptions {
             engine: Engine::Auto,
             cascade: None,
             feature_warp: None,
+            winograd: true,
         }
     }
 }
@@ -262,7 +267,10 @@ impl LearnedCost {
     ) -> Result<Self> {
         opts.validate(&config)?;
         let host = match opts.resolved_engine() {
-            Engine::Host => Some(HostNet::new(&model, &config)?),
+            Engine::Host => {
+                let net = HostNet::new(&model, &config)?;
+                Some(if opts.winograd { net } else { net.without_winograd() })
+            }
             _ => None,
         };
         Ok(LearnedCost {

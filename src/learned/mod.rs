@@ -43,3 +43,4 @@ pub mod stereo;
 pub mod train_branch;
 pub mod training;
 pub mod view_groups;
+pub mod winograd;
