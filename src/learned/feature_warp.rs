@@ -20,6 +20,7 @@
 use crate::error::{Error, Result};
 use crate::learned::data::NormalizedImage;
 use crate::learned::host_net::{HostNet, HostScratch};
+use nalgebra::Matrix3;
 use rayon::prelude::*;
 
 /// Output rows of the branch per parallel task when a source's features are computed (bounds
@@ -104,12 +105,58 @@ impl SourceFeatures {
     /// neighbouring pixels' features; a neighbour beyond the margin contributes [`Self::outside`].
     #[inline]
     pub fn sample_into(&self, u: f64, v: f64, out: &mut [f32]) {
+        let Some(([a, b, d, e], [wa, wb, wd, we])) = self.taps(u, v) else {
+            out.copy_from_slice(&self.outside);
+            return;
+        };
+        // Zipped, not indexed: no bounds checks, so the loop vectorises.
+        for ((((o, &a), &b), &d), &e) in out[..self.channels].iter_mut().zip(a).zip(b).zip(d).zip(e) {
+            *o = wa * a + wb * b + wd * d + we * e;
+        }
+    }
+
+    /// For each position q of `positions` in a `fw`-wide fused map whose position (i, j) is
+    /// reference pixel `origin` + (i, j): the features where `hom` takes that pixel, f added to
+    /// the first half of `fused`'s row q `[·, 2·C]` and f² to its second (the mean-variance
+    /// fusion's sums), with no round trip through a feature row.
+    pub fn accumulate_warped(
+        &self,
+        hom: &Matrix3<f64>,
+        positions: &[u32],
+        fw: usize,
+        origin: (f64, f64),
+        fused: &mut [f32],
+    ) {
+        accumulate_dispatch(self, hom, positions, fw, origin, fused);
+    }
+
+    /// [`Self::sample_into`]'s features f added to `sum` and f² to `squares`.
+    #[inline(always)]
+    fn accumulate_into(&self, u: f64, v: f64, sum: &mut [f32], squares: &mut [f32]) {
+        let Some(([a, b, d, e], [wa, wb, wd, we])) = self.taps(u, v) else {
+            for ((s, s2), &f) in sum.iter_mut().zip(squares.iter_mut()).zip(&self.outside) {
+                *s += f;
+                *s2 += f * f;
+            }
+            return;
+        };
+        let c = self.channels;
+        for (((((s, s2), &a), &b), &d), &e) in sum[..c].iter_mut().zip(&mut squares[..c]).zip(a).zip(b).zip(d).zip(e) {
+            let f = wa * a + wb * b + wd * d + we * e;
+            *s += f;
+            *s2 += f * f;
+        }
+    }
+
+    /// The four neighbours' feature rows of source position (u, v) and their bilinear weights;
+    /// None at a non-finite position (every feature then [`Self::outside`]).
+    #[inline(always)]
+    fn taps(&self, u: f64, v: f64) -> Option<([&[f32]; 4], [f32; 4])> {
         let c = self.channels;
         let sub = self.sub as f64;
         let (x, y) = ((u + self.margin as f64) * sub, (v + self.margin as f64) * sub);
         if !(x.is_finite() && y.is_finite()) {
-            out.copy_from_slice(&self.outside);
-            return;
+            return None;
         }
         let (x0, y0) = (x.floor(), y.floor());
         let (fx, fy) = ((x - x0) as f32, (y - y0) as f32);
@@ -121,14 +168,44 @@ impl SourceFeatures {
                 &self.outside
             }
         };
-        let (a, b) = (row(x0, y0), row(x0 + 1.0, y0));
-        let (d, e) = (row(x0, y0 + 1.0), row(x0 + 1.0, y0 + 1.0));
-        let (wa, wb) = ((1.0 - fx) * (1.0 - fy), fx * (1.0 - fy));
-        let (wd, we) = ((1.0 - fx) * fy, fx * fy);
-        // Zipped, not indexed: no bounds checks, so the loop vectorises.
-        for ((((o, &a), &b), &d), &e) in out[..c].iter_mut().zip(a).zip(b).zip(d).zip(e) {
-            *o = wa * a + wb * b + wd * d + we * e;
-        }
+        Some((
+            [
+                row(x0, y0),
+                row(x0 + 1.0, y0),
+                row(x0, y0 + 1.0),
+                row(x0 + 1.0, y0 + 1.0),
+            ],
+            [(1.0 - fx) * (1.0 - fy), fx * (1.0 - fy), (1.0 - fx) * fy, fx * fy],
+        ))
+    }
+}
+
+crate::sweep::simd::multiversion!(fn accumulate_dispatch / accumulate_avx2 = accumulate_warped(features: &SourceFeatures, hom: &Matrix3<f64>, positions: &[u32], fw: usize, origin: (f64, f64), fused: &mut [f32]));
+
+/// [`SourceFeatures::accumulate_warped`], compiled twice (AVX2 + FMA and baseline): the
+/// bilinear taps and sums vectorise 8 wide, and `floor` is an instruction, not a libm call.
+#[inline(always)]
+fn accumulate_warped(
+    features: &SourceFeatures,
+    hom: &Matrix3<f64>,
+    positions: &[u32],
+    fw: usize,
+    origin: (f64, f64),
+    fused: &mut [f32],
+) {
+    let c = features.channels;
+    let h = |r: usize, k: usize| hom[(r, k)];
+    let (h0, h1, h2) = (
+        [h(0, 0), h(0, 1), h(0, 2)],
+        [h(1, 0), h(1, 1), h(1, 2)],
+        [h(2, 0), h(2, 1), h(2, 2)],
+    );
+    for &q in positions {
+        let (x, y) = (origin.0 + (q as usize % fw) as f64, origin.1 + (q as usize / fw) as f64);
+        let w = h2[0] * x + h2[1] * y + h2[2];
+        let (u, v) = ((h0[0] * x + h0[1] * y + h0[2]) / w, (h1[0] * x + h1[1] * y + h1[2]) / w);
+        let (sum, squares) = fused[q as usize * 2 * c..(q as usize + 1) * 2 * c].split_at_mut(c);
+        features.accumulate_into(u, v, sum, squares);
     }
 }
 

@@ -1040,6 +1040,12 @@ fn host_tile_plane(
                     }
                 }
                 for k in members() {
+                    if let Some(features) = warped {
+                        // Feature warping: each sample goes straight into the sums.
+                        let origin = (tile.ox + radius, tile.oy + radius);
+                        features[k].accumulate_warped(&homs[k], at, fw, origin, fused);
+                        continue;
+                    }
                     branch(k, feat, ns);
                     for &q in at {
                         let (sum, squares) = fused[rows(q, cf)].split_at_mut(c);

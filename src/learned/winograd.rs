@@ -107,20 +107,23 @@ impl Winograd3x3 {
             .zip(out.chunks_mut(outputs * BLOCKS_PER_CALL * cout))
         {
             let t = chunk.len();
-            s.inputs.resize(POINTS * t * cin, 0.0);
-            s.products.resize(POINTS * t * cout, 0.0);
-            transform_inputs_dispatch(input, iw, cin, chunk, &mut s.inputs[..POINTS * t * cin]); // [36, T, C_in]
+            // Each transformed position's matrix one cache line past a multiple of its size:
+            // at T·C floats apart (a multiple of 4 KB) a block's 36 values would share one L1 set.
+            let (pin, pout) = (padded(t * cin), padded(t * cout));
+            s.inputs.resize(POINTS * pin, 0.0);
+            s.products.resize(POINTS * pout, 0.0);
+            transform_inputs_dispatch(input, iw, cin, chunk, pin, &mut s.inputs[..POINTS * pin]); // [36, T, C_in]
             for xi in 0..POINTS {
                 matmul(
-                    &mut s.products[xi * t * cout..(xi + 1) * t * cout],
-                    &s.inputs[xi * t * cin..(xi + 1) * t * cin],
+                    &mut s.products[xi * pout..xi * pout + t * cout],
+                    &s.inputs[xi * pin..xi * pin + t * cin],
                     &self.kernel[xi * cin * cout..(xi + 1) * cin * cout],
                     t,
                     cin,
                     cout,
                 ); // [T, C_out]
             }
-            transform_outputs_dispatch(&s.products[..POINTS * t * cout], t, cout, out); // [16·T, C_out]
+            transform_outputs_dispatch(&s.products[..POINTS * pout], t, cout, pout, out); // [16·T, C_out]
         }
     }
 
@@ -130,62 +133,93 @@ impl Winograd3x3 {
     }
 }
 
-crate::sweep::simd::multiversion!(fn transform_inputs_dispatch / transform_inputs_avx2 = transform_inputs(input: &[f32], iw: usize, cin: usize, blocks: &[(u32, u32)], dst: &mut [f32]));
-crate::sweep::simd::multiversion!(fn transform_outputs_dispatch / transform_outputs_avx2 = transform_outputs(products: &[f32], t: usize, cout: usize, out: &mut [f32]));
+crate::sweep::simd::multiversion!(fn transform_inputs_dispatch / transform_inputs_avx2 = transform_inputs(input: &[f32], iw: usize, cin: usize, blocks: &[(u32, u32)], point: usize, dst: &mut [f32]));
+crate::sweep::simd::multiversion!(fn transform_outputs_dispatch / transform_outputs_avx2 = transform_outputs(products: &[f32], t: usize, cout: usize, point: usize, out: &mut [f32]));
 
 type Lanes = [f32; LANES];
 
+/// Floats of one transformed position's matrix of `n` floats in the scratch buffers: `n` plus
+/// one cache line, rounded to a cache line, so the 36 matrices start in different L1 sets.
+fn padded(n: usize) -> usize {
+    const LINE: usize = 16; // floats per 64-byte cache line
+    n.div_ceil(LINE) * LINE + LINE
+}
+
 /// Bᵀ d of one column of six channel vectors (F(4, 3)'s input transform).
 #[inline(always)]
-fn input_1d(d: [Lanes; WINDOW]) -> [Lanes; WINDOW] {
+fn input_1d([d0, d1, d2, d3, d4, d5]: [Lanes; WINDOW]) -> [Lanes; WINDOW] {
     let mut v = [[0f32; LANES]; WINDOW];
     for l in 0..LANES {
-        let [d0, d1, d2, d3, d4, d5] = [d[0][l], d[1][l], d[2][l], d[3][l], d[4][l], d[5][l]];
-        v[0][l] = 4.0 * d0 - 5.0 * d2 + d4;
-        v[1][l] = -4.0 * (d1 + d2) + d3 + d4;
-        v[2][l] = 4.0 * (d1 - d2) - d3 + d4;
-        v[3][l] = 2.0 * (d3 - d1) - d2 + d4;
-        v[4][l] = 2.0 * (d1 - d3) - d2 + d4;
-        v[5][l] = 4.0 * d1 - 5.0 * d3 + d5;
+        v[0][l] = 4.0 * d0[l] - 5.0 * d2[l] + d4[l];
+        v[1][l] = -4.0 * (d1[l] + d2[l]) + d3[l] + d4[l];
+        v[2][l] = 4.0 * (d1[l] - d2[l]) - d3[l] + d4[l];
+        v[3][l] = 2.0 * (d3[l] - d1[l]) - d2[l] + d4[l];
+        v[4][l] = 2.0 * (d1[l] - d3[l]) - d2[l] + d4[l];
+        v[5][l] = 4.0 * d1[l] - 5.0 * d3[l] + d5[l];
     }
     v
 }
 
 /// Aᵀ m of six product vectors (F(4, 3)'s output transform).
 #[inline(always)]
-fn output_1d(m: [Lanes; WINDOW]) -> [Lanes; BLOCK] {
+fn output_1d([m0, m1, m2, m3, m4, m5]: [Lanes; WINDOW]) -> [Lanes; BLOCK] {
     let mut y = [[0f32; LANES]; BLOCK];
     for l in 0..LANES {
-        let [m0, m1, m2, m3, m4, m5] = [m[0][l], m[1][l], m[2][l], m[3][l], m[4][l], m[5][l]];
-        let (a, b) = (m1 + m2, m3 + m4); // even parts
-        let (c, d) = (m1 - m2, m3 - m4); // odd parts
-        y[0][l] = m0 + a + b;
+        let (a, b) = (m1[l] + m2[l], m3[l] + m4[l]); // even parts
+        let (c, d) = (m1[l] - m2[l], m3[l] - m4[l]); // odd parts
+        y[0][l] = m0[l] + a + b;
         y[1][l] = c + 2.0 * d;
         y[2][l] = a + 4.0 * b;
-        y[3][l] = c + 8.0 * d + m5;
+        y[3][l] = c + 8.0 * d + m5[l];
     }
     y
 }
 
+/// Loads `LANES` floats at `at`.
+#[inline(always)]
+fn load(v: &[f32], at: usize) -> Lanes {
+    v[at..at + LANES].try_into().expect("lanes")
+}
+
+/// Six channel vectors `stride` apart from `at`: a column of a window. A function, not a
+/// closure: closures are not inlined into the AVX2 copies of the transforms.
+#[inline(always)]
+fn column(v: &[f32], at: usize, stride: usize) -> [Lanes; WINDOW] {
+    [
+        load(v, at),
+        load(v, at + stride),
+        load(v, at + 2 * stride),
+        load(v, at + 3 * stride),
+        load(v, at + 4 * stride),
+        load(v, at + 5 * stride),
+    ]
+}
+
 /// `Bᵀ d B` of each block's 6×6 input window, channel vector by channel vector → `dst`
-/// `[36, T, C_in]`.
+/// `[36, T, C_in]`, the matrices `point` floats apart. Arrays are built from their values,
+/// never zeroed first, and there are no closures (nor `std::array::from_fn`'s): they are not
+/// inlined into the AVX2 copy.
 #[inline(always)]
 #[allow(clippy::needless_range_loop)] // i indexes the inner arrays of u: a transpose
-fn transform_inputs(input: &[f32], iw: usize, cin: usize, blocks: &[(u32, u32)], dst: &mut [f32]) {
-    let t = blocks.len();
+fn transform_inputs(input: &[f32], iw: usize, cin: usize, blocks: &[(u32, u32)], point: usize, dst: &mut [f32]) {
     for (b, &(x, y)) in blocks.iter().enumerate() {
         let (x, y) = (x as usize, y as usize);
         for c in (0..cin).step_by(LANES) {
-            let d = |i: usize, j: usize| -> Lanes {
-                let at = ((y + i) * iw + x + j) * cin + c;
-                input[at..at + LANES].try_into().expect("lanes")
-            };
             // Columns first: u[j] = Bᵀ (column j), then each row of the result.
-            let u: [[Lanes; WINDOW]; WINDOW] = std::array::from_fn(|j| input_1d(std::array::from_fn(|i| d(i, j))));
+            let at = (y * iw + x) * cin + c;
+            let row = iw * cin;
+            let u = [
+                input_1d(column(input, at, row)),
+                input_1d(column(input, at + cin, row)),
+                input_1d(column(input, at + 2 * cin, row)),
+                input_1d(column(input, at + 3 * cin, row)),
+                input_1d(column(input, at + 4 * cin, row)),
+                input_1d(column(input, at + 5 * cin, row)),
+            ];
             for i in 0..WINDOW {
-                let v = input_1d(std::array::from_fn(|j| u[j][i]));
+                let v = input_1d([u[0][i], u[1][i], u[2][i], u[3][i], u[4][i], u[5][i]]);
                 for (j, v) in v.iter().enumerate() {
-                    let at = ((i * WINDOW + j) * t + b) * cin + c;
+                    let at = (i * WINDOW + j) * point + b * cin + c;
                     dst[at..at + LANES].copy_from_slice(v);
                 }
             }
@@ -193,20 +227,26 @@ fn transform_inputs(input: &[f32], iw: usize, cin: usize, blocks: &[(u32, u32)],
     }
 }
 
-/// `Aᵀ m A` of each block's 36 products → its 4×4 outputs in `out` `[16·T, C_out]`.
+/// `Aᵀ m A` of each block's 36 products (`[36, T, C_out]`, the matrices `point` floats apart)
+/// → its 4×4 outputs in `out` `[16·T, C_out]` (built as [`transform_inputs`]).
 #[inline(always)]
 #[allow(clippy::needless_range_loop)] // a indexes the inner arrays of r: a transpose
-fn transform_outputs(products: &[f32], t: usize, cout: usize, out: &mut [f32]) {
+fn transform_outputs(products: &[f32], t: usize, cout: usize, point: usize, out: &mut [f32]) {
     for b in 0..t {
         for o in (0..cout).step_by(LANES) {
-            let m = |i: usize, j: usize| -> Lanes {
-                let at = ((i * WINDOW + j) * t + b) * cout + o;
-                products[at..at + LANES].try_into().expect("lanes")
-            };
             // Rows first: r[j] = Aᵀ (column j of m), then each output row.
-            let r: [[Lanes; BLOCK]; WINDOW] = std::array::from_fn(|j| output_1d(std::array::from_fn(|i| m(i, j))));
+            let at = b * cout + o;
+            let row = WINDOW * point;
+            let r = [
+                output_1d(column(products, at, row)),
+                output_1d(column(products, at + point, row)),
+                output_1d(column(products, at + 2 * point, row)),
+                output_1d(column(products, at + 3 * point, row)),
+                output_1d(column(products, at + 4 * point, row)),
+                output_1d(column(products, at + 5 * point, row)),
+            ];
             for a in 0..BLOCK {
-                let y = output_1d(std::array::from_fn(|j| r[j][a]));
+                let y = output_1d([r[0][a], r[1][a], r[2][a], r[3][a], r[4][a], r[5][a]]);
                 for (bx, y) in y.iter().enumerate() {
                     let at = (BLOCK * BLOCK * b + BLOCK * a + bx) * cout + o;
                     out[at..at + LANES].copy_from_slice(y);
