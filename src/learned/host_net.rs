@@ -9,7 +9,9 @@
 //! sweep's tiles for the same cores. Here every layer is im2col of a block of output rows
 //! (contiguous `k·C` runs of the channels-last input) and one GEMM against the kernel, the
 //! pooling, bias and activation run in one vectorised pass on the block while it is in cache,
-//! and the head's 1×1 convolutions are plain matmuls on the hidden rows. The caller runs one
+//! and the head's 1×1 convolutions are plain matmuls on the hidden rows; its first layer, a 3×3
+//! or 5×5 convolution, runs by Winograd's minimal filtering ([`crate::learned::winograd`]) where
+//! the channel counts allow (im2col otherwise, or with `LearnedCostOptions::winograd = false`). The caller runs one
 //! tile per thread, so the GEMMs are single-threaded and nothing is oversubscribed.
 //!
 //! The branch's tanh is the rational approximation the training path uses (absolute error
@@ -18,7 +20,7 @@
 use crate::error::{Error, Result};
 use crate::learned::inference::ScoreCost;
 use crate::learned::model::{Fusion, MultiPatchNet, MultiPatchNetConfig, fast_tanh};
-use crate::learned::winograd::{BLOCK, Winograd3x3, WinogradScratch};
+use crate::learned::winograd::{BlockGrid, Winograd, WinogradScratch};
 use burn::module::{Module, ModuleVisitor, Param};
 use burn::prelude::*;
 use std::collections::HashMap;
@@ -247,23 +249,21 @@ impl Needed {
         self.index();
     }
 
-    /// `self` = `src` with every b×b block (from the origin; the last rows and columns that
-    /// make no whole block stay as they are) wholly set where `src` sets one of its positions.
-    fn fill_blocks(&mut self, src: &Needed, b: usize) {
-        let (bw, bh) = (src.w / b, src.h / b);
-        let any: Vec<bool> = (0..bw * bh)
-            .map(|i| {
-                let (x, y) = (b * (i % bw), b * (i / bw));
-                (0..b).any(|dy| src.mask[(y + dy) * src.w + x..][..b].iter().any(|&m| m))
-            })
-            .collect();
-        self.set(src.w, src.h, |x, y| {
-            if x < b * bw && y < b * bh {
-                any[(y / b) * bw + x / b]
-            } else {
-                src.mask[y * src.w + x]
+    /// `self` = every output of the blocks of `grid` that own a position `src` sets (the
+    /// whole block, its overlap with a neighbour included).
+    fn fill_blocks(&mut self, src: &Needed, grid: &BlockGrid) {
+        let m = grid.m();
+        self.set(src.w, src.h, |_, _| false);
+        for (x, y) in grid.blocks() {
+            if block_wanted(src, grid, (x, y)) {
+                for dy in 0..m {
+                    self.mask[(y + dy) * src.w + x..][..m]
+                        .iter_mut()
+                        .for_each(|v| *v = true);
+                }
             }
-        });
+        }
+        self.index();
     }
 
     /// `self` = the w×h positions before a 2×2 max-pool of `src`: (x, y) set when (x/2, y/2) is.
@@ -310,7 +310,7 @@ pub struct HostNet {
     head3_bias: [f32; 2],
     fusion: Fusion,
     /// Head 1 by F(2×2, 3×3) (a 3×3 kernel over whole vectors of channels), else im2col.
-    winograd: Option<Winograd3x3>,
+    winograd: Option<Winograd>,
 }
 
 impl HostNet {
@@ -337,9 +337,7 @@ impl HostNet {
             )));
         }
         let row = |o: usize| (0..head3.cin).map(|c| head3.weight[c * 2 + o]).collect::<Vec<f32>>();
-        let winograd = (head1.k == 3)
-            .then(|| Winograd3x3::new(&head1.weight, head1.cin, head1.cout))
-            .flatten();
+        let winograd = Winograd::new(&head1.weight, head1.k, head1.cin, head1.cout);
         Ok(HostNet {
             winograd,
             head3: [row(0), row(1)],
@@ -389,11 +387,12 @@ impl HostNet {
         let (fw, fh) = (self.branch_output(tw), self.branch_output(th));
         let hk = self.head1.k;
         plan.scores.set(fw + 1 - hk, fh + 1 - hk, wanted);
-        if self.winograd.is_some() && !plan.scores.is_full() {
+        let grid = self.block_grid(&plan.scores);
+        if let (Some(grid), false) = (grid, plan.scores.is_full()) {
             // Winograd's blocks read their whole input window (its transforms cancel the terms
             // of inputs outside an output's support only in exact arithmetic): computing them
             // keeps every score a function of its own window, equal to the full plan's.
-            plan.head_reads.fill_blocks(&plan.scores, BLOCK);
+            plan.head_reads.fill_blocks(&plan.scores, &grid);
             plan.fused.dilate(&plan.head_reads, hk, tmp); // [fh, fw]
         } else {
             plan.fused.dilate(&plan.scores, hk, tmp); // [fh, fw]
@@ -454,11 +453,17 @@ impl HostNet {
             None => rest + direct * n,
             Some(wino) => {
                 let (mut blocks, mut outside) = (Vec::new(), Vec::new());
-                winograd_blocks(scores, &mut blocks, &mut outside);
-                let outputs = (BLOCK * BLOCK * blocks.len()) as f64;
+                winograd_blocks(scores, self.block_grid(scores), &mut blocks, &mut outside);
+                let outputs = (wino.block() * wino.block() * blocks.len()) as f64;
                 rest + 2.0 * wino.macs_per_output() * outputs + direct * outside.len() as f64
             }
         }
+    }
+
+    /// How head 1's Winograd blocks tile `scores` (None: no Winograd, or a side shorter than a
+    /// block: im2col then).
+    fn block_grid(&self, scores: &Needed) -> Option<BlockGrid> {
+        BlockGrid::new(self.winograd.as_ref()?.block(), scores.w, scores.h)
     }
 
     /// FLOPs of the head at the positions of `plan` computed directly (head 1 by im2col): the
@@ -572,24 +577,28 @@ impl HostNet {
         rest.clear();
         match &self.winograd {
             Some(wino) => {
-                // Head 1 by F(4×4, 3×3) on the whole 4×4 blocks with a wanted score; the
-                // scores of the last rows and columns that make no whole block go the im2col
-                // way below.
+                // Head 1 by Winograd on the blocks that own a wanted score (a side shorter than
+                // a block goes the im2col way below).
+                let grid = self.block_grid(scores);
                 let mut blocks = std::mem::take(&mut s.blocks);
-                winograd_blocks(scores, &mut blocks, &mut rest);
-                let outputs = BLOCK * BLOCK;
-                let per_chunk = (BLOCK_FLOATS / (outputs * hc)).max(1);
+                winograd_blocks(scores, grid, &mut blocks, &mut rest);
+                let m = wino.block();
+                let outputs = m * m;
+                let per_chunk = wino.blocks_per_call();
                 let mut positions = std::mem::take(&mut s.positions);
                 for chunk in blocks.chunks(per_chunk) {
-                    let m = outputs * chunk.len();
-                    grow(&mut s.block, m * hc);
-                    wino.conv_blocks(fused, fw, chunk, &mut s.block[..m * hc], &mut s.winograd); // [16·T, H]
-                    // Keep the wanted rows, in place (a full plan keeps all of them).
+                    let rows = outputs * chunk.len();
+                    grow(&mut s.block, rows * hc);
+                    wino.conv_blocks(fused, fw, chunk, &mut s.block[..rows * hc], &mut s.winograd); // [m²·T, H]
+                    // Keep the wanted scores each block owns, in place (a full plan keeps all
+                    // but the overlap of the last blocks).
                     positions.clear();
                     for (i, &(x, y)) in chunk.iter().enumerate() {
                         for q in 0..outputs {
-                            let pos = (y as usize + q / BLOCK) * scores.w + x as usize + q % BLOCK;
-                            if scores.mask[pos] {
+                            let (px, py) = (x as usize + q % m, y as usize + q / m);
+                            let pos = py * scores.w + px;
+                            let owned = grid.is_some_and(|g| g.owns((x as usize, y as usize), (px, py)));
+                            if scores.mask[pos] && owned {
                                 let (from, to) = (outputs * i + q, positions.len());
                                 if from != to {
                                     s.block.copy_within(from * hc..(from + 1) * hc, to * hc);
@@ -663,27 +672,25 @@ impl HostNet {
     }
 }
 
-/// The F(4×4, 3×3) blocks of `scores` with a wanted score (top-left score, row-major) in
-/// `blocks`, and the wanted scores in no whole block (the last rows and columns) in `rest`.
-fn winograd_blocks(scores: &Needed, blocks: &mut Vec<(u32, u32)>, rest: &mut Vec<u32>) {
-    let (bw, bh) = (scores.w / BLOCK, scores.h / BLOCK);
+/// Whether the block of `grid` at `origin` owns a position `scores` sets.
+fn block_wanted(scores: &Needed, grid: &BlockGrid, (x, y): (usize, usize)) -> bool {
+    let m = grid.m();
+    (0..m).any(|dy| (0..m).any(|dx| scores.mask[(y + dy) * scores.w + x + dx] && grid.owns((x, y), (x + dx, y + dy))))
+}
+
+/// The Winograd blocks of `scores` that own a wanted score (top-left score, row-major) in
+/// `blocks`; without a grid every wanted score goes to `rest` (im2col).
+fn winograd_blocks(scores: &Needed, grid: Option<BlockGrid>, blocks: &mut Vec<(u32, u32)>, rest: &mut Vec<u32>) {
     blocks.clear();
-    for by in 0..bh {
-        for bx in 0..bw {
-            let (x, y) = (BLOCK * bx, BLOCK * by);
-            let wanted = (0..BLOCK).any(|dy| scores.mask[(y + dy) * scores.w + x..][..BLOCK].iter().any(|&m| m));
-            if wanted {
-                blocks.push((x as u32, y as u32));
-            }
-        }
-    }
     rest.clear();
-    rest.extend(
-        scores
-            .positions()
-            .iter()
-            .filter(|&&q| q as usize % scores.w >= BLOCK * bw || q as usize / scores.w >= BLOCK * bh),
-    );
+    match grid {
+        Some(grid) => blocks.extend(
+            grid.blocks()
+                .filter(|&b| block_wanted(scores, &grid, b))
+                .map(|(x, y)| (x as u32, y as u32)),
+        ),
+        None => rest.extend_from_slice(scores.positions()),
+    }
 }
 
 /// Makes `v` hold at least `n` values (keeps its allocation otherwise).

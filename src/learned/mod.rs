@@ -11,7 +11,8 @@
 //! - [`inference`]: [`inference::LearnedCost`], the network as a [`crate::sweep::cost::PlaneCost`]
 //!   (128×128 tiles → 25×25 scores at stride 4, reference features once per depth map, the
 //!   `--prune` cascade), plus the 2-view pair scorer for the pairwise consensus;
-//!   [`host_net`]: the same forward as single-threaded host GEMMs, the sweep's CPU engine;
+//!   [`host_net`]: the same forward as single-threaded host GEMMs, the sweep's CPU engine
+//!   ([`winograd`]: the head's first convolution by Winograd's F(4×4, 3×3) / F(2×2, 5×5));
 //!   [`feature_warp`]: each source's branch once per depth map, sampled per plane
 //!   (`--feature-warp S`, beyond the paper).
 //! - [`bench`](mod@bench): training and sweep throughput against a measured matmul peak.
