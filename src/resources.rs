@@ -549,7 +549,8 @@ pub fn estimate_fusion_memory(views: usize, pixels: f64, min_views: usize, resid
 
 /// FLOPs the learned host engine executes for an exact sweep (`LearnedCost::sweep_flops`, from
 /// the sizes alone): per tile the reference branch once, then per plane the sources' branch and
-/// the head (per source in the 2-view mode).
+/// the head (per source in the 2-view mode), the head's first layer by Winograd where the host
+/// engine runs it so ([`crate::learned::winograd::conv_macs`]).
 ///
 /// With `feature_warp` the sources' branch runs once over each whole image (margin included)
 /// and each plane pays a bilinear sample of C₂ channels per source and branch position.
@@ -563,7 +564,7 @@ pub fn learned_sweep_flops(net: &NetShape, tile: usize, s: &JobSizes, pairs: boo
     } as f64;
     let hk = net.head_kernel;
     let h = net.head_channels as f64;
-    let head_per = (hk * hk) as f64 * fused * h + h * h + 2.0 * h;
+    let head_rest = h * h + 2.0 * h; // head 2 and the logits, per score
     let (xs, ys) = (net.tiles(s.width, tile), net.tiles(s.height, tile));
     let mut flops = 0.0;
     for &(sh, th, fh) in &ys {
@@ -577,7 +578,9 @@ pub fn learned_sweep_flops(net: &NetShape, tile: usize, s: &JobSizes, pairs: boo
                 ((a1w * a1h) as f64, (fw * fh) as f64)
             };
             let branch = 2.0 * (conv1 * (k * k) as f64 * c1 + conv2 * (k * k) as f64 * c1 * c2);
-            let head = 2.0 * (sw * sh) as f64 * head_per;
+            // Head 1 as the engine runs it (Winograd's blocks where they apply).
+            let head1 = crate::learned::winograd::conv_macs(hk, fused as usize, h as usize, sw, sh);
+            let head = 2.0 * (head1 + (sw * sh) as f64 * head_rest);
             let groups = if pairs { m } else { 1.0 };
             let source = if feature_warp.is_some() {
                 8.0 * conv2 * c2

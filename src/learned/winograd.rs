@@ -93,12 +93,12 @@ impl Winograd {
     /// the vector width (the transforms are written for whole vectors; the caller keeps
     /// im2col then).
     pub fn new(weight: &[f32], k: usize, cin: usize, cout: usize) -> Option<Self> {
-        let (block, g): (usize, Vec<&[f64]>) = match k {
-            3 => (4, G3.iter().map(|r| r.as_slice()).collect()),
-            5 => (2, G5.iter().map(|r| r.as_slice()).collect()),
-            _ => return None,
+        let block = block_side(k, cin, cout)?;
+        let g: Vec<&[f64]> = match k {
+            3 => G3.iter().map(|r| r.as_slice()).collect(),
+            _ => G5.iter().map(|r| r.as_slice()).collect(),
         };
-        if !cin.is_multiple_of(LANES) || !cout.is_multiple_of(LANES) || weight.len() != k * k * cin * cout {
+        if weight.len() != k * k * cin * cout {
             return None;
         }
         let mut kernel = vec![0f32; POINTS * cin * cout];
@@ -193,6 +193,30 @@ impl Winograd {
     /// Multiply-adds per output position in the GEMMs (the transforms' adds not counted).
     pub fn macs_per_output(&self) -> f64 {
         (POINTS * self.cin * self.cout) as f64 / (self.block * self.block) as f64
+    }
+}
+
+/// The block side m of the Winograd algorithm the host engine uses for a k×k convolution of
+/// `cin` → `cout` channels: 4 for 3×3, 2 for 5×5; None (im2col) for other kernels or channel
+/// counts that are not multiples of the vector width.
+pub fn block_side(k: usize, cin: usize, cout: usize) -> Option<usize> {
+    if !cin.is_multiple_of(LANES) || !cout.is_multiple_of(LANES) {
+        return None;
+    }
+    match k {
+        3 => Some(4),
+        5 => Some(2),
+        _ => None,
+    }
+}
+
+/// Multiply-adds of a k×k convolution of `cin` → `cout` channels at every output of a w×h map
+/// as the host engine runs it: [`BlockGrid`]'s blocks by Winograd where it applies, one im2col
+/// row per output otherwise.
+pub fn conv_macs(k: usize, cin: usize, cout: usize, w: usize, h: usize) -> f64 {
+    match block_side(k, cin, cout) {
+        Some(m) if w >= m && h >= m => (w.div_ceil(m) * h.div_ceil(m) * POINTS * cin * cout) as f64,
+        _ => (w * h * k * k * cin * cout) as f64,
     }
 }
 
