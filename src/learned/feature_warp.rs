@@ -160,6 +160,15 @@ impl SourceFeatures {
         }
         let (x0, y0) = (x.floor(), y.floor());
         let (fx, fy) = ((x - x0) as f32, (y - y0) as f32);
+        let weights = [(1.0 - fx) * (1.0 - fy), fx * (1.0 - fy), (1.0 - fx) * fy, fx * fy];
+        if x0 >= 0.0 && y0 >= 0.0 && x0 + 1.0 < self.w as f64 && y0 + 1.0 < self.h as f64 {
+            // All four inside the map (nearly every sample): one index, no per-tap checks.
+            let i = (y0 as usize * self.w + x0 as usize) * c;
+            let below = i + self.w * c;
+            let [a, b] = [&self.data[i..i + c], &self.data[i + c..i + 2 * c]];
+            let [d, e] = [&self.data[below..below + c], &self.data[below + c..below + 2 * c]];
+            return Some(([a, b, d, e], weights));
+        }
         let row = |xi: f64, yi: f64| -> &[f32] {
             if xi >= 0.0 && yi >= 0.0 && xi < self.w as f64 && yi < self.h as f64 {
                 let i = yi as usize * self.w + xi as usize;
@@ -175,7 +184,7 @@ impl SourceFeatures {
                 row(x0, y0 + 1.0),
                 row(x0 + 1.0, y0 + 1.0),
             ],
-            [(1.0 - fx) * (1.0 - fy), fx * (1.0 - fy), (1.0 - fx) * fy, fx * fy],
+            weights,
         ))
     }
 }

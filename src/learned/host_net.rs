@@ -305,11 +305,12 @@ pub struct HostNet {
     pool: bool,
     head1: ConvLayer,
     head2: ConvLayer,
-    /// Last layer as two rows `[2, H]` (dissimilar, similar) for per-pixel dot products.
-    head3: [Vec<f32>; 2],
-    head3_bias: [f32; 2],
+    /// The last layer as one row `[H]`: the margin d = z₀ − z₁ of its two logits (dissimilar,
+    /// similar) is the dot product with w₀ − w₁ plus b₀ − b₁, and every cost is a function of d.
+    head3: Vec<f32>,
+    head3_bias: f32,
     fusion: Fusion,
-    /// Head 1 by F(2×2, 3×3) (a 3×3 kernel over whole vectors of channels), else im2col.
+    /// Head 1 by Winograd (a 3×3 or 5×5 kernel over whole vectors of channels), else im2col.
     winograd: Option<Winograd>,
 }
 
@@ -340,8 +341,8 @@ impl HostNet {
         let winograd = Winograd::new(&head1.weight, head1.k, head1.cin, head1.cout);
         Ok(HostNet {
             winograd,
-            head3: [row(0), row(1)],
-            head3_bias: [head3.bias[0], head3.bias[1]],
+            head3: row(0).iter().zip(row(1)).map(|(a, b)| a - b).collect(),
+            head3_bias: head3.bias[0] - head3.bias[1],
             conv1,
             conv2,
             pool: config.branch.pool,
@@ -957,31 +958,29 @@ fn bias_relu_generic(x: &mut [f32], bias: &[f32]) {
 
 /// Rows `[M, H]` of the last hidden layer → M costs: logits l = W₃·h + b₃, and the cost of
 /// p(similar) = softmax(l)₁: −ln p = softplus(l₀ − l₁), 1 − p = σ(l₀ − l₁).
-fn logits_to_cost(hidden: &[f32], w: &[Vec<f32>; 2], b: [f32; 2], cost: ScoreCost, out: &mut [f32]) {
-    logits_dispatch(hidden, &w[0], &w[1], b, cost, out)
+fn logits_to_cost(hidden: &[f32], w: &[f32], b: f32, cost: ScoreCost, out: &mut [f32]) {
+    logits_dispatch(hidden, w, b, cost, out)
 }
 
-crate::sweep::simd::multiversion!(fn logits_dispatch / logits_avx2 = logits_generic(hidden: &[f32], w0: &[f32], w1: &[f32], b: [f32; 2], cost: ScoreCost, out: &mut [f32]));
+crate::sweep::simd::multiversion!(fn logits_dispatch / logits_avx2 = logits_generic(hidden: &[f32], w: &[f32], b: f32, cost: ScoreCost, out: &mut [f32]));
 
 #[inline(always)]
-fn logits_generic(hidden: &[f32], w0: &[f32], w1: &[f32], b: [f32; 2], cost: ScoreCost, out: &mut [f32]) {
-    let h = w0.len();
+fn logits_generic(hidden: &[f32], w: &[f32], b: f32, cost: ScoreCost, out: &mut [f32]) {
+    let h = w.len();
     for (row, o) in hidden.chunks_exact(h).zip(out.iter_mut()) {
-        // 8 partial sums per logit so the dot products vectorise.
+        // Two sets of 8 partial sums, so the dot product vectorises and its adds overlap.
         let (mut s0, mut s1) = ([0f32; 8], [0f32; 8]);
-        for ((r, a), c) in row.chunks_exact(8).zip(w0.chunks_exact(8)).zip(w1.chunks_exact(8)) {
+        let (pairs, rest) = (row.chunks_exact(16), row.len() % 16);
+        for (r, a) in pairs.zip(w.chunks_exact(16)) {
             for i in 0..8 {
                 s0[i] += r[i] * a[i];
-                s1[i] += r[i] * c[i];
+                s1[i] += r[8 + i] * a[8 + i];
             }
         }
-        let tail = h - h % 8;
-        let (mut l0, mut l1) = (b[0] + s0.iter().sum::<f32>(), b[1] + s1.iter().sum::<f32>());
-        for i in tail..h {
-            l0 += row[i] * w0[i];
-            l1 += row[i] * w1[i];
+        let mut d = b + s0.iter().zip(&s1).map(|(x, y)| x + y).sum::<f32>();
+        for i in h - rest..h {
+            d += row[i] * w[i];
         }
-        let d = l0 - l1;
         *o = match cost {
             ScoreCost::NegLog => d.max(0.0) + (-d.abs()).exp().ln_1p(),
             ScoreCost::OneMinus => 1.0 / (1.0 + (-d).exp()),
