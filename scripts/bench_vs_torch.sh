@@ -2,7 +2,8 @@
 # mpsim's learned similarity against the PyTorch CPU peer (../shared/peers/torch_bench.py): the
 # same networks and shapes, the two sides alternating ROUNDS times in this shell (torch, mpsim,
 # torch, mpsim, …), then one Markdown table per key (paper_train_sps, paper_sweep_sps,
-# tiny_train_sps, tiny_sweep_sps, sgemm_gflops): each side's median over the rounds and the
+# tiny_train_sps, tiny_sweep_sps, dense_sweep_sps — the shipped net's geometry, whose peer is
+# scripts/torch_dense_tile.py —, sgemm_gflops): each side's median over the rounds and the
 # median, lowest and highest of the per-round ratios. Why rounds: on these VMs the clock of a
 # whole run swings up to 2× within minutes (the same binary measured 3639 and 7852 paper
 # scores/s ten minutes apart), so one torch run beside one mpsim run can be off by that much;
@@ -19,6 +20,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 MPSIM=${MPSIM:-target/release/mpsim}
 PEER=${PEER:-../shared/peers/torch_bench.py}
+DENSE_PEER=${DENSE_PEER:-scripts/torch_dense_tile.py}
 THREADS=${THREADS:-2}
 REPS=${REPS:-3}
 ROUNDS=${ROUNDS:-3}
@@ -37,7 +39,12 @@ for round in $(seq 1 "$ROUNDS"); do
     echo "round $round/$ROUNDS torch: python3 $PEER --threads $THREADS --reps $REPS" >&2
     # The peer prints one JSON line; keep the last line that looks like one (torch may warn).
     python3 "$PEER" --threads "$THREADS" --reps "$REPS" | grep '^{' | tail -n 1 >"$torch_json.tmp"
-    mv "$torch_json.tmp" "$torch_json"
+    # The shipped net's geometry is not in the shared peer: our own peer of its tile, merged in.
+    python3 "$DENSE_PEER" --threads "$THREADS" --reps "$REPS" | grep '^{' | tail -n 1 >"$torch_json.dense"
+    python3 -c 'import json, sys; a = json.loads(open(sys.argv[1]).read()); a.update(json.loads(open(sys.argv[2]).read())); print(json.dumps(a))' \
+      "$torch_json.tmp" "$torch_json.dense" >"$torch_json.merged"
+    rm -f "$torch_json.tmp" "$torch_json.dense"
+    mv "$torch_json.merged" "$torch_json"
   fi
   mpsim_json=${MPSIM_JSON:-}
   if [ -z "$mpsim_json" ]; then
@@ -51,9 +58,9 @@ done
 
 python3 - "${pairs[@]}" <<'PY'
 import json, statistics, sys
-keys = ["paper_train_sps", "paper_sweep_sps", "tiny_train_sps", "tiny_sweep_sps", "sgemm_gflops"]
+keys = ["paper_train_sps", "paper_sweep_sps", "tiny_train_sps", "tiny_sweep_sps", "dense_sweep_sps", "sgemm_gflops"]
 what = {"paper_train_sps": "samples/s", "paper_sweep_sps": "scores/s", "tiny_train_sps": "samples/s",
-        "tiny_sweep_sps": "scores/s", "sgemm_gflops": "GFLOP/s"}
+        "tiny_sweep_sps": "scores/s", "dense_sweep_sps": "scores/s", "sgemm_gflops": "GFLOP/s"}
 
 def load(path, side):
     try:

@@ -233,7 +233,21 @@ pub fn run_learned_bench(opts: &LearnedBenchOptions) -> Result<LearnedBench> {
         peak,
     ));
     // (label, peer key prefix, config, batch, the peer's batch).
-    let mut models = vec![("tiny (8/16/64)", "tiny", tiny_model_config(), opts.train_batch * 4, 256)];
+    // The shipped net's geometry (random weights): its tile row's peer is
+    // scripts/torch_dense_tile.py (`dense_sweep_sps`); no peer trains it (peer batch 0).
+    let shipped = LearnedCost::load_shipped(LearnedCostOptions::default())?
+        .config()
+        .clone();
+    let mut models = vec![
+        ("tiny (8/16/64)", "tiny", tiny_model_config(), opts.train_batch * 4, 256),
+        (
+            "shipped geometry (dense 16/32/128, mean-var)",
+            "dense",
+            shipped,
+            opts.train_batch * 4,
+            0,
+        ),
+    ];
     if opts.paper_model {
         models.insert(
             0,
@@ -478,13 +492,13 @@ mod tests {
             ..Default::default()
         })
         .unwrap();
-        assert_eq!(t.rows.len(), 3);
+        assert_eq!(t.rows.len(), 5);
         for r in &t.rows {
             assert!(r.throughput > 0.0 && r.gflops > 0.0, "{r:?}");
         }
         // Batch 16 and 1 plane are not the peer's shapes: only the sgemm row has a key.
         assert_eq!(t.keyed().keys().collect::<Vec<_>>(), ["sgemm_gflops"]);
-        assert_eq!(t.table().rows.len(), 3);
+        assert_eq!(t.table().rows.len(), 5);
     }
 
     #[test]
@@ -498,7 +512,10 @@ mod tests {
         })
         .unwrap();
         let keys: Vec<String> = t.keyed().into_keys().collect();
-        assert_eq!(keys, ["sgemm_gflops", "tiny_sweep_sps", "tiny_train_sps"]);
+        assert_eq!(
+            keys,
+            ["dense_sweep_sps", "sgemm_gflops", "tiny_sweep_sps", "tiny_train_sps"]
+        );
     }
 
     #[test]

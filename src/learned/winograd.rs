@@ -338,6 +338,26 @@ fn column(v: &[f32], at: usize, stride: usize) -> [Lanes; WINDOW] {
     ]
 }
 
+/// The 1-D transform `f` of a window's six columns (column j from `at + j·step`, its six
+/// vectors `stride` apart). `f` is a function item, inlined: no closure.
+#[inline(always)]
+fn transform_columns<const R: usize>(
+    v: &[f32],
+    at: usize,
+    step: usize,
+    stride: usize,
+    f: impl Fn([Lanes; WINDOW]) -> [Lanes; R],
+) -> [[Lanes; R]; WINDOW] {
+    [
+        f(column(v, at, stride)),
+        f(column(v, at + step, stride)),
+        f(column(v, at + 2 * step, stride)),
+        f(column(v, at + 3 * step, stride)),
+        f(column(v, at + 4 * step, stride)),
+        f(column(v, at + 5 * step, stride)),
+    ]
+}
+
 /// `Bᵀ d B` of each block's 6×6 input window, channel vector by channel vector → `dst`
 /// `[36, T, C_in]`, the matrices `point` floats apart. Arrays are built from their values,
 /// never zeroed first, and there are no closures (nor `std::array::from_fn`'s): they are not
@@ -349,16 +369,7 @@ fn transform_inputs(input: &[f32], iw: usize, cin: usize, blocks: &[(u32, u32)],
         let (x, y) = (x as usize, y as usize);
         for c in (0..cin).step_by(LANES) {
             // Columns first: u[j] = Bᵀ (column j), then each row of the result.
-            let at = (y * iw + x) * cin + c;
-            let row = iw * cin;
-            let u = [
-                input_1d(column(input, at, row)),
-                input_1d(column(input, at + cin, row)),
-                input_1d(column(input, at + 2 * cin, row)),
-                input_1d(column(input, at + 3 * cin, row)),
-                input_1d(column(input, at + 4 * cin, row)),
-                input_1d(column(input, at + 5 * cin, row)),
-            ];
+            let u = transform_columns(input, (y * iw + x) * cin + c, cin, iw * cin, input_1d);
             for i in 0..WINDOW {
                 let v = input_1d([u[0][i], u[1][i], u[2][i], u[3][i], u[4][i], u[5][i]]);
                 for (j, v) in v.iter().enumerate() {
@@ -400,16 +411,7 @@ fn transform_outputs<const M: usize>(
     for b in 0..t {
         for o in (0..n).step_by(LANES) {
             // Rows first: r[j] = Aᵀ (column j of m), then each output row.
-            let at = b * n + o;
-            let row = WINDOW * point;
-            let r = [
-                output_1d(column(products, at, row)),
-                output_1d(column(products, at + point, row)),
-                output_1d(column(products, at + 2 * point, row)),
-                output_1d(column(products, at + 3 * point, row)),
-                output_1d(column(products, at + 4 * point, row)),
-                output_1d(column(products, at + 5 * point, row)),
-            ];
+            let r = transform_columns(products, b * n + o, point, WINDOW * point, &output_1d);
             for a in 0..M {
                 let y = output_1d([r[0][a], r[1][a], r[2][a], r[3][a], r[4][a], r[5][a]]);
                 for (bx, y) in y.iter().enumerate() {
