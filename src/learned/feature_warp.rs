@@ -20,6 +20,7 @@
 use crate::error::{Error, Result};
 use crate::learned::data::NormalizedImage;
 use crate::learned::host_net::{HostNet, HostScratch};
+use crate::sweep::homography::apply;
 use nalgebra::Matrix3;
 use rayon::prelude::*;
 
@@ -203,16 +204,9 @@ fn accumulate_warped(
     fused: &mut [f32],
 ) {
     let c = features.channels;
-    let h = |r: usize, k: usize| hom[(r, k)];
-    let (h0, h1, h2) = (
-        [h(0, 0), h(0, 1), h(0, 2)],
-        [h(1, 0), h(1, 1), h(1, 2)],
-        [h(2, 0), h(2, 1), h(2, 2)],
-    );
     for &q in positions {
         let (x, y) = (origin.0 + (q as usize % fw) as f64, origin.1 + (q as usize / fw) as f64);
-        let w = h2[0] * x + h2[1] * y + h2[2];
-        let (u, v) = ((h0[0] * x + h0[1] * y + h0[2]) / w, (h1[0] * x + h1[1] * y + h1[2]) / w);
+        let (u, v) = apply(hom, x, y);
         let (sum, squares) = fused[q as usize * 2 * c..(q as usize + 1) * 2 * c].split_at_mut(c);
         features.accumulate_into(u, v, sum, squares);
     }

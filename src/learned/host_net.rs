@@ -443,8 +443,8 @@ impl HostNet {
     }
 
     /// FLOPs the head executes at the positions of `plan`: with Winograd, head 1's GEMMs on
-    /// every 2×2 block with a wanted score (its transforms' adds not counted) and im2col's on
-    /// the rest.
+    /// every block that owns a wanted score (its transforms' adds not counted), im2col's
+    /// otherwise.
     pub fn head_flops(&self, plan: &Plan) -> f64 {
         let scores = &plan.scores;
         let n = scores.positions().len() as f64;
@@ -467,14 +467,7 @@ impl HostNet {
         BlockGrid::new(self.winograd.as_ref()?.block(), scores.w, scores.h)
     }
 
-    /// FLOPs of the head at the positions of `plan` computed directly (head 1 by im2col): the
-    /// network's own count, whatever algorithm runs it.
-    pub fn head_flops_direct(&self, plan: &Plan) -> f64 {
-        let per = self.head1.rows() * self.head1.cout + self.head2.rows() * self.head2.cout + 2 * self.head2.cout;
-        2.0 * (plan.scores.positions().len() * per) as f64
-    }
-
-    /// Whether head 1 runs by Winograd's F(2×2, 3×3).
+    /// Whether head 1 runs by Winograd ([`crate::learned::winograd`]).
     pub fn uses_winograd(&self) -> bool {
         self.winograd.is_some()
     }

@@ -174,9 +174,9 @@ pub struct LearnedCostOptions {
     /// the value is the feature map's positions per pixel and axis (1: the pixels; 2: also the
     /// half-pixel shifts).
     pub feature_warp: Option<usize>,
-    /// The host engine computes the head's 3×3 convolution by Winograd's F(4×4, 3×3)
-    /// ([`crate::learned::winograd`]; 2.25× fewer multiply-adds, the same scores to float
-    /// rounding); false: by im2col, the reference it is tested and timed against.
+    /// The host engine computes the head's first convolution by Winograd's F(4×4, 3×3) or
+    /// F(2×2, 5×5) ([`crate::learned::winograd`]; 2.25× / 2.78× fewer multiply-adds, the same
+    /// scores to float rounding); false: by im2col, the reference it is tested and timed against.
     pub winograd: bool,
 }
 
