@@ -31,9 +31,9 @@ const WINDOW: usize = 6;
 const POINTS: usize = WINDOW * WINDOW;
 
 /// Output blocks per call (T) when the transformed kernel is small. Measured on the 2-core VM,
-/// the shipped head on a 128² tile, 4 interleaved rounds: T = 32, 64 and 128 were 1.6–1.8×
-/// faster than im2col alike (the VM's noise is larger than their differences) and T = 16
-/// less; 32 keeps a call's 36·T·C_out products (576 KB for 128 output channels) nearest to a
+/// the shipped head on a 128² tile against im2col (`host_engine_rates`), 5 interleaved
+/// rounds: T = 16, 32 and 64 were 1.4–2.7× faster alike, the VM's noise larger than their
+/// differences; 32 keeps a call's 36·T·C_out products (576 KB for 128 output channels) near a
 /// core's L2.
 const BLOCKS_PER_CALL: usize = 32;
 
