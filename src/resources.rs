@@ -561,10 +561,9 @@ pub fn learned_sweep_flops(net: &NetShape, tile: usize, s: &JobSizes, pairs: boo
         net.fused_channels.min(2 * net.channels2)
     } else {
         net.fused_channels
-    } as f64;
-    let hk = net.head_kernel;
-    let h = net.head_channels as f64;
-    let head_rest = h * h + 2.0 * h; // head 2 and the logits, per score
+    };
+    let (hk, h) = (net.head_kernel, net.head_channels);
+    let head_rest = (h * h + 2 * h) as f64; // head 2 and the logits, per score
     let (xs, ys) = (net.tiles(s.width, tile), net.tiles(s.height, tile));
     let mut flops = 0.0;
     for &(sh, th, fh) in &ys {
@@ -579,7 +578,7 @@ pub fn learned_sweep_flops(net: &NetShape, tile: usize, s: &JobSizes, pairs: boo
             };
             let branch = 2.0 * (conv1 * (k * k) as f64 * c1 + conv2 * (k * k) as f64 * c1 * c2);
             // Head 1 as the engine runs it (Winograd's blocks where they apply).
-            let head1 = crate::learned::winograd::conv_macs(hk, fused as usize, h as usize, sw, sh);
+            let head1 = crate::learned::winograd::conv_macs(hk, fused, h, sw, sh);
             let head = 2.0 * (head1 + (sw * sh) as f64 * head_rest);
             let groups = if pairs { m } else { 1.0 };
             let source = if feature_warp.is_some() {
