@@ -35,6 +35,7 @@
 #              metric is then the mean over them, as over a video's frames)
 #   HOLOLENS_FRAMES "00110 00120 00130 00140 00150", SUN3D_FRAMES "000965 000970 000975 000980"
 #   VIEWS "3 5 9"; SIMS "sad zncc"; WINDOWS "5 9 15 32"; CONSENSUS "mean bestk:2"; BOXES "0 5"
+#              (a BOXES entry "NgE" is the guided filter, --box-filter N --guided-eps E)
 #   LEARNED    1 (default) runs the learned similarity, 0 the classic grid only
 #   LEARNED_ARGS extra infer arguments of the learned runs, e.g. "--prune 16" (the cascade)
 #   LEARNED_SIMILARITY  learned (default) or learned-stereo (the network on pairs + --consensus)
@@ -105,9 +106,12 @@ unit() { # part scene_tag scene_dir format ref views scale metric: the classic g
       for cons in $CONSENSUS; do
         [ "$cons" = bestk:2 ] && [ "$views" -le 3 ] && continue
         for box in $BOXES; do
+          # "NgE": the guided filter with ε E over an N×N window instead of the box.
+          local filter=(--box-filter "${box%g*}")
+          [ "$box" != "${box#*g}" ] && filter+=(--guided-eps "${box#*g}")
           one "$part" "$tag" "$dir" "$fmt" "$ref" "$views" "$scale" "$metric" classic \
             "$sim-w$win-${cons/:/}-box$box" \
-            --similarity "$sim" --window "$win" --consensus "$cons" --box-filter "$box"
+            --similarity "$sim" --window "$win" --consensus "$cons" "${filter[@]}"
         done
       done
     done

@@ -89,6 +89,9 @@ pub struct DepthJobSpec {
     pub box_filter: usize,
     /// `--textured-box M --texture-std T`: box M instead of `box_filter` on textured pixels.
     pub textured_box: Option<TexturedBox>,
+    /// `--guided-eps E`: the guided filter (ε = E, the reference as guide) over the
+    /// `box_filter` window instead of the box.
+    pub guided_eps: Option<f32>,
     pub subpixel: bool,
     /// Learned model (None: the shipped one).
     pub model: Option<PathBuf>,
@@ -127,6 +130,11 @@ impl DepthJobSpec {
             box_filter: if self.blend_box.is_some() { 0 } else { self.box_filter },
             subpixel: self.subpixel,
             textured_box: self.textured_box,
+            guided_eps: if self.blend_box.is_some() {
+                None
+            } else {
+                self.guided_eps
+            },
         }
     }
 
@@ -145,6 +153,7 @@ impl DepthJobSpec {
             consensus: Consensus::Mean,
             box_filter: 0,
             textured_box: None,
+            guided_eps: None,
             subpixel: true,
             model: None,
             backend: BackendKind::Flex,
@@ -270,6 +279,11 @@ pub fn build_cost(spec: &DepthJobSpec, sources: usize) -> Result<Box<dyn PlaneCo
             "--blend-box and --textured-box both choose box filters; use one of them",
         ));
     }
+    if spec.blend_box.is_some() && spec.guided_eps.is_some() {
+        return Err(Error::config(
+            "--blend-box and --guided-eps both choose the cost filter; use one of them",
+        ));
+    }
     let cost: Box<dyn PlaneCost> = match spec.similarity {
         Similarity::Sad => Box::new(PairwiseConsensus::new(Sad::new(spec.window())?, consensus)),
         Similarity::Zncc => Box::new(PairwiseConsensus::new(Zncc::new(spec.window())?, consensus)),
@@ -297,7 +311,16 @@ pub fn build_cost(spec: &DepthJobSpec, sources: usize) -> Result<Box<dyn PlaneCo
                 planes_per_call: spec.planes_per_call,
                 backend: spec.backend,
                 engine: spec.engine,
-                cascade: spec.prune.map(|k| Cascade::new(k).for_box_filter(spec.box_filter)),
+                // The guided filter reaches twice the box's half-width (a window's fit, then the
+                // fits around a pixel), so the nominations spread over that.
+                cascade: spec.prune.map(|k| {
+                    let reach = if spec.guided_eps.is_some() {
+                        2 * (spec.box_filter / 2)
+                    } else {
+                        spec.box_filter / 2
+                    };
+                    Cascade::new(k).for_box_filter(2 * reach + 1)
+                }),
                 cost: spec.learned_cost,
                 feature_warp: spec.feature_warp,
                 winograd: true,
@@ -444,6 +467,7 @@ pub fn prepare_scene(spec: &DepthJobSpec, full: Scene) -> Result<PreparedSweep> 
         box_filter: spec.box_filter,
         subpixel: spec.subpixel,
         textured_box: spec.textured_box,
+        guided_eps: spec.guided_eps,
     }
     .validate_for(reference.width, reference.height)?;
     Ok(PreparedSweep {
@@ -687,6 +711,7 @@ pub fn sweep(spec: &DepthJobSpec) -> Result<DepthJob> {
         consensus: Some(spec.consensus.to_string()),
         box_filter: Some(spec.box_filter),
         textured_box: spec.textured_box.map(|t| (t.size, t.min_std)),
+        guided_eps: spec.guided_eps,
         subpixel: Some(spec.subpixel),
         seconds: Some(seconds),
         width: Some(w),

@@ -118,6 +118,8 @@ fn settings(args: &DepthJobSpec) -> serde_json::Value {
         "consensus": args.consensus.to_string(),
         "box_filter": args.box_filter,
         "textured_box": args.textured_box.map(|t| (t.size, t.min_std)),
+        "guided_eps": args.guided_eps,
+        "view_groups": args.view_groups,
         "depth_range": args.depth_range.map(|r| [r.min, r.max]),
         "model": args.model.as_ref().map(|m| m.display().to_string()),
         "prune": args.prune,

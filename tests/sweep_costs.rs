@@ -1,4 +1,5 @@
 //! Synthetic checks of the sweep's parts against brute force and known geometry.
+mod common;
 use mpsim::camera::Camera;
 use mpsim::gray_image::GrayImage;
 use mpsim::scene::{DepthRange, View};
@@ -301,6 +302,7 @@ fn textured_box_takes_each_pixels_box_from_the_texture_mask() {
             box_filter,
             subpixel: true,
             textured_box,
+            guided_eps: None,
         })
         .quiet()
         .run(&views, &planes, &cost)
@@ -335,6 +337,7 @@ fn textured_box_takes_each_pixels_box_from_the_texture_mask() {
             box_filter: 9,
             subpixel: true,
             textured_box: Some(bad),
+            guided_eps: None,
         };
         let err = options.validate_for(100, 100).expect_err("refused");
         assert!(err.to_string().contains("--textured-box"), "{err}");
@@ -411,6 +414,7 @@ fn blend_box_filters_each_term_on_its_own() {
             box_filter,
             subpixel: true,
             textured_box: None,
+            guided_eps: None,
         })
         .quiet()
         .run(&views, &planes, cost)
@@ -483,4 +487,64 @@ fn blend_box_filters_each_term_on_its_own() {
         .expect("two box choices")
         .to_string();
     assert!(err.contains("--blend-box") && err.contains("--textured-box"), "{err}");
+}
+
+/// `--guided-eps`: the guided filter over the box's window aggregates without carrying costs
+/// across grey-level edges. On a real Middlebury 2006 scene (Lampshade2 view 1, ThirdSize, 4
+/// sources, 256 planes, ZNCC 5×5 best-2) it beats the box of the same size by more than a point
+/// of bad-2 (measured: 19.29 → 17.11 %), and options it cannot run are refused.
+#[test]
+fn guided_filter_beats_the_box_on_a_real_scene() {
+    use mpsim::eval::gt_check::gt_summary;
+    let scene = mpsim::readers::load_scene(
+        &common::shared_data().join("middlebury2006/Lampshade2"),
+        Some("middlebury2006"),
+    )
+    .unwrap();
+    let r = scene.view_index("1").unwrap();
+    let sources = ["0", "2", "3", "4"].map(|n| &scene.views[scene.view_index(n).unwrap()]);
+    let views = SweepViews {
+        reference: &scene.views[r],
+        sources: sources.to_vec(),
+    };
+    let planes = DepthPlanes::new(scene.depth_range.unwrap(), 256).unwrap();
+    let cost = PairwiseConsensus::new(Zncc::new(5).unwrap(), Consensus::BestK(2));
+    let bad2 = |guided_eps: Option<f32>| {
+        let res = PlaneSweep::new(SweepOptions {
+            box_filter: 9,
+            subpixel: true,
+            textured_box: None,
+            guided_eps,
+        })
+        .quiet()
+        .run(&views, &planes, &cost)
+        .unwrap();
+        gt_summary(&res.depth, scene.views[r].gt_depth.as_ref().unwrap(), &planes).bad2
+    };
+    let (boxed, guided) = (bad2(None), bad2(Some(64.0)));
+    eprintln!(
+        "Lampshade2 v1, ZNCC 5×5 best-2, 9×9: box {:.2} %, guided {:.2} %",
+        100.0 * boxed,
+        100.0 * guided
+    );
+    assert!(guided < boxed - 0.01, "guided {guided} vs box {boxed}");
+    for (box_filter, eps, textured_box) in [
+        (9, 0.0, None),
+        (9, f32::NAN, None),
+        (1, 64.0, None),
+        (
+            9,
+            64.0,
+            Some(mpsim::sweep::cost_filter::TexturedBox { size: 5, min_std: 8.0 }),
+        ),
+    ] {
+        let options = SweepOptions {
+            box_filter,
+            subpixel: true,
+            textured_box,
+            guided_eps: Some(eps),
+        };
+        let err = options.validate_for(100, 100).expect_err("refused");
+        assert!(err.to_string().contains("--guided-eps"), "{err}");
+    }
 }

@@ -75,6 +75,11 @@ pub struct SweepArgs {
     /// --textured-box.
     #[arg(long, value_name = "T", default_value_t = 8.0, requires = "textured_box")]
     pub texture_std: f32,
+    /// Beyond the paper: the guided filter (He et al. 2010; Hosni et al.'s cost-volume
+    /// filtering) over the --box-filter window instead of the box, with the reference's grey
+    /// image (0–255) as guide and ε = E (grey levels²): edge-aware aggregation.
+    #[arg(long, value_name = "E", requires = "box_filter")]
+    pub guided_eps: Option<f32>,
     /// Depth range to sweep, in the scene's unit (default: the scene's own range).
     #[arg(long, num_args = 2, value_names = ["MIN", "MAX"], allow_negative_numbers = true)]
     pub depth_range: Option<Vec<f64>>,
@@ -183,6 +188,7 @@ impl SweepArgs {
                 size,
                 min_std: self.texture_std,
             }),
+            guided_eps: self.guided_eps,
             subpixel: !self.no_subpixel,
             model: self.model.clone(),
             backend: self.backend,

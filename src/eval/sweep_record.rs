@@ -49,6 +49,9 @@ pub struct SweepRecord {
     /// `--textured-box M --texture-std T` as [M, T].
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub textured_box: Option<(usize, f32)>,
+    /// `--guided-eps E`: the guided filter over the box window instead of the box.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub guided_eps: Option<f32>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub subpixel: Option<bool>,
     /// Sweep time.

@@ -68,6 +68,108 @@ pub fn adaptive_box_filter_plane(
     }
 }
 
+/// Beyond the paper: the guided filter of He, Sun and Tang (ECCV 2010) on a cost slice, with
+/// the reference's grey image as the guide, as in Hosni et al.'s cost-volume filtering (TPAMI
+/// 2013). In each `size`×`size` window the filtered cost is a linear function of the guide,
+/// `a·I + b`, fitted to the costs by least squares with the ridge `eps` on `a`; each pixel
+/// averages the fits of the windows that contain it. Where the guide is flat (variance ≪
+/// `eps`, grey levels²) `a` ≈ 0 and this is a box filter of the box filter; across a grey-level
+/// edge the fit follows the edge, so a large window aggregates weak texture without carrying
+/// costs over depth edges, which a plain box does.
+///
+/// Unscored costs (INFINITY) are left out of every window's fit, as [`box_filter_plane`] leaves
+/// them out of its mean; a pixel none of whose windows has a scored cost stays INFINITY. A
+/// pixel's result depends on the costs within `2·(size/2)` of it.
+pub fn guided_filter_plane(slice: &mut [f32], guide: &[f32], width: usize, height: usize, size: usize, eps: f32) {
+    if size <= 1 || width == 0 {
+        return;
+    }
+    debug_assert_eq!(guide.len(), slice.len());
+    let pixels = slice.len();
+    // Window fits: [a, b, fitted] per pixel (the window centred there).
+    let mut fit = GuidedFit {
+        cost: slice,
+        guide,
+        width,
+        eps: eps as f64,
+        ab: vec![[0.0; 3]; pixels],
+    };
+    WindowSums::<5>::new(width, height, size).run(&mut fit);
+    let ab = fit.ab;
+    let mut apply = GuidedApply {
+        ab: &ab,
+        guide,
+        width,
+        out: vec![f32::INFINITY; pixels],
+    };
+    WindowSums::<3>::new(width, height, size).run(&mut apply);
+    slice.copy_from_slice(&apply.out);
+}
+
+/// First pass: per window, the least-squares fit cost ≈ a·I + b over its scored pixels.
+struct GuidedFit<'a> {
+    cost: &'a [f32],
+    guide: &'a [f32],
+    width: usize,
+    eps: f64,
+    ab: Vec<[f32; 3]>, // [W·H, (a, b, 1 = fitted)]
+}
+
+impl RowKernel<5> for GuidedFit<'_> {
+    fn fill(&mut self, y: usize, row: &mut [[f32; 5]]) {
+        let w = self.width;
+        let (cost, guide) = (&self.cost[y * w..(y + 1) * w], &self.guide[y * w..(y + 1) * w]);
+        for ((c, &p), &i) in row.iter_mut().zip(cost).zip(guide) {
+            // [scored, I, I², p, I·p] over the scored pixels
+            *c = if p.is_finite() {
+                [1.0, i, i * i, p, i * p]
+            } else {
+                [0.0; 5]
+            };
+        }
+    }
+
+    fn emit(&mut self, y: usize, s: &[[f64; 5]], _rows: usize) {
+        let w = self.width;
+        for (o, &[n, si, sii, sp, sip]) in self.ab[y * w..(y + 1) * w].iter_mut().zip(s) {
+            *o = if n > 0.5 {
+                let (mi, mp) = (si / n, sp / n);
+                // Variance and covariance from window sums; max(0) against rounding.
+                let var = (sii / n - mi * mi).max(0.0);
+                let a = (sip / n - mi * mp) / (var + self.eps);
+                [a as f32, (mp - a * mi) as f32, 1.0]
+            } else {
+                [0.0; 3]
+            };
+        }
+    }
+}
+
+/// Second pass: each pixel averages the fits of the windows containing it, at its own guide value.
+struct GuidedApply<'a> {
+    ab: &'a [[f32; 3]],
+    guide: &'a [f32],
+    width: usize,
+    out: Vec<f32>,
+}
+
+impl RowKernel<3> for GuidedApply<'_> {
+    fn fill(&mut self, y: usize, row: &mut [[f32; 3]]) {
+        let w = self.width;
+        row.copy_from_slice(&self.ab[y * w..(y + 1) * w]);
+    }
+
+    fn emit(&mut self, y: usize, s: &[[f64; 3]], _rows: usize) {
+        let w = self.width;
+        let guide = &self.guide[y * w..(y + 1) * w];
+        for ((o, &[sa, sb, n]), &i) in self.out[y * w..(y + 1) * w].iter_mut().zip(s).zip(guide) {
+            if n > 0.5 {
+                *o = ((sa / n) * i as f64 + sb / n) as f32;
+            }
+        }
+    }
+}
+
 struct BoxKernel<'a> {
     input: &'a [f32],
     width: usize,
@@ -105,5 +207,49 @@ mod tests {
         let mut all_inf = vec![inf; 4];
         box_filter_plane(&mut all_inf, 2, 2, 3);
         assert!(all_inf.iter().all(|v| v.is_infinite()));
+    }
+
+    #[test]
+    fn guided_filter_on_a_flat_guide_is_a_box_of_the_box() {
+        let (w, h) = (9, 7);
+        let cost: Vec<f32> = (0..w * h).map(|i| ((i * 37) % 11) as f32 * 0.1).collect();
+        let guide = vec![1.0f32; w * h];
+        let mut guided = cost.clone();
+        guided_filter_plane(&mut guided, &guide, w, h, 3, 16.0);
+        let mut twice = cost;
+        box_filter_plane(&mut twice, w, h, 3);
+        box_filter_plane(&mut twice, w, h, 3);
+        for (g, b) in guided.iter().zip(&twice) {
+            assert!((g - b).abs() < 1e-5, "{g} vs {b}");
+        }
+    }
+
+    #[test]
+    fn guided_filter_keeps_a_cost_step_that_follows_the_guide() {
+        // Left half dark and cheap, right half bright and dear: a box blurs the step, the
+        // guided filter keeps it (the cost is a linear function of the guide in every window).
+        let (w, h) = (12, 6);
+        let guide: Vec<f32> = (0..w * h).map(|i| if i % w < 6 { 20.0 } else { 200.0 }).collect();
+        let cost: Vec<f32> = guide.iter().map(|&g| if g < 100.0 { 0.1 } else { 0.9 }).collect();
+        let mut guided = cost.clone();
+        guided_filter_plane(&mut guided, &guide, w, h, 5, 1.0);
+        let mut boxed = cost.clone();
+        box_filter_plane(&mut boxed, w, h, 5);
+        let row = 3 * w;
+        assert!((guided[row + 5] - 0.1).abs() < 1e-3 && (guided[row + 6] - 0.9).abs() < 1e-3);
+        assert!((boxed[row + 5] - 0.1).abs() > 0.1);
+    }
+
+    #[test]
+    fn guided_filter_leaves_unscored_costs_out() {
+        let inf = f32::INFINITY;
+        let guide = vec![50.0, 60.0, 70.0, 80.0];
+        let mut all_inf = vec![inf; 4];
+        guided_filter_plane(&mut all_inf, &guide, 2, 2, 3, 4.0);
+        assert!(all_inf.iter().all(|v| v.is_infinite()));
+        // One scored pixel: every window that sees it fits the constant.
+        let mut one = vec![inf, 0.5, inf, inf];
+        guided_filter_plane(&mut one, &guide, 2, 2, 3, 4.0);
+        assert!(one.iter().all(|v| (v - 0.5).abs() < 1e-6), "{one:?}");
     }
 }

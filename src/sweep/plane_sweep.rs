@@ -10,7 +10,9 @@
 use crate::depth_map::DepthMap;
 use crate::error::{Error, Result};
 use crate::sweep::cost::{PlaneCost, SweepViews};
-use crate::sweep::cost_filter::{TexturedBox, adaptive_box_filter_plane, box_filter_plane, texture_mask};
+use crate::sweep::cost_filter::{
+    TexturedBox, adaptive_box_filter_plane, box_filter_plane, guided_filter_plane, texture_mask,
+};
 use crate::sweep::depth_planes::DepthPlanes;
 use crate::sweep::winner::RunningWinner;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -24,6 +26,10 @@ pub struct SweepOptions {
     pub subpixel: bool,
     /// A smaller box on textured pixels (with `box_filter` > 1).
     pub textured_box: Option<TexturedBox>,
+    /// Beyond the paper: the guided filter with this ε (grey levels²) and the reference as
+    /// guide instead of the box, over the same `box_filter` window
+    /// ([`crate::sweep::cost_filter::guided_filter_plane`]).
+    pub guided_eps: Option<f32>,
 }
 
 impl Default for SweepOptions {
@@ -32,6 +38,7 @@ impl Default for SweepOptions {
             box_filter: 0,
             subpixel: true,
             textured_box: None,
+            guided_eps: None,
         }
     }
 }
@@ -52,6 +59,23 @@ impl SweepOptions {
                 "--textured-box {} must be ≥ 1 and smaller than --box-filter {}, and --texture-std ≥ 0 (got {})",
                 t.size, self.box_filter, t.min_std
             )));
+        }
+        if let Some(eps) = self.guided_eps {
+            if !(eps.is_finite() && eps > 0.0) {
+                return Err(Error::config(format!(
+                    "--guided-eps must be a positive number (grey levels²), got {eps}"
+                )));
+            }
+            if self.box_filter <= 1 {
+                return Err(Error::config(
+                    "--guided-eps filters over the --box-filter window: give --box-filter N (N ≥ 2)",
+                ));
+            }
+            if self.textured_box.is_some() {
+                return Err(Error::config(
+                    "--guided-eps and --textured-box both choose the cost filter; use one of them",
+                ));
+            }
         }
         Ok(())
     }
@@ -137,11 +161,14 @@ impl PlaneSweep {
                 prepared.cost_planes(first..first + n, out)?;
                 if self.options.box_filter > 1 {
                     for slice in out.chunks_exact_mut(pixels) {
-                        match &textured {
-                            Some((t, mask)) => {
+                        match (&textured, self.options.guided_eps) {
+                            (Some((t, mask)), _) => {
                                 adaptive_box_filter_plane(slice, w, h, self.options.box_filter, *t, mask)
                             }
-                            None => box_filter_plane(slice, w, h, self.options.box_filter),
+                            (None, Some(eps)) => {
+                                guided_filter_plane(slice, &reference.image.data, w, h, self.options.box_filter, eps)
+                            }
+                            (None, None) => box_filter_plane(slice, w, h, self.options.box_filter),
                         }
                     }
                 }
