@@ -502,11 +502,7 @@ fn guided_filter_beats_the_box_on_a_real_scene() {
     )
     .unwrap();
     let r = scene.view_index("1").unwrap();
-    let sources = ["0", "2", "3", "4"].map(|n| &scene.views[scene.view_index(n).unwrap()]);
-    let views = SweepViews {
-        reference: &scene.views[r],
-        sources: sources.to_vec(),
-    };
+    let views = common::rig_views(&scene, "1", &["0", "2", "3", "4"]);
     let planes = DepthPlanes::new(scene.depth_range.unwrap(), 256).unwrap();
     let cost = PairwiseConsensus::new(Zncc::new(5).unwrap(), Consensus::BestK(2));
     let bad2 = |guided_eps: Option<f32>| {

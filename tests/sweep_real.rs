@@ -7,7 +7,7 @@ use mpsim::eval::gt_check::gt_summary;
 use mpsim::readers::load_scene;
 use mpsim::scene::Scene;
 use mpsim::sweep::consensus::{Consensus, PairwiseConsensus};
-use mpsim::sweep::cost::{PlaneCost, SweepViews};
+use mpsim::sweep::cost::PlaneCost;
 use mpsim::sweep::depth_planes::DepthPlanes;
 use mpsim::sweep::plane_sweep::{PlaneSweep, SweepOptions};
 use mpsim::sweep::sad::Sad;
@@ -23,11 +23,7 @@ fn art_half() -> Scene {
 /// Times are printed for information only (the benchmark is `mpsim bench`).
 fn bad2(scene: &Scene, cost: &dyn PlaneCost) -> f64 {
     let r = scene.view_index("1").unwrap();
-    let sources = ["0", "2", "3", "4"].map(|n| &scene.views[scene.view_index(n).unwrap()]);
-    let views = SweepViews {
-        reference: &scene.views[r],
-        sources: sources.to_vec(),
-    };
+    let views = common::rig_views(scene, "1", &["0", "2", "3", "4"]);
     let planes = DepthPlanes::new(scene.depth_range.unwrap(), 256).unwrap();
     let t = std::time::Instant::now();
     let res = PlaneSweep::new(SweepOptions::default())

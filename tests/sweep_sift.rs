@@ -8,7 +8,7 @@ use mpsim::eval::gt_check::gt_summary;
 use mpsim::readers::load_scene;
 use mpsim::scene::Scene;
 use mpsim::sweep::consensus::{Consensus, PairwiseConsensus};
-use mpsim::sweep::cost::{PlaneCost, SweepViews};
+use mpsim::sweep::cost::PlaneCost;
 use mpsim::sweep::depth_planes::DepthPlanes;
 use mpsim::sweep::homography::PlaneHomography;
 use mpsim::sweep::pairwise::PairwiseCost;
@@ -270,11 +270,7 @@ fn pair_cost_is_the_descriptor_distance() {
 /// range, so 1 plane = 1/4 px here): share of GT pixels within 2 planes, bad-2 and seconds.
 fn sweep(scene: &Scene, cost: &dyn PlaneCost) -> (f64, f64, f64) {
     let r = scene.view_index("1").unwrap();
-    let sources = ["0", "2", "3", "4"].map(|n| &scene.views[scene.view_index(n).unwrap()]);
-    let views = SweepViews {
-        reference: &scene.views[r],
-        sources: sources.to_vec(),
-    };
+    let views = common::rig_views(scene, "1", &["0", "2", "3", "4"]);
     let planes = DepthPlanes::new(scene.depth_range.unwrap(), 256).unwrap();
     let t = std::time::Instant::now();
     let res = PlaneSweep::new(SweepOptions::default())

@@ -17,6 +17,20 @@ pub fn shared_data() -> PathBuf {
     dir
 }
 
+/// The sweep views of a Middlebury rig: reference `reference`, sources by name (e.g. view 1
+/// with 0, 2, 3, 4, the paper's 5-view setting).
+pub fn rig_views<'a>(
+    scene: &'a mpsim::scene::Scene,
+    reference: &str,
+    sources: &[&str],
+) -> mpsim::sweep::cost::SweepViews<'a> {
+    let view = |n: &str| &scene.views[scene.view_index(n).unwrap()];
+    mpsim::sweep::cost::SweepViews {
+        reference: view(reference),
+        sources: sources.iter().map(|n| view(n)).collect(),
+    }
+}
+
 pub fn mpsim_bin() -> PathBuf {
     PathBuf::from(env!("CARGO_BIN_EXE_mpsim"))
 }
