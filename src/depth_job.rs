@@ -22,7 +22,7 @@ use crate::scene::{DepthRange, Scene};
 use crate::sweep::blend::BlendedCost;
 use crate::sweep::consensus::{Consensus, PairwiseConsensus};
 use crate::sweep::cost::{PlaneCost, SweepViews};
-use crate::sweep::cost_filter::TexturedBox;
+use crate::sweep::cost_filter::{TexturedBox, filter_reach};
 use crate::sweep::depth_planes::DepthPlanes;
 use crate::sweep::descriptor::DescriptorCost;
 use crate::sweep::pairwise::{check_window, check_window_fits};
@@ -311,16 +311,10 @@ pub fn build_cost(spec: &DepthJobSpec, sources: usize) -> Result<Box<dyn PlaneCo
                 planes_per_call: spec.planes_per_call,
                 backend: spec.backend,
                 engine: spec.engine,
-                // The guided filter reaches twice the box's half-width (a window's fit, then the
-                // fits around a pixel), so the nominations spread over that.
-                cascade: spec.prune.map(|k| {
-                    let reach = if spec.guided_eps.is_some() {
-                        2 * (spec.box_filter / 2)
-                    } else {
-                        spec.box_filter / 2
-                    };
-                    Cascade::new(k).for_box_filter(2 * reach + 1)
-                }),
+                // Nominations spread over the cost filter's reach (twice the box's for guided).
+                cascade: spec
+                    .prune
+                    .map(|k| Cascade::new(k).with_spread(filter_reach(spec.box_filter, spec.guided_eps.is_some()))),
                 cost: spec.learned_cost,
                 feature_warp: spec.feature_warp,
                 winograd: true,

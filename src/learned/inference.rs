@@ -107,8 +107,14 @@ impl Cascade {
 
     /// Nominations spread over the box filter of side `box_filter` the sweep applies (0 or 1:
     /// none), see [`Cascade::spread`].
-    pub fn for_box_filter(mut self, box_filter: usize) -> Self {
-        self.spread = box_filter / 2;
+    pub fn for_box_filter(self, box_filter: usize) -> Self {
+        self.with_spread(box_filter / 2)
+    }
+
+    /// Nominations spread over `spread` pixels: the reach of the sweep's cost filter
+    /// ([`crate::sweep::cost_filter::filter_reach`]).
+    pub fn with_spread(mut self, spread: usize) -> Self {
+        self.spread = spread;
         self
     }
 }

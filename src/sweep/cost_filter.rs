@@ -68,6 +68,13 @@ pub fn adaptive_box_filter_plane(
     }
 }
 
+/// How far (Chebyshev, in pixels) the sweep's cost filter of side `box_filter` reaches: a box
+/// averages its window, ⌊N/2⌋; the guided filter averages the fits of the windows around a
+/// pixel, each fitted over its own window, 2·⌊N/2⌋ ([`guided_filter_plane`]).
+pub fn filter_reach(box_filter: usize, guided: bool) -> usize {
+    if guided { 2 * (box_filter / 2) } else { box_filter / 2 }
+}
+
 /// Beyond the paper: the guided filter of He, Sun and Tang (ECCV 2010) on a cost slice, with
 /// the reference's grey image as the guide, as in Hosni et al.'s cost-volume filtering (TPAMI
 /// 2013). In each `size`×`size` window the filtered cost is a linear function of the guide,
@@ -79,7 +86,7 @@ pub fn adaptive_box_filter_plane(
 ///
 /// Unscored costs (INFINITY) are left out of every window's fit, as [`box_filter_plane`] leaves
 /// them out of its mean; a pixel none of whose windows has a scored cost stays INFINITY. A
-/// pixel's result depends on the costs within `2·(size/2)` of it.
+/// pixel's result depends on the costs within [`filter_reach`] of it.
 pub fn guided_filter_plane(slice: &mut [f32], guide: &[f32], width: usize, height: usize, size: usize, eps: f32) {
     if size <= 1 || width == 0 {
         return;
@@ -238,6 +245,15 @@ mod tests {
         let row = 3 * w;
         assert!((guided[row + 5] - 0.1).abs() < 1e-3 && (guided[row + 6] - 0.9).abs() < 1e-3);
         assert!((boxed[row + 5] - 0.1).abs() > 0.1);
+    }
+
+    #[test]
+    fn filter_reach_is_the_box_half_width_and_twice_it_guided() {
+        assert_eq!(
+            [filter_reach(9, false), filter_reach(8, false), filter_reach(1, false)],
+            [4, 4, 0]
+        );
+        assert_eq!([filter_reach(9, true), filter_reach(15, true)], [8, 14]);
     }
 
     #[test]
