@@ -29,6 +29,7 @@ use crate::sweep::pairwise::{check_window, check_window_fits};
 use crate::sweep::plane_sweep::{PlaneSweep, SweepOptions, SweepResult};
 use crate::sweep::sad::Sad;
 use crate::sweep::sift::Sift;
+use crate::sweep::texture_switch::TexturedScene;
 use crate::sweep::zncc::Zncc;
 use crate::view_selection::{ViewSelectionOptions, select_sources, sources_by_name};
 use std::path::{Path, PathBuf};
@@ -92,6 +93,9 @@ pub struct DepthJobSpec {
     /// `--guided-eps E`: the guided filter (ε = E, the reference as guide) over the
     /// `box_filter` window instead of the box.
     pub guided_eps: Option<f32>,
+    /// `--textured-scene-filter F --textured-scene-share S`: F instead of the cost filter
+    /// when the scene's cost curves are distinctive on S % of the pixels.
+    pub textured_scene: Option<TexturedScene>,
     pub subpixel: bool,
     /// Learned model (None: the shipped one).
     pub model: Option<PathBuf>,
@@ -135,7 +139,19 @@ impl DepthJobSpec {
             } else {
                 self.guided_eps
             },
+            textured_scene: if self.blend_box.is_some() {
+                None
+            } else {
+                self.textured_scene
+            },
         }
+    }
+
+    /// How far the cost filters reach (the blend's own box with `--blend-box`, which filters
+    /// the learned term with `box_filter`; the larger of the two with a textured-scene filter).
+    pub fn filter_reach(&self) -> usize {
+        let own = filter_reach(self.box_filter, self.guided_eps.is_some());
+        self.textured_scene.map_or(own, |t| own.max(t.filter.reach()))
     }
 
     pub fn new(scene: impl Into<PathBuf>, reference: impl Into<String>, similarity: Similarity) -> Self {
@@ -154,6 +170,7 @@ impl DepthJobSpec {
             box_filter: 0,
             textured_box: None,
             guided_eps: None,
+            textured_scene: None,
             subpixel: true,
             model: None,
             backend: BackendKind::Flex,
@@ -279,6 +296,11 @@ pub fn build_cost(spec: &DepthJobSpec, sources: usize) -> Result<Box<dyn PlaneCo
             "--blend-box and --textured-box both choose box filters; use one of them",
         ));
     }
+    if spec.blend_box.is_some() && spec.textured_scene.is_some() {
+        return Err(Error::config(
+            "--blend-box filters the blend's terms itself; --textured-scene-filter switches the sweep's --box-filter",
+        ));
+    }
     if spec.blend_box.is_some() && spec.guided_eps.is_some() {
         return Err(Error::config(
             "--blend-box and --guided-eps both choose the cost filter; use one of them",
@@ -312,9 +334,7 @@ pub fn build_cost(spec: &DepthJobSpec, sources: usize) -> Result<Box<dyn PlaneCo
                 backend: spec.backend,
                 engine: spec.engine,
                 // Nominations spread over the cost filter's reach (twice the box's for guided).
-                cascade: spec
-                    .prune
-                    .map(|k| Cascade::new(k).with_spread(filter_reach(spec.box_filter, spec.guided_eps.is_some()))),
+                cascade: spec.prune.map(|k| Cascade::new(k).with_spread(spec.filter_reach())),
                 cost: spec.learned_cost,
                 feature_warp: spec.feature_warp,
                 winograd: true,
@@ -462,6 +482,7 @@ pub fn prepare_scene(spec: &DepthJobSpec, full: Scene) -> Result<PreparedSweep> 
         subpixel: spec.subpixel,
         textured_box: spec.textured_box,
         guided_eps: spec.guided_eps,
+        textured_scene: spec.textured_scene,
     }
     .validate_for(reference.width, reference.height)?;
     Ok(PreparedSweep {
@@ -677,6 +698,19 @@ pub fn sweep(spec: &DepthJobSpec) -> Result<DepthJob> {
         evals / seconds / 1e6,
         rayon::current_num_threads()
     );
+    if let (Some(c), Some(t)) = (result.scene_choice, spec.textured_scene) {
+        eprintln!(
+            "scene texture: {:.1} % of pixels distinctive under filter {} (textured from {} %): {}",
+            c.share,
+            t.filter,
+            t.min_share,
+            if c.textured {
+                format!("textured, filter {}", t.filter)
+            } else {
+                format!("not textured, filter {}", spec.sweep_options().cost_filter())
+            }
+        );
+    }
     if let Some(gt) = &views.reference.gt_depth {
         let s = gt_summary(&result.depth, gt, &prep.planes);
         eprintln!(
@@ -706,6 +740,15 @@ pub fn sweep(spec: &DepthJobSpec) -> Result<DepthJob> {
         box_filter: Some(spec.box_filter),
         textured_box: spec.textured_box.map(|t| (t.size, t.min_std)),
         guided_eps: spec.guided_eps,
+        textured_scene: spec.textured_scene.map(|t| (t.filter.to_string(), t.min_share)),
+        distinct_share: result.scene_choice.map(|c| c.share),
+        filter_used: result.scene_choice.map(|c| {
+            if c.textured {
+                "textured_scene".into()
+            } else {
+                "box_filter".into()
+            }
+        }),
         subpixel: Some(spec.subpixel),
         seconds: Some(seconds),
         width: Some(w),

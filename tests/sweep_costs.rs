@@ -303,6 +303,7 @@ fn textured_box_takes_each_pixels_box_from_the_texture_mask() {
             subpixel: true,
             textured_box,
             guided_eps: None,
+            textured_scene: None,
         })
         .quiet()
         .run(&views, &planes, &cost)
@@ -338,6 +339,7 @@ fn textured_box_takes_each_pixels_box_from_the_texture_mask() {
             subpixel: true,
             textured_box: Some(bad),
             guided_eps: None,
+            textured_scene: None,
         };
         let err = options.validate_for(100, 100).expect_err("refused");
         assert!(err.to_string().contains("--textured-box"), "{err}");
@@ -415,6 +417,7 @@ fn blend_box_filters_each_term_on_its_own() {
             subpixel: true,
             textured_box: None,
             guided_eps: None,
+            textured_scene: None,
         })
         .quiet()
         .run(&views, &planes, cost)
@@ -511,6 +514,7 @@ fn guided_filter_beats_the_box_on_a_real_scene() {
             subpixel: true,
             textured_box: None,
             guided_eps,
+            textured_scene: None,
         })
         .quiet()
         .run(&views, &planes, &cost)
@@ -539,8 +543,79 @@ fn guided_filter_beats_the_box_on_a_real_scene() {
             subpixel: true,
             textured_box,
             guided_eps: Some(eps),
+            textured_scene: None,
         };
         let err = options.validate_for(100, 100).expect_err("refused");
         assert!(err.to_string().contains("--guided-eps"), "{err}");
     }
+}
+
+/// `--textured-scene-filter`: the scene picks its cost filter from its own cost curves. On a
+/// very textured Middlebury 2006 scene (Cloth1 view 1) most ZNCC 5×5 winners under a 5×5 box
+/// are distinctive and the depth map is the box's; on a weakly textured one (Plastic view 1)
+/// few are and it is the guided filter's. Either way the map is exactly one filter's sweep
+/// (outside the border band the small filter leaves unscored).
+#[test]
+fn textured_scene_switch_picks_the_small_filter_on_texture_only() {
+    use mpsim::sweep::cost_filter::CostFilter;
+    use mpsim::sweep::texture_switch::TexturedScene;
+    let guided = SweepOptions {
+        box_filter: 15,
+        guided_eps: Some(16.0),
+        ..Default::default()
+    };
+    let small = SweepOptions {
+        box_filter: 5,
+        ..Default::default()
+    };
+    let switch = SweepOptions {
+        textured_scene: Some(TexturedScene {
+            filter: "5".parse::<CostFilter>().unwrap(),
+            min_share: 79.0,
+        }),
+        ..guided.clone()
+    };
+    let cost = PairwiseConsensus::new(Zncc::new(5).unwrap(), Consensus::BestK(2));
+    let mut shares = Vec::new();
+    for (name, textured) in [("Cloth1", true), ("Plastic", false)] {
+        let scene = mpsim::readers::load_scene(
+            &common::shared_data().join("middlebury2006").join(name),
+            Some("middlebury2006"),
+        )
+        .unwrap()
+        .scaled(0.5);
+        let views = common::rig_views(&scene, "1", &["0", "2", "3", "4"]);
+        let planes = DepthPlanes::new(scene.depth_range.unwrap(), 128).unwrap();
+        let run = |o: &SweepOptions| PlaneSweep::new(o.clone()).quiet().run(&views, &planes, &cost).unwrap();
+        let chosen = run(&switch);
+        let choice = chosen.scene_choice.expect("the switch reports its choice");
+        shares.push((name, choice.share));
+        assert_eq!(choice.textured, textured, "{name}: {:.1} % distinctive", choice.share);
+        let expected = run(if textured { &small } else { &guided });
+        let fallback = run(&guided);
+        for i in 0..chosen.plane.len() {
+            let e = if expected.plane[i].is_finite() {
+                expected.plane[i]
+            } else {
+                fallback.plane[i]
+            };
+            assert!(
+                chosen.plane[i] == e || (chosen.plane[i].is_nan() && e.is_nan()),
+                "{name} pixel {i}"
+            );
+        }
+    }
+    eprintln!("distinctive shares (ZNCC 5×5 best-2, box 5): {shares:?}");
+    let refused = SweepOptions {
+        textured_scene: Some(TexturedScene {
+            filter: CostFilter {
+                size: 15,
+                guided_eps: Some(16.0),
+            },
+            min_share: 79.0,
+        }),
+        ..guided
+    };
+    let err = refused.validate_for(100, 100).expect_err("the same filter twice");
+    assert!(err.to_string().contains("--textured-scene-filter"), "{err}");
 }

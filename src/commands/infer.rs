@@ -9,7 +9,9 @@ use crate::error::{Error, Result};
 use crate::learned::backend::BackendKind;
 use crate::learned::inference::{Engine, ScoreCost};
 use crate::scene::DepthRange;
+use crate::sweep::cost_filter::CostFilter;
 use crate::sweep::cost_filter::TexturedBox;
+use crate::sweep::texture_switch::TexturedScene;
 use std::path::PathBuf;
 
 #[derive(clap::Args, Debug, Clone)]
@@ -80,6 +82,15 @@ pub struct SweepArgs {
     /// image (0–255) as guide and ε = E (grey levels²): edge-aware aggregation.
     #[arg(long, value_name = "E", requires = "box_filter")]
     pub guided_eps: Option<f32>,
+    /// Beyond the paper: a second cost filter F for textured scenes, "N" (N×N box) or "NgE"
+    /// (guided, ε = E). The sweep finds the winners under both; the depth map is F's when F's
+    /// winners are distinctive on at least --textured-scene-share % of the pixels, else the
+    /// --box-filter filter's (README, "The scene picks its filter").
+    #[arg(long, value_name = "F", requires = "box_filter")]
+    pub textured_scene_filter: Option<CostFilter>,
+    /// Share (%) of distinctive pixels from which a scene counts as textured.
+    #[arg(long, value_name = "S", default_value_t = 79.0, requires = "textured_scene_filter")]
+    pub textured_scene_share: f32,
     /// Depth range to sweep, in the scene's unit (default: the scene's own range).
     #[arg(long, num_args = 2, value_names = ["MIN", "MAX"], allow_negative_numbers = true)]
     pub depth_range: Option<Vec<f64>>,
@@ -189,6 +200,10 @@ impl SweepArgs {
                 min_std: self.texture_std,
             }),
             guided_eps: self.guided_eps,
+            textured_scene: self.textured_scene_filter.map(|filter| TexturedScene {
+                filter,
+                min_share: self.textured_scene_share,
+            }),
             subpixel: !self.no_subpixel,
             model: self.model.clone(),
             backend: self.backend,

@@ -52,6 +52,15 @@ pub struct SweepRecord {
     /// `--guided-eps E`: the guided filter over the box window instead of the box.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub guided_eps: Option<f32>,
+    /// `--textured-scene-filter F --textured-scene-share S` as [F, S].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub textured_scene: Option<(String, f32)>,
+    /// The share (%) of distinctive pixels under the textured-scene filter.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub distinct_share: Option<f32>,
+    /// Which filter the depth map is from: "textured_scene" or "box_filter".
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub filter_used: Option<String>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub subpixel: Option<bool>,
     /// Sweep time.

@@ -3,7 +3,64 @@
 //! account for correlations between nearby depth values" of Häne et al.'s library that the
 //! paper enables; it aggregates support spatially, plane by plane, so it streams with the sweep.
 
+use crate::error::{Error, Result};
 use crate::sweep::window_sums::{RowKernel, WindowSums};
+use std::str::FromStr;
+
+/// One cost filter as the command line names it: `N` is the N×N box, `NgE` the guided filter
+/// over N×N with ε = E ([`guided_filter_plane`]); `0` / `1` filter nothing.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CostFilter {
+    pub size: usize,
+    pub guided_eps: Option<f32>,
+}
+
+impl CostFilter {
+    /// Filters one cost slice in place; `guide` is the reference's grey image.
+    pub fn apply(&self, slice: &mut [f32], guide: &[f32], width: usize, height: usize) {
+        match self.guided_eps {
+            Some(eps) if self.size > 1 => guided_filter_plane(slice, guide, width, height, self.size, eps),
+            _ => box_filter_plane(slice, width, height, self.size),
+        }
+    }
+
+    /// How far the filter reaches ([`filter_reach`]).
+    pub fn reach(&self) -> usize {
+        filter_reach(self.size, self.guided_eps.is_some())
+    }
+}
+
+impl FromStr for CostFilter {
+    type Err = Error;
+
+    fn from_str(s: &str) -> Result<Self> {
+        let bad = || {
+            Error::config(format!(
+                "cost filter '{s}': expected N (an N×N box, 0 or 1: none) or NgE (the guided filter over N×N with ε = E grey levels², N ≥ 2)"
+            ))
+        };
+        let (size, eps) = match s.split_once('g') {
+            Some((n, e)) => (n, Some(e.parse::<f32>().map_err(|_| bad())?)),
+            None => (s, None),
+        };
+        let size = size.parse::<usize>().map_err(|_| bad())?;
+        if let Some(e) = eps
+            && (!(e.is_finite() && e > 0.0) || size < 2)
+        {
+            return Err(bad());
+        }
+        Ok(CostFilter { size, guided_eps: eps })
+    }
+}
+
+impl std::fmt::Display for CostFilter {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self.guided_eps {
+            Some(e) => write!(f, "{}g{}", self.size, e),
+            None => write!(f, "{}", self.size),
+        }
+    }
+}
 
 /// Filters `slice` (W·H) in place with a `size`×`size` box (window convention of
 /// [`crate::sweep::window_sums`]); pixels without any scored neighbour stay INFINITY.
@@ -203,6 +260,32 @@ impl RowKernel<2> for BoxKernel<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn cost_filter_specs_parse_and_print_back() {
+        let box5: CostFilter = "5".parse().unwrap();
+        assert_eq!(
+            box5,
+            CostFilter {
+                size: 5,
+                guided_eps: None
+            }
+        );
+        assert_eq!(box5.reach(), 2);
+        let guided: CostFilter = "15g16".parse().unwrap();
+        assert_eq!(
+            guided,
+            CostFilter {
+                size: 15,
+                guided_eps: Some(16.0)
+            }
+        );
+        assert_eq!(guided.to_string(), "15g16");
+        assert_eq!(guided.reach(), 14);
+        for bad in ["", "x", "5g", "5g0", "1g16", "5g-1", "-3"] {
+            assert!(bad.parse::<CostFilter>().is_err(), "{bad}");
+        }
+    }
 
     #[test]
     fn box_filter_averages_scored_neighbours() {

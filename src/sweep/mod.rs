@@ -6,6 +6,7 @@
 //!   ([`sad::Sad`], [`zncc::Zncc`], [`sift::Sift`], the learned [`descriptor::DescriptorCost`]) and a
 //!   [`consensus::Consensus`] (mean, best-K).
 //! - [`blend::BlendedCost`]: a weighted sum of two costs (the learned cost + W × ZNCC).
+//! - [`texture_switch::TexturedScene`]: a textured scene gets a smaller cost filter.
 //! - [`prune::PlaneCandidates`]: each pixel's K best planes under a cheap cost, for cascades.
 //! - [`warp`] samples a source through the plane homography; [`window_sums`] gives box sums
 //!   whose cost does not grow with the window; [`winner`] streams the winner-take-all.
@@ -24,6 +25,7 @@ pub mod sad;
 pub mod sift;
 pub mod simd;
 pub mod subpixel;
+pub mod texture_switch;
 pub mod warp;
 pub mod window_sums;
 pub mod winner;

@@ -11,9 +11,10 @@ use crate::depth_map::DepthMap;
 use crate::error::{Error, Result};
 use crate::sweep::cost::{PlaneCost, SweepViews};
 use crate::sweep::cost_filter::{
-    TexturedBox, adaptive_box_filter_plane, box_filter_plane, guided_filter_plane, texture_mask,
+    CostFilter, TexturedBox, adaptive_box_filter_plane, box_filter_plane, guided_filter_plane, texture_mask,
 };
 use crate::sweep::depth_planes::DepthPlanes;
+use crate::sweep::texture_switch::{SceneChoice, TexturedScene};
 use crate::sweep::winner::RunningWinner;
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
@@ -30,6 +31,8 @@ pub struct SweepOptions {
     /// guide instead of the box, over the same `box_filter` window
     /// ([`crate::sweep::cost_filter::guided_filter_plane`]).
     pub guided_eps: Option<f32>,
+    /// Beyond the paper: a second filter that textured scenes get ([`TexturedScene`]).
+    pub textured_scene: Option<TexturedScene>,
 }
 
 impl Default for SweepOptions {
@@ -39,6 +42,7 @@ impl Default for SweepOptions {
             subpixel: true,
             textured_box: None,
             guided_eps: None,
+            textured_scene: None,
         }
     }
 }
@@ -77,7 +81,29 @@ impl SweepOptions {
                 ));
             }
         }
+        if let Some(t) = self.textured_scene {
+            if self.textured_box.is_some() {
+                return Err(Error::config(
+                    "--textured-scene-filter and --textured-box both choose a smaller filter; use one of them",
+                ));
+            }
+            if t.filter.size > width.min(height) {
+                return Err(Error::config(format!(
+                    "--textured-scene-filter {} is larger than the {width}×{height} reference image",
+                    t.filter
+                )));
+            }
+            t.validate(self.cost_filter())?;
+        }
         Ok(())
+    }
+
+    /// The sweep's own cost filter (`--box-filter N`, guided with `--guided-eps`).
+    pub fn cost_filter(&self) -> CostFilter {
+        CostFilter {
+            size: self.box_filter,
+            guided_eps: self.guided_eps,
+        }
     }
 }
 
@@ -92,7 +118,13 @@ pub struct SweepResult {
     pub plane: Vec<f32>,
     /// Winning cost, INFINITY where no depth.  // [W·H]
     pub cost: Vec<f32>,
+    /// With a textured-scene filter: what the scene's cost curves chose.
+    pub scene_choice: Option<SceneChoice>,
 }
+
+/// One cost call of a chunk: its first plane, its cost slices and, with a textured-scene
+/// filter, the slices that get that filter.
+type PlaneCall<'a> = (usize, &'a mut [f32], Option<&'a mut [f32]>);
 
 pub struct PlaneSweep {
     options: SweepOptions,
@@ -145,20 +177,34 @@ impl PlaneSweep {
         } else {
             ProgressBar::hidden()
         };
+        let switch = self.options.textured_scene;
         let mut winner = RunningWinner::new(pixels, planes.len());
-        let mut chunk = vec![0.0f32; chunk_planes.min(planes.len()) * pixels];
+        // The textured-scene filter's own winner, over a copy of each unfiltered slice.
+        let mut textured_winner = switch.map(|_| RunningWinner::new(pixels, planes.len()));
+        let chunk_len = chunk_planes.min(planes.len()) * pixels;
+        let mut chunk = vec![0.0f32; chunk_len];
+        let mut textured_chunk = vec![0.0f32; if switch.is_some() { chunk_len } else { 0 }];
         let mut start = 0;
         while start < planes.len() {
             let end = (start + chunk_planes).min(planes.len());
             let buf = &mut chunk[..(end - start) * pixels];
-            let calls: Vec<(usize, &mut [f32])> = buf
+            let textured_len = if switch.is_some() { buf.len() } else { 0 };
+            let textured_buf = &mut textured_chunk[..textured_len];
+            let mut textured_calls = textured_buf.chunks_mut(per_call * pixels);
+            let calls: Vec<PlaneCall> = buf
                 .chunks_mut(per_call * pixels)
                 .enumerate()
-                .map(|(i, b)| (start + i * per_call, b))
+                .map(|(i, b)| (start + i * per_call, b, textured_calls.next()))
                 .collect();
-            let run_call = |(first, out): (usize, &mut [f32])| -> Result<()> {
+            let run_call = |(first, out, textured_out): PlaneCall| -> Result<()> {
                 let n = out.len() / pixels;
                 prepared.cost_planes(first..first + n, out)?;
+                if let (Some(t), Some(copy)) = (switch, textured_out) {
+                    copy.copy_from_slice(out);
+                    for slice in copy.chunks_exact_mut(pixels) {
+                        t.filter.apply(slice, &reference.image.data, w, h);
+                    }
+                }
                 if self.options.box_filter > 1 {
                     for slice in out.chunks_exact_mut(pixels) {
                         match (&textured, self.options.guided_eps) {
@@ -180,11 +226,26 @@ impl PlaneSweep {
                 calls.into_iter().try_for_each(run_call)?;
             }
             winner.fold(buf);
+            if let Some(tw) = textured_winner.as_mut() {
+                tw.fold(textured_buf);
+            }
             bar.inc((end - start) as u64);
             start = end;
         }
         bar.finish_and_clear();
-        let maps = winner.finish(self.options.subpixel);
+        let mut maps = winner.finish(self.options.subpixel);
+        let mut scene_choice = None;
+        if let (Some(t), Some(tw)) = (switch, textured_winner) {
+            let mut textured_maps = tw.finish(self.options.subpixel);
+            let choice = t.choose(&textured_maps);
+            if choice.textured {
+                // A small filter leaves the unscored border band (the network's window) empty
+                // that the large one reaches into: those pixels keep the large filter's winner.
+                textured_maps.fill_from(&maps);
+                maps = textured_maps;
+            }
+            scene_choice = Some(choice);
+        }
         let depth = maps
             .plane
             .iter()
@@ -201,6 +262,7 @@ impl PlaneSweep {
             confidence: DepthMap::from_vec(w, h, maps.confidence),
             plane: maps.plane,
             cost: maps.cost,
+            scene_choice,
         })
     }
 }

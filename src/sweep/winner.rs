@@ -9,6 +9,14 @@
 //! good depth exists; 1: c₁ = 0 or no other plane has a score. This is the "naive peak ratio"
 //! (PKRN) of Hu & Mordohai's confidence survey, mapped to [0, 1]; it assumes costs ≥ 0 (SAD,
 //! 1 − ZNCC), and clips to [0, 1] otherwise.
+//!
+//! Distinctiveness: (c₂ₘ − c₁)/(c̄ − c₁) ∈ [0, 1], with c₂ₘ the second-lowest local minimum
+//! of the pixel's cost curve (the runner-up depth hypothesis, as in Hu & Mordohai's PKR) and
+//! c̄ the mean of its scored costs: how far the runner-up stands from the winner, as a share
+//! of how far the typical plane stands. (The peak ratio's c₂ is often the winner's own slope
+//! two planes away on a smooth curve, so it measures sharpness more than ambiguity.) Unlike the peak ratio it is unchanged by adding a constant to or scaling
+//! the costs, so it means the same for signed costs (the learned margin) as for SAD; the
+//! textured-scene switch ([`crate::sweep::texture_switch`]) uses it.
 
 use crate::sweep::subpixel::parabola_offset;
 use rayon::prelude::*;
@@ -29,6 +37,13 @@ struct PixelWinner {
     /// Costs of planes p−1 and p−2.
     prev1: f32,
     prev2: f32,
+    /// Sum and count of the finite costs (for the mean in the distinctiveness).
+    sum: f32,
+    scored: u32,
+    /// The lowest and second-lowest local minima of the curve so far (the lowest's plane).
+    minimum: f32,
+    minimum_plane: u32,
+    second_minimum: f32,
 }
 
 impl PixelWinner {
@@ -41,12 +56,43 @@ impl PixelWinner {
         lagged_min: f32::INFINITY,
         prev1: f32::INFINITY,
         prev2: f32::INFINITY,
+        sum: 0.0,
+        scored: 0,
+        minimum: f32::INFINITY,
+        minimum_plane: NONE,
+        second_minimum: f32::INFINITY,
     };
+
+    /// Plane q (cost `c`) is a local minimum.
+    #[inline]
+    fn local_minimum(&mut self, q: u32, c: f32) {
+        if c < self.minimum {
+            self.second_minimum = self.minimum;
+            self.minimum = c;
+            self.minimum_plane = q;
+        } else if c < self.second_minimum {
+            self.second_minimum = c;
+        }
+    }
+
+    /// Plane p − 1 is a local minimum once plane p's cost `c` is known: below p − 2 (or the
+    /// first plane) and not above p.
+    #[inline]
+    fn close_previous(&mut self, p: u32, c: f32) {
+        if p >= 1 && self.prev1.is_finite() && (p == 1 || self.prev1 < self.prev2) && self.prev1 <= c {
+            self.local_minimum(p - 1, self.prev1);
+        }
+    }
 
     #[inline]
     fn fold(&mut self, p: u32, cost: f32) {
         // NaN would compare false everywhere and silently lose the pixel: treat as no score.
         let c = if cost.is_nan() { f32::INFINITY } else { cost };
+        if c.is_finite() {
+            self.sum += c;
+            self.scored += 1;
+        }
+        self.close_previous(p, c);
         if p >= 2 {
             self.lagged_min = self.lagged_min.min(self.prev2);
         }
@@ -84,6 +130,22 @@ pub struct WinnerMaps {
     pub cost: Vec<f32>,
     /// Peak-ratio confidence in [0, 1], 0 where none.  // [W·H]
     pub confidence: Vec<f32>,
+    /// Distinctiveness (c₂ − c₁)/(c̄ − c₁) in [0, 1], 0 where none.  // [W·H]
+    pub distinctiveness: Vec<f32>,
+}
+
+impl WinnerMaps {
+    /// Takes `other`'s winner at the pixels that have none here.
+    pub fn fill_from(&mut self, other: &WinnerMaps) {
+        for i in 0..self.plane.len() {
+            if !self.plane[i].is_finite() {
+                self.plane[i] = other.plane[i];
+                self.cost[i] = other.cost[i];
+                self.confidence[i] = other.confidence[i];
+                self.distinctiveness[i] = other.distinctiveness[i];
+            }
+        }
+    }
 }
 
 impl RunningWinner {
@@ -129,6 +191,7 @@ impl RunningWinner {
             plane: vec![f32::NAN; n],
             cost: vec![f32::INFINITY; n],
             confidence: vec![0.0; n],
+            distinctiveness: vec![0.0; n],
         };
         for (i, px) in self.pixels.iter().enumerate() {
             if px.best_plane == NONE {
@@ -142,6 +205,11 @@ impl RunningWinner {
             maps.plane[i] = px.best_plane as f32 + offset;
             maps.cost[i] = px.best;
             maps.confidence[i] = peak_ratio(px.best, px.second);
+            // The last plane closes against nothing above it.
+            let mut px = *px;
+            px.close_previous(self.planes as u32, f32::INFINITY);
+            debug_assert!(px.minimum_plane == px.best_plane);
+            maps.distinctiveness[i] = distinctiveness(px.best, px.second_minimum, px.sum / px.scored as f32);
         }
         maps
     }
@@ -157,6 +225,21 @@ pub fn peak_ratio(best: f32, second: f32) -> f32 {
         return if best < second { 1.0 } else { 0.0 };
     }
     (1.0 - best / second).clamp(0.0, 1.0)
+}
+
+/// (c₂ₘ − c₁)/(c̄ − c₁) clipped to [0, 1]: 0 when every scored plane costs the same (or
+/// only one is scored), else 1 when the curve has no second local minimum.
+#[inline]
+pub fn distinctiveness(best: f32, second: f32, mean: f32) -> f32 {
+    let spread = mean - best;
+    // NaN (no scored plane) or ≤ 0 (a flat curve): nothing distinguishes the winner.
+    if spread.is_nan() || spread <= 0.0 {
+        return 0.0;
+    }
+    if !second.is_finite() {
+        return 1.0;
+    }
+    ((second - best) / spread).clamp(0.0, 1.0)
 }
 
 #[cfg(test)]
@@ -218,6 +301,24 @@ mod tests {
                     "pixel {i} chunk {chunk}"
                 );
                 assert!((maps.confidence[i] - peak_ratio(best, second)).abs() < 1e-6);
+                let finite: Vec<f32> = curve.iter().copied().filter(|c| c.is_finite()).collect();
+                let mean = finite.iter().sum::<f32>() / finite.len() as f32;
+                let at = |q: isize| {
+                    if q < 0 {
+                        f32::INFINITY
+                    } else {
+                        curve.get(q as usize).copied().unwrap_or(f32::INFINITY)
+                    }
+                };
+                let mut minima: Vec<f32> = (0..planes as isize)
+                    .filter(|&q| at(q).is_finite() && (q == 0 || at(q) < at(q - 1)) && at(q) <= at(q + 1))
+                    .map(at)
+                    .collect();
+                minima.sort_by(f32::total_cmp);
+                assert_eq!(minima[0], best);
+                let second_minimum = minima.get(1).copied().unwrap_or(f32::INFINITY);
+                let expected = distinctiveness(best, second_minimum, mean);
+                assert!((maps.distinctiveness[i] - expected).abs() < 1e-5, "pixel {i}");
             }
         }
     }
@@ -242,5 +343,26 @@ mod tests {
         assert!(m.confidence[0] < 1e-6);
         assert_eq!(m.plane[1], 2.0);
         assert!((m.confidence[1] - (1.0 - 0.1 / 0.9)).abs() < 1e-6);
+    }
+
+    #[test]
+    fn distinctiveness_ignores_shift_and_scale_of_the_costs() {
+        let curve = [0.9f32, 0.2, 0.3, 0.9, 0.5, 0.8, 0.9];
+        let run = |a: f32, b: f32| {
+            let mut w = RunningWinner::new(1, curve.len());
+            let vol: Vec<f32> = curve.iter().map(|c| a * c + b).collect();
+            w.fold(&vol);
+            w.finish(false).distinctiveness[0]
+        };
+        let d = run(1.0, 0.0);
+        // c₁ = 0.2 (plane 1), c₂ₘ = 0.5 (plane 4, the other local minimum; plane 2's 0.3 is
+        // the winner's slope), c̄ = 4.5/7.
+        let expected = (0.5 - 0.2) / (4.5 / 7.0 - 0.2);
+        assert!((d - expected).abs() < 1e-5, "{d} vs {expected}");
+        assert!((run(3.0, -5.0) - d).abs() < 1e-5);
+        // Flat curve: nothing distinguishes the winner.
+        let mut w = RunningWinner::new(1, 4);
+        w.fold(&[-1.0; 4]);
+        assert_eq!(w.finish(false).distinctiveness[0], 0.0);
     }
 }
