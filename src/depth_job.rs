@@ -558,6 +558,7 @@ pub fn job_sizes(
         },
         cost,
         resident_bytes,
+        second_winner: spec.textured_scene.is_some(),
     })
 }
 

@@ -10,7 +10,8 @@
 //! - the views at the chosen scale: grey f32 + RGB + GT depth = 11 per view (`--scale`,
 //!   `--views`); while `--scale` ≠ 1 resamples them, the full-size views twice as well
 //!   (`Scene::scaled` clones the scene);
-//! - the streaming winner-take-all (32) and the result maps (16);
+//! - the streaming winner-take-all (52) and the result maps (20); with
+//!   `--textured-scene-filter` a second winner, its maps and a second chunk of cost slices;
 //! - the cost slices of one chunk of planes: 4 × planes per chunk (one plane per thread for the
 //!   pairwise costs, `--planes-per-call` for the learned one);
 //! - per worker thread (`--threads`): SAD/ZNCC a pair slice and the consensus (4 + 6, or
@@ -211,6 +212,8 @@ pub struct JobSizes {
     pub cost: CostShape,
     /// Bytes the caller holds through the whole job (a reconstruction's loaded scene).
     pub resident_bytes: f64,
+    /// `--textured-scene-filter`: a second winner-take-all over a second chunk of slices.
+    pub second_winner: bool,
 }
 
 impl JobSizes {
@@ -317,6 +320,9 @@ fn push_resident(parts: &mut Vec<Part>, resident_bytes: f64) {
     }
 }
 
+/// The running winner (52 bytes: `src/sweep/winner.rs`) and the maps it finishes into (20).
+const WINNER_BYTES_PER_PIXEL: f64 = 72.0;
+
 /// The peak memory of the job `s` (see the module docs for each term).
 pub fn estimate_memory(s: &JobSizes) -> MemoryEstimate {
     let px = s.pixels();
@@ -353,9 +359,21 @@ pub fn estimate_memory(s: &JobSizes) -> MemoryEstimate {
     sweep.push(scaled_views.clone());
     sweep.push(Part {
         what: "winner-take-all and result maps",
-        bytes: px * 48.0,
+        bytes: px * WINNER_BYTES_PER_PIXEL,
         options: &["--scale"],
     });
+    if s.second_winner {
+        // One plane per thread for the pairwise costs, a call's planes for the learned one.
+        let chunk_planes = match s.cost {
+            CostShape::Learned { planes_per_call, .. } => planes_per_call.max(1) as f64,
+            _ => threads,
+        };
+        sweep.push(Part {
+            what: "the textured-scene filter's winner and cost slices",
+            bytes: px * (WINNER_BYTES_PER_PIXEL + chunk_planes * f),
+            options: &["--textured-scene-filter", "--scale"],
+        });
+    }
     let acc = if s.best_k > 0 { f * s.best_k as f64 } else { 6.0 };
     match s.cost {
         CostShape::Sad { window } | CostShape::Zncc { window } => {
@@ -724,6 +742,7 @@ mod tests {
             best_k: 0,
             cost,
             resident_bytes: 0.0,
+            second_winner: false,
         }
     }
 

@@ -10,9 +10,7 @@
 use crate::depth_map::DepthMap;
 use crate::error::{Error, Result};
 use crate::sweep::cost::{PlaneCost, SweepViews};
-use crate::sweep::cost_filter::{
-    CostFilter, TexturedBox, adaptive_box_filter_plane, box_filter_plane, guided_filter_plane, texture_mask,
-};
+use crate::sweep::cost_filter::{CostFilter, TexturedBox, adaptive_box_filter_plane, texture_mask};
 use crate::sweep::depth_planes::DepthPlanes;
 use crate::sweep::texture_switch::{SceneChoice, TexturedScene};
 use crate::sweep::winner::RunningWinner;
@@ -207,14 +205,11 @@ impl PlaneSweep {
                 }
                 if self.options.box_filter > 1 {
                     for slice in out.chunks_exact_mut(pixels) {
-                        match (&textured, self.options.guided_eps) {
-                            (Some((t, mask)), _) => {
+                        match &textured {
+                            Some((t, mask)) => {
                                 adaptive_box_filter_plane(slice, w, h, self.options.box_filter, *t, mask)
                             }
-                            (None, Some(eps)) => {
-                                guided_filter_plane(slice, &reference.image.data, w, h, self.options.box_filter, eps)
-                            }
-                            (None, None) => box_filter_plane(slice, w, h, self.options.box_filter),
+                            None => self.options.cost_filter().apply(slice, &reference.image.data, w, h),
                         }
                     }
                 }
