@@ -10,7 +10,7 @@
 //! - the views at the chosen scale: grey f32 + RGB + GT depth = 11 per view (`--scale`,
 //!   `--views`); while `--scale` ≠ 1 resamples them, the full-size views twice as well
 //!   (`Scene::scaled` clones the scene);
-//! - the streaming winner-take-all (52) and the result maps (20); with
+//! - the streaming winner-take-all (48) and the result maps (20); with
 //!   `--textured-scene-filter` a second winner, its maps and a second chunk of cost slices;
 //! - the cost slices of one chunk of planes: 4 × planes per chunk (one plane per thread for the
 //!   pairwise costs, `--planes-per-call` for the learned one);
@@ -320,8 +320,8 @@ fn push_resident(parts: &mut Vec<Part>, resident_bytes: f64) {
     }
 }
 
-/// The running winner (52 bytes: `src/sweep/winner.rs`) and the maps it finishes into (20).
-const WINNER_BYTES_PER_PIXEL: f64 = 72.0;
+/// The running winner (48 bytes: `src/sweep/winner.rs`) and the maps it finishes into (20).
+const WINNER_BYTES_PER_PIXEL: f64 = 68.0;
 
 /// The peak memory of the job `s` (see the module docs for each term).
 pub fn estimate_memory(s: &JobSizes) -> MemoryEstimate {

@@ -14,9 +14,10 @@
 //! of the pixel's cost curve (the runner-up depth hypothesis, as in Hu & Mordohai's PKR) and
 //! c̄ the mean of its scored costs: how far the runner-up stands from the winner, as a share
 //! of how far the typical plane stands. (The peak ratio's c₂ is often the winner's own slope
-//! two planes away on a smooth curve, so it measures sharpness more than ambiguity.) Unlike the peak ratio it is unchanged by adding a constant to or scaling
-//! the costs, so it means the same for signed costs (the learned margin) as for SAD; the
-//! textured-scene switch ([`crate::sweep::texture_switch`]) uses it.
+//! two planes away on a smooth curve, so it measures sharpness more than ambiguity.) Unlike
+//! the peak ratio it is unchanged by adding a constant to or scaling the costs, so it means
+//! the same for signed costs (the learned margin) as for SAD; the textured-scene switch
+//! ([`crate::sweep::texture_switch`]) uses it.
 
 use crate::sweep::subpixel::parabola_offset;
 use rayon::prelude::*;
@@ -40,9 +41,9 @@ struct PixelWinner {
     /// Sum and count of the finite costs (for the mean in the distinctiveness).
     sum: f32,
     scored: u32,
-    /// The lowest and second-lowest local minima of the curve so far (the lowest's plane).
+    /// The lowest and second-lowest local minima of the curve so far (the lowest is the
+    /// winner's cost once the curve is closed).
     minimum: f32,
-    minimum_plane: u32,
     second_minimum: f32,
 }
 
@@ -59,17 +60,15 @@ impl PixelWinner {
         sum: 0.0,
         scored: 0,
         minimum: f32::INFINITY,
-        minimum_plane: NONE,
         second_minimum: f32::INFINITY,
     };
 
-    /// Plane q (cost `c`) is a local minimum.
+    /// A local minimum of cost `c`.
     #[inline]
-    fn local_minimum(&mut self, q: u32, c: f32) {
+    fn local_minimum(&mut self, c: f32) {
         if c < self.minimum {
             self.second_minimum = self.minimum;
             self.minimum = c;
-            self.minimum_plane = q;
         } else if c < self.second_minimum {
             self.second_minimum = c;
         }
@@ -80,7 +79,7 @@ impl PixelWinner {
     #[inline]
     fn close_previous(&mut self, p: u32, c: f32) {
         if p >= 1 && self.prev1.is_finite() && (p == 1 || self.prev1 < self.prev2) && self.prev1 <= c {
-            self.local_minimum(p - 1, self.prev1);
+            self.local_minimum(self.prev1);
         }
     }
 
@@ -130,7 +129,7 @@ pub struct WinnerMaps {
     pub cost: Vec<f32>,
     /// Peak-ratio confidence in [0, 1], 0 where none.  // [W·H]
     pub confidence: Vec<f32>,
-    /// Distinctiveness (c₂ − c₁)/(c̄ − c₁) in [0, 1], 0 where none.  // [W·H]
+    /// Distinctiveness (c₂ₘ − c₁)/(c̄ − c₁) in [0, 1], 0 where none.  // [W·H]
     pub distinctiveness: Vec<f32>,
 }
 
@@ -208,7 +207,7 @@ impl RunningWinner {
             // The last plane closes against nothing above it.
             let mut px = *px;
             px.close_previous(self.planes as u32, f32::INFINITY);
-            debug_assert!(px.minimum_plane == px.best_plane);
+            debug_assert!(px.minimum == px.best);
             maps.distinctiveness[i] = distinctiveness(px.best, px.second_minimum, px.sum / px.scored as f32);
         }
         maps
