@@ -279,3 +279,40 @@ fn figure_error_maps_follow_the_figure_threshold() {
     let e = String::from_utf8_lossy(&o.stderr);
     assert!(e.contains("depth.pfm") && e.contains("--scale"), "{e}");
 }
+
+/// `--textured-scene-filter`: the sweep reports the share of distinctive pixels and which
+/// filter the depth map is from, on stderr and in sweep.json.
+#[test]
+fn textured_scene_switch_is_recorded_in_sweep_json() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("switch");
+    let o = infer(
+        &[
+            "--similarity",
+            "zncc",
+            "--window",
+            "5",
+            "--planes",
+            "64",
+            "--scale",
+            "0.2",
+            "--box-filter",
+            "9",
+            "--guided-eps",
+            "16",
+            "--textured-scene-filter",
+            "3",
+        ],
+        &out,
+    );
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(err.contains("scene texture:"), "{err}");
+    let meta: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("sweep.json")).unwrap()).unwrap();
+    assert_eq!(meta["textured_scene"], serde_json::json!(["3", 79.0]));
+    let share = meta["distinct_share"].as_f64().unwrap();
+    assert!((0.0..=100.0).contains(&share), "{share}");
+    let used = meta["filter_used"].as_str().unwrap();
+    assert_eq!(used, if share >= 79.0 { "textured_scene" } else { "box_filter" });
+}

@@ -85,6 +85,27 @@ fn infer_options_out_of_range_are_refused_before_work() {
             &["--ref", "1", "--threads", "100000"],
             "--threads 100000 exceeds the limit of 1024",
         ),
+        (
+            &["--ref", "1", "--box-filter", "9", "--textured-scene-filter", "5g"],
+            "cost filter '5g': expected N",
+        ),
+        (
+            &["--ref", "1", "--box-filter", "9", "--textured-scene-filter", "9"],
+            "--textured-scene-filter 9 is the sweep's own filter",
+        ),
+        (
+            &[
+                "--ref",
+                "1",
+                "--box-filter",
+                "9",
+                "--textured-scene-filter",
+                "5",
+                "--textured-scene-share",
+                "150",
+            ],
+            "--textured-scene-share must be a percentage in [0, 100]",
+        ),
     ];
     for (i, (extra, want)) in cases.iter().enumerate() {
         let out = dir.path().join(format!("case{i}"));
