@@ -8,7 +8,9 @@
 //! sharp minimum is nearly as good and says nothing about ambiguity). 0: a second, equally
 //! good depth exists; 1: c₁ = 0 or no other plane has a score. This is the "naive peak ratio"
 //! (PKRN) of Hu & Mordohai's confidence survey, mapped to [0, 1]; it assumes costs ≥ 0 (SAD,
-//! 1 − ZNCC), and clips to [0, 1] otherwise.
+//! 1 − ZNCC). A map with a negative winning cost anywhere (the learned margin) gets the
+//! distinctiveness below as its confidence instead: there the peak ratio is 1 on most pixels
+//! (Wood1, learned margin: every percentile), so `--min-confidence` filtered nothing.
 //!
 //! Distinctiveness: (c₂ₘ − c₁)/(c̄ − c₁) ∈ [0, 1], with c₂ₘ the second-lowest local minimum
 //! of the pixel's cost curve (the runner-up depth hypothesis, as in Hu & Mordohai's PKR) and
@@ -127,7 +129,8 @@ pub struct WinnerMaps {
     pub plane: Vec<f32>,
     /// Winning cost, INFINITY where none.  // [W·H]
     pub cost: Vec<f32>,
-    /// Peak-ratio confidence in [0, 1], 0 where none.  // [W·H]
+    /// Confidence in [0, 1], 0 where none: the peak ratio, or the distinctiveness where the
+    /// costs are signed.  // [W·H]
     pub confidence: Vec<f32>,
     /// Distinctiveness (c₂ₘ − c₁)/(c̄ − c₁) in [0, 1], 0 where none.  // [W·H]
     pub distinctiveness: Vec<f32>,
@@ -209,6 +212,14 @@ impl RunningWinner {
             px.close_previous(self.planes as u32, f32::INFINITY);
             debug_assert!(px.minimum == px.best);
             maps.distinctiveness[i] = distinctiveness(px.best, px.second_minimum, px.sum / px.scored as f32);
+        }
+        // Why not the distinctiveness everywhere: for ZNCC 5×5 the peak ratio ranks pixels
+        // better (bad-2 among the 50 % most confident, Middlebury 2006 view 1: Wood1 0.37 vs
+        // 1.94 %, Plastic 22.69 vs 31.12, Midd1 14.30 vs 17.60, Cloth1 0.03 vs 0.69; Lampshade2
+        // 3.20 vs 2.58). For the learned margin it is the working one (Wood1, box 5: 6.72 % of
+        // all pixels → 1.74 among the most distinctive half).
+        if maps.cost.iter().any(|&c| c < 0.0) {
+            maps.confidence.clone_from(&maps.distinctiveness);
         }
         maps
     }
@@ -363,5 +374,27 @@ mod tests {
         let mut w = RunningWinner::new(1, 4);
         w.fold(&[-1.0; 4]);
         assert_eq!(w.finish(false).distinctiveness[0], 0.0);
+    }
+
+    #[test]
+    fn signed_costs_get_the_distinctiveness_as_confidence() {
+        // The same two curves, shifted below zero: the peak ratio would clip to 1 for both.
+        let curves = [[0.9f32, 0.2, 0.9, 0.25, 0.9], [0.9, 0.1, 0.9, 0.9, 0.9]];
+        let fold = |shift: f32| {
+            let mut w = RunningWinner::new(2, 5);
+            let vol: Vec<f32> = (0..5).flat_map(|p| curves.iter().map(move |c| c[p] + shift)).collect();
+            w.fold(&vol);
+            w.finish(false)
+        };
+        let (plain, signed) = (fold(0.0), fold(-1.0));
+        assert_eq!(plain.confidence[0], peak_ratio(0.2, 0.25));
+        assert_eq!(signed.confidence, signed.distinctiveness);
+        // Pixel 0: runner-up 0.05 above the winner, the mean 0.43 above: 0.116.
+        assert!(
+            (signed.confidence[0] - 0.05 / 0.43).abs() < 1e-4,
+            "{:?}",
+            signed.confidence
+        );
+        assert_eq!(signed.confidence[1], 1.0);
     }
 }
