@@ -110,7 +110,8 @@ impl SweepOptions {
 pub struct SweepResult {
     /// Metric depth (camera z, the scene's unit), 0 where no plane had a score.
     pub depth: DepthMap,
-    /// Peak-ratio confidence in [0, 1] (see [`crate::sweep::winner`]), 0 where no depth.
+    /// Confidence in [0, 1] (the peak ratio, or the distinctiveness for signed costs; see
+    /// [`crate::sweep::winner`]), 0 where no depth.
     pub confidence: DepthMap,
     /// Fractional winning plane index, NaN where no depth.  // [W·H]
     pub plane: Vec<f32>,
