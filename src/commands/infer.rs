@@ -9,8 +9,7 @@ use crate::error::{Error, Result};
 use crate::learned::backend::BackendKind;
 use crate::learned::inference::{Engine, ScoreCost};
 use crate::scene::DepthRange;
-use crate::sweep::cost_filter::CostFilter;
-use crate::sweep::cost_filter::TexturedBox;
+use crate::sweep::cost_filter::{CostFilter, TexturedBox};
 use crate::sweep::texture_switch::TexturedScene;
 use std::path::PathBuf;
 
