@@ -73,6 +73,58 @@ pub fn gt_warp_agreement(
     })
 }
 
+/// The GT depth scale that fits a source best: [`gt_warp_agreement`] with the reference's GT
+/// depth multiplied by each of [`depth_scales`], the error gain-compensated.
+#[derive(Clone, Copy, Debug)]
+pub struct DepthScaleFit {
+    /// The factor with the lowest warp error (1 when the GT depth and the poses agree).
+    pub scale: f64,
+    /// Warp error at that factor (grey levels).
+    pub error: f64,
+    /// Warp error at the GT depth itself (factor 1).
+    pub error_at_gt: f64,
+}
+
+/// Factors [`gt_depth_scale_fit`] tries: 0.80 … 1.25 in steps of 2.5 % (1.025^k, |k| ≤ 9).
+/// Why a scale: with a correct calibration the GT depth warps a source best unscaled; a pose
+/// whose translation is off along the baseline (a drifting SLAM or SfM track) moves the
+/// photo-consistent depth by a factor. On SUN3D fragment-1 (`mpsim check-gt`, half resolution,
+/// the 5-view selection) 138 of its 200 pairs fit a factor more than 5 % off 1, from 0.84 to
+/// the top of the scan: its GT depth and its poses disagree by more than the 5 % an evaluation
+/// counts as correct.
+pub fn depth_scales() -> impl Iterator<Item = f64> {
+    (-9..=9).map(|k| 1.025f64.powi(k))
+}
+
+/// Fits the reference's GT depth scale to source `src` (see [`DepthScaleFit`]); `None` when
+/// there is no GT depth or no pixel lands inside the source at factor 1.
+pub fn gt_depth_scale_fit(scene: &Scene, reference: usize, src: usize) -> Option<DepthScaleFit> {
+    let gt = scene.views[reference].gt_depth.as_ref()?;
+    let error_at_gt = gt_warp_agreement(scene, reference, src, None)?.mae_warped_gain_compensated;
+    let mut best = (1.0, error_at_gt);
+    for f in depth_scales() {
+        if f == 1.0 {
+            continue;
+        }
+        let data = gt
+            .data
+            .iter()
+            .map(|&z| if DepthMap::is_valid(z) { z * f as f32 } else { z })
+            .collect();
+        let scaled = DepthMap::from_vec(gt.width, gt.height, data);
+        if let Some(a) = gt_warp_agreement(scene, reference, src, Some(&scaled))
+            && a.mae_warped_gain_compensated < best.1
+        {
+            best = (f, a.mae_warped_gain_compensated);
+        }
+    }
+    Some(DepthScaleFit {
+        scale: best.0,
+        error: best.1,
+        error_at_gt,
+    })
+}
+
 /// Settings of [`epipolar_agreement`].
 #[derive(Clone, Debug)]
 pub struct EpipolarCheckOptions {
@@ -236,4 +288,17 @@ fn zncc(a: &[f32], b: &[f32]) -> f32 {
 fn median(v: &mut [f32]) -> f32 {
     v.sort_by(f32::total_cmp);
     v[v.len() / 2]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::depth_scales;
+
+    #[test]
+    fn depth_scales_span_0_80_to_1_25_around_one() {
+        let s: Vec<f64> = depth_scales().collect();
+        assert_eq!((s.len(), s[9]), (19, 1.0));
+        assert!((s[0] - 0.8007).abs() < 1e-4 && (s[18] - 1.2489).abs() < 1e-4, "{s:?}");
+        assert!(s.windows(2).all(|w| w[0] < w[1]));
+    }
 }

@@ -2,6 +2,7 @@
 //! only parses and dispatches.
 
 pub mod bench;
+pub mod check_gt;
 pub mod eval;
 pub mod figure;
 pub mod infer;
@@ -44,6 +45,9 @@ pub enum Command {
     Reconstruct(reconstruct::ReconstructArgs),
     /// Render synthetic DTU-layout scans with exact ground-truth depth and point clouds.
     Synth(synth::SynthArgs),
+    /// Whether a scene's GT depth and cameras agree: GT warps of each reference's sources, and
+    /// the depth scale that fits them best.
+    CheckGt(check_gt::CheckGtArgs),
 }
 
 impl Cli {
@@ -58,6 +62,7 @@ impl Cli {
             Command::Reconstruct(args) => reconstruct::run(args),
             Command::Figure(args) => figure::run(args),
             Command::Plot(args) => plot::run(args),
+            Command::CheckGt(args) => check_gt::run(args),
         }
     }
 }

@@ -1,0 +1,97 @@
+//! `mpsim check-gt` on real data: a rectified Middlebury rig fits its GT depth unscaled, while
+//! SUN3D fragment-1's drifting poses want the GT depth scaled by up to ~1.2 (the reason its
+//! "within 5 % of the depth" scores stay low for every cost).
+
+mod common;
+
+use common::{mpsim_bin, shared_data};
+use mpsim::readers::load_scene;
+use mpsim::scene_check::gt_depth_scale_fit;
+use std::process::Command;
+
+fn check_gt(args: &[&str]) -> std::process::Output {
+    Command::new(mpsim_bin()).arg("check-gt").args(args).output().unwrap()
+}
+
+#[test]
+fn middlebury_fits_unscaled_and_sun3d_drift_is_found() {
+    let data = shared_data();
+    let rocks = load_scene(&data.join("middlebury2006/Rocks1"), Some("middlebury2006")).unwrap();
+    let r = rocks.view_index("1").unwrap();
+    for src in ["0", "2", "3"] {
+        let fit = gt_depth_scale_fit(&rocks, r, rocks.view_index(src).unwrap()).unwrap();
+        assert_eq!(fit.scale, 1.0, "Rocks1 1←{src}: {fit:?}");
+        assert!(fit.error_at_gt < 5.0, "Rocks1 1←{src}: {fit:?}");
+    }
+    // Measured at half resolution: 000965←000944 fits 1.218, 000975←000966 0.976.
+    let sun3d = load_scene(&data.join("sun3d/fragment-1"), None).unwrap().scaled(0.5);
+    let v = |n: &str| sun3d.view_index(n).unwrap();
+    let drift = gt_depth_scale_fit(&sun3d, v("000965"), v("000944")).unwrap();
+    assert!(drift.scale > 1.15 && drift.error < drift.error_at_gt, "{drift:?}");
+    let good = gt_depth_scale_fit(&sun3d, v("000975"), v("000966")).unwrap();
+    assert!((good.scale - 1.0).abs() <= 0.05, "{good:?}");
+}
+
+#[test]
+fn cli_prints_the_table_and_writes_csv() {
+    let dir = tempfile::tempdir().unwrap();
+    let csv = dir.path().join("check.csv");
+    let scene = shared_data().join("sun3d/fragment-1");
+    let out = check_gt(&[
+        "--scene",
+        scene.to_str().unwrap(),
+        "--ref",
+        "000965",
+        "--sources",
+        "000944,000974",
+        "--scale",
+        "0.5",
+        "--out",
+        csv.to_str().unwrap(),
+    ]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(stdout.contains("| best depth scale |"), "{stdout}");
+    assert!(
+        stdout.contains("2 of 2 pairs fit a depth more than 5 % off the GT"),
+        "{stdout}"
+    );
+    let text = std::fs::read_to_string(&csv).unwrap();
+    assert_eq!(text.lines().count(), 3, "{text}");
+    assert!(text.starts_with("reference,source,baseline,no warp,warp at GT,best depth scale,warp at best"));
+}
+
+#[test]
+fn bad_input_is_refused_with_the_reason() {
+    let data = shared_data();
+    let scene = data.join("middlebury2006/Rocks1");
+    let s = scene.to_str().unwrap();
+    for (args, want) in [
+        (
+            vec!["--scene", s, "--format", "middlebury2006", "--ref", "0"],
+            "has no GT depth",
+        ),
+        (
+            vec!["--scene", s, "--format", "middlebury2006", "--ref", "9"],
+            "no view named '9'",
+        ),
+        (
+            vec!["--scene", s, "--format", "middlebury2006", "--scale", "0"],
+            "--scale 0",
+        ),
+        (vec!["--scene", "/nonexistent/scene"], "/nonexistent/scene"),
+    ] {
+        let out = check_gt(&args);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{args:?} succeeded");
+        assert!(stderr.contains(want), "{args:?}: {stderr}");
+    }
+    // A scene without any GT depth (DTU scan 24 ships none here).
+    let out = check_gt(&["--scene", data.join("dtu").to_str().unwrap()]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("no view has GT depth"));
+}
