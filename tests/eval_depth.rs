@@ -149,6 +149,53 @@ fn unperturbed_gt_scores_perfectly_at_half_scale_with_inferred_scale() {
 }
 
 #[test]
+fn align_scale_removes_a_global_depth_scale_error() {
+    // GT depth × 1.12 (a camera translation 12 % too long): nothing is within 5 % of the
+    // depth, until --align-scale rescales by the median ratio 1/1.12.
+    let dir = tempfile::tempdir().unwrap();
+    let gt_half = art().views[1].gt_depth.as_ref().unwrap().scaled(0.5);
+    let mut far = gt_half.clone();
+    far.data
+        .iter_mut()
+        .filter(|d| DepthMap::is_valid(**d))
+        .for_each(|d| *d *= 1.12);
+    let file = dir.path().join("depth.pfm");
+    write_pfm(&file, &far).unwrap();
+    let raw = evaluate_depth_file(art(), &request(&file)).unwrap();
+    assert_eq!(raw.aligned_by, None);
+    assert_eq!(raw.metrics.within_rel, vec![(5.0, 0.0)]);
+    let aligned = evaluate_depth_file(
+        art(),
+        &DepthEvalRequest {
+            align_scale: true,
+            ..request(&file)
+        },
+    )
+    .unwrap();
+    let f = aligned.aligned_by.unwrap();
+    assert!((f * 1.12 - 1.0).abs() < 1e-6, "{f}");
+    assert_eq!(aligned.metrics.within_rel, vec![(5.0, 1.0)]);
+    assert!(
+        aligned.notes.iter().any(|n| n.contains("median GT / predicted depth")),
+        "{:?}",
+        aligned.notes
+    );
+    // A depth map with no valid pixel cannot be aligned: an error naming the file.
+    let empty = DepthMap::from_vec(far.width, far.height, vec![f32::NAN; far.data.len()]);
+    write_pfm(&file, &empty).unwrap();
+    let err = evaluate_depth_file(
+        art(),
+        &DepthEvalRequest {
+            align_scale: true,
+            ..request(&file)
+        },
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(err.contains("depth.pfm") && err.contains("--align-scale"), "{err}");
+}
+
+#[test]
 fn sweep_record_supplies_planes_scale_and_reference() {
     let dir = tempfile::tempdir().unwrap();
     let range = art().depth_range.unwrap();

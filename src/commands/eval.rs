@@ -50,6 +50,11 @@ pub struct EvalArgs {
     /// or "none" (default 5).
     #[arg(long, value_name = "P,..")]
     pub relative: Option<String>,
+    /// Scale the depth map by the median of GT / predicted depth (over the pixels with both)
+    /// before measuring: scale-invariant metrics, for cameras whose translation scale is not to
+    /// be trusted (a drifting video track; see `mpsim check-gt`). The factor is printed.
+    #[arg(long)]
+    pub align_scale: bool,
     /// k of the "within k plane steps" shares.
     #[arg(long, value_delimiter = ',', default_value = "1,2,4", value_name = "K,..")]
     pub plane_steps: Vec<f64>,
@@ -180,6 +185,7 @@ fn eval_depth(
         plane_steps: args.plane_steps.clone(),
         relative: parse_thresholds(args.relative.as_deref(), "--relative")?,
         sweep,
+        align_scale: args.align_scale,
     };
     let e = evaluate_depth_file(scene, &req)?;
     let label = args.label.clone().unwrap_or_else(|| depth.display().to_string());

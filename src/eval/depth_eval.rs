@@ -1,6 +1,7 @@
 //! Evaluating a depth-map file against a scene's GT: picks the reference view, the scale and
 //! the depth planes (explicit option → `sweep.json` → default), resamples the GT and measures.
 
+use crate::depth_map::DepthMap;
 use crate::error::{Error, Result};
 use crate::eval::depth_metrics::{DepthEvalOptions, DepthMetrics, default_thresholds, evaluate_depth};
 use crate::eval::resolution::scale_between;
@@ -30,6 +31,10 @@ pub struct DepthEvalRequest {
     pub relative: Option<Vec<f64>>,
     /// The record of the sweep that produced `depth` (see [`SweepRecord::beside`]).
     pub sweep: Option<SweepRecord>,
+    /// Scale the prediction by the median GT / predicted depth ratio before measuring
+    /// ([`median_scale`]): scale-invariant metrics, for cameras whose translation scale is not
+    /// to be trusted (a drifting video track: `mpsim check-gt`).
+    pub align_scale: bool,
 }
 
 /// The result with the choices that produced it, for the report.
@@ -43,12 +48,14 @@ pub struct DepthEvaluation {
     pub planes: Option<DepthPlanes>,
     pub planes_source: String,
     pub unit: String,
+    /// The factor the prediction was scaled by (`align_scale`).
+    pub aligned_by: Option<f64>,
     /// Remarks for the user (fallbacks taken, mismatches that are not errors).
     pub notes: Vec<String>,
 }
 
 pub fn evaluate_depth_file(scene: &Scene, req: &DepthEvalRequest) -> Result<DepthEvaluation> {
-    let pred = read_depth_file(&req.depth)?;
+    let mut pred = read_depth_file(&req.depth)?;
     let sweep = req.sweep.as_ref();
     let mut notes = Vec::new();
     if let Some(rec) = sweep {
@@ -97,6 +104,24 @@ pub fn evaluate_depth_file(scene: &Scene, req: &DepthEvalRequest) -> Result<Dept
         gt_full.scaled(scale)
     };
 
+    let aligned_by = if req.align_scale {
+        let f = median_scale(&pred, &gt).ok_or_else(|| {
+            Error::invalid(
+                &req.depth,
+                "--align-scale: no pixel has both a predicted and a GT depth",
+            )
+        })?;
+        pred.data
+            .iter_mut()
+            .filter(|d| DepthMap::is_valid(**d))
+            .for_each(|d| *d *= f as f32);
+        notes.push(format!(
+            "depth map scaled by {f:.4} (median GT / predicted depth) before measuring: scale-invariant metrics"
+        ));
+        Some(f)
+    } else {
+        None
+    };
     let (planes, planes_source) = pick_planes(scene, &reference, req, sweep)?;
     if planes.is_none() {
         notes.push("no depth range known (give --depth-range): plane-step shares left out".into());
@@ -126,8 +151,23 @@ pub fn evaluate_depth_file(scene: &Scene, req: &DepthEvalRequest) -> Result<Dept
         planes,
         planes_source,
         unit: scene.unit.clone(),
+        aligned_by,
         notes,
     })
+}
+
+/// Median of GT / predicted depth over the pixels where both are valid (and positive); `None`
+/// when there are none. Multiplying the prediction by it removes a global scale error, as video
+/// depth benchmarks do for cameras known up to scale.
+pub fn median_scale(pred: &DepthMap, gt: &DepthMap) -> Option<f64> {
+    let mut ratios: Vec<f64> = pred
+        .data
+        .iter()
+        .zip(&gt.data)
+        .filter(|(p, g)| DepthMap::is_valid(**p) && DepthMap::is_valid(**g) && **p > 0.0 && **g > 0.0)
+        .map(|(&p, &g)| g as f64 / p as f64)
+        .collect();
+    (!ratios.is_empty()).then(|| crate::eval::depth_metrics::median(&mut ratios))
 }
 
 fn pick_reference(scene: &Scene, explicit: Option<&str>, sweep: Option<&SweepRecord>) -> Result<String> {
