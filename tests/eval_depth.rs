@@ -237,6 +237,26 @@ fn sweep_record_supplies_planes_scale_and_reference() {
     let without = evaluate_depth_file(art(), &request(&file)).unwrap();
     let shares: Vec<f64> = without.metrics.within_planes.iter().map(|(_, s)| *s).collect();
     assert_eq!(shares, vec![0.0, 0.0, 1.0]);
+    // The scene as infer records it (the folder path) is the same scene; another one is noted.
+    for (recorded, noted) in [
+        ("Art", false),
+        ("../shared/data/middlebury2005/Art", false),
+        ("Dolls", true),
+    ] {
+        let mut rec = SweepRecord::beside(&file).unwrap().unwrap();
+        rec.scene = Some(recorded.into());
+        let e = evaluate_depth_file(
+            art(),
+            &DepthEvalRequest {
+                depth: file.clone(),
+                sweep: Some(rec),
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        let note = e.notes.iter().any(|n| n.contains("was written for scene"));
+        assert_eq!(note, noted, "{recorded}: {:?}", e.notes);
+    }
 }
 
 fn mpsim(args: &[&str]) -> std::process::Output {

@@ -72,8 +72,10 @@ pub fn evaluate_depth_file(scene: &Scene, req: &DepthEvalRequest) -> Result<Dept
                 ),
             ));
         }
+        // infer records the scene folder as given (a path); older records and tests a name.
         if let Some(name) = &rec.scene
             && *name != scene.name
+            && Path::new(name).file_name().is_none_or(|f| *f != *scene.name)
         {
             notes.push(format!(
                 "{} was written for scene '{name}', evaluating against '{}'",
