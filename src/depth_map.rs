@@ -36,6 +36,14 @@ impl DepthMap {
         self.data.iter().filter(|v| Self::is_valid(**v)).count()
     }
 
+    /// Multiplies every valid depth by `f` (a depth-scale change; unknown pixels stay unknown).
+    pub fn multiply(&mut self, f: f32) {
+        self.data
+            .iter_mut()
+            .filter(|d| Self::is_valid(**d))
+            .for_each(|d| *d *= f);
+    }
+
     /// Resamples to `s`× resolution by nearest valid value of the source footprint's centre
     /// (no averaging across depth discontinuities), consistent with `Camera::scaled`.
     pub fn scaled(&self, s: f64) -> DepthMap {

@@ -81,8 +81,8 @@ pub struct DepthScaleFit {
     pub scale: f64,
     /// Warp error at that factor (grey levels).
     pub error: f64,
-    /// Warp error at the GT depth itself (factor 1).
-    pub error_at_gt: f64,
+    /// The warp at the GT depth itself (factor 1).
+    pub at_gt: WarpAgreement,
 }
 
 /// Factors [`gt_depth_scale_fit`] tries: 0.80 … 1.25 in steps of 2.5 % (1.025^k, |k| ≤ 9).
@@ -100,18 +100,14 @@ pub fn depth_scales() -> impl Iterator<Item = f64> {
 /// there is no GT depth or no pixel lands inside the source at factor 1.
 pub fn gt_depth_scale_fit(scene: &Scene, reference: usize, src: usize) -> Option<DepthScaleFit> {
     let gt = scene.views[reference].gt_depth.as_ref()?;
-    let error_at_gt = gt_warp_agreement(scene, reference, src, None)?.mae_warped_gain_compensated;
-    let mut best = (1.0, error_at_gt);
+    let at_gt = gt_warp_agreement(scene, reference, src, None)?;
+    let mut best = (1.0, at_gt.mae_warped_gain_compensated);
     for f in depth_scales() {
         if f == 1.0 {
             continue;
         }
-        let data = gt
-            .data
-            .iter()
-            .map(|&z| if DepthMap::is_valid(z) { z * f as f32 } else { z })
-            .collect();
-        let scaled = DepthMap::from_vec(gt.width, gt.height, data);
+        let mut scaled = gt.clone();
+        scaled.multiply(f as f32);
         if let Some(a) = gt_warp_agreement(scene, reference, src, Some(&scaled))
             && a.mae_warped_gain_compensated < best.1
         {
@@ -121,7 +117,7 @@ pub fn gt_depth_scale_fit(scene: &Scene, reference: usize, src: usize) -> Option
     Some(DepthScaleFit {
         scale: best.0,
         error: best.1,
-        error_at_gt,
+        at_gt,
     })
 }
 

@@ -21,13 +21,16 @@ fn middlebury_fits_unscaled_and_sun3d_drift_is_found() {
     for src in ["0", "2", "3"] {
         let fit = gt_depth_scale_fit(&rocks, r, rocks.view_index(src).unwrap()).unwrap();
         assert_eq!(fit.scale, 1.0, "Rocks1 1←{src}: {fit:?}");
-        assert!(fit.error_at_gt < 5.0, "Rocks1 1←{src}: {fit:?}");
+        assert!(fit.at_gt.mae_warped_gain_compensated < 5.0, "Rocks1 1←{src}: {fit:?}");
     }
     // Measured at half resolution: 000965←000944 fits 1.218, 000975←000966 0.976.
     let sun3d = load_scene(&data.join("sun3d/fragment-1"), None).unwrap().scaled(0.5);
     let v = |n: &str| sun3d.view_index(n).unwrap();
     let drift = gt_depth_scale_fit(&sun3d, v("000965"), v("000944")).unwrap();
-    assert!(drift.scale > 1.15 && drift.error < drift.error_at_gt, "{drift:?}");
+    assert!(
+        drift.scale > 1.15 && drift.error < drift.at_gt.mae_warped_gain_compensated,
+        "{drift:?}"
+    );
     let good = gt_depth_scale_fit(&sun3d, v("000975"), v("000966")).unwrap();
     assert!((good.scale - 1.0).abs() <= 0.05, "{good:?}");
 }

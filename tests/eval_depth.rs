@@ -155,10 +155,7 @@ fn align_scale_removes_a_global_depth_scale_error() {
     let dir = tempfile::tempdir().unwrap();
     let gt_half = art().views[1].gt_depth.as_ref().unwrap().scaled(0.5);
     let mut far = gt_half.clone();
-    far.data
-        .iter_mut()
-        .filter(|d| DepthMap::is_valid(**d))
-        .for_each(|d| *d *= 1.12);
+    far.multiply(1.12);
     let file = dir.path().join("depth.pfm");
     write_pfm(&file, &far).unwrap();
     let raw = evaluate_depth_file(art(), &request(&file)).unwrap();

@@ -7,7 +7,7 @@
 
 use crate::error::Error;
 use crate::readers::load_scene;
-use crate::scene_check::{gt_depth_scale_fit, gt_warp_agreement};
+use crate::scene_check::gt_depth_scale_fit;
 use crate::table::Table;
 use crate::view_selection::{ViewSelectionOptions, select_sources, sources_by_name};
 use std::path::PathBuf;
@@ -96,7 +96,7 @@ pub fn run(args: CheckGtArgs) -> anyhow::Result<()> {
         for s in sources {
             let (name, src) = (&scene.views[r].name, &scene.views[s].name);
             let baseline = (scene.views[s].camera.center() - centre).norm();
-            let (Some(a), Some(fit)) = (gt_warp_agreement(scene, r, s, None), gt_depth_scale_fit(scene, r, s)) else {
+            let Some(fit) = gt_depth_scale_fit(scene, r, s) else {
                 table.push([name.as_str(), src.as_str(), "", "", "no overlap", "", ""].map(String::from));
                 continue;
             };
@@ -107,8 +107,8 @@ pub fn run(args: CheckGtArgs) -> anyhow::Result<()> {
                 name.clone(),
                 src.clone(),
                 format!("{baseline:.4} {}", scene.unit),
-                format!("{:.2}", a.mae_identity),
-                format!("{:.2}", fit.error_at_gt),
+                format!("{:.2}", fit.at_gt.mae_identity),
+                format!("{:.2}", fit.at_gt.mae_warped_gain_compensated),
                 format!("{:.3}", fit.scale),
                 format!("{:.2}", fit.error),
             ]);

@@ -113,10 +113,7 @@ pub fn evaluate_depth_file(scene: &Scene, req: &DepthEvalRequest) -> Result<Dept
                 "--align-scale: no pixel has both a predicted and a GT depth",
             )
         })?;
-        pred.data
-            .iter_mut()
-            .filter(|d| DepthMap::is_valid(**d))
-            .for_each(|d| *d *= f as f32);
+        pred.multiply(f as f32);
         notes.push(format!(
             "depth map scaled by {f:.4} (median GT / predicted depth) before measuring: scale-invariant metrics"
         ));
@@ -158,7 +155,7 @@ pub fn evaluate_depth_file(scene: &Scene, req: &DepthEvalRequest) -> Result<Dept
     })
 }
 
-/// Median of GT / predicted depth over the pixels where both are valid (and positive); `None`
+/// Median of GT / predicted depth over the pixels where both are valid; `None`
 /// when there are none. Multiplying the prediction by it removes a global scale error, as video
 /// depth benchmarks do for cameras known up to scale.
 pub fn median_scale(pred: &DepthMap, gt: &DepthMap) -> Option<f64> {
@@ -166,7 +163,7 @@ pub fn median_scale(pred: &DepthMap, gt: &DepthMap) -> Option<f64> {
         .data
         .iter()
         .zip(&gt.data)
-        .filter(|(p, g)| DepthMap::is_valid(**p) && DepthMap::is_valid(**g) && **p > 0.0 && **g > 0.0)
+        .filter(|(p, g)| DepthMap::is_valid(**p) && DepthMap::is_valid(**g))
         .map(|(&p, &g)| g as f64 / p as f64)
         .collect();
     (!ratios.is_empty()).then(|| crate::eval::depth_metrics::median(&mut ratios))
