@@ -43,6 +43,11 @@
 #              settings can share one $OUT and its classic runs (REUSE=1): the table of each
 #              invocation compares its own learned setting with the best classic one
 #   REUSE=1    keep a run whose folder already holds depth.pfm + sweep.json (resume a long run)
+#   RUNS       folder of the run folders (default $OUT/runs): with REUSE=1, re-evaluate another
+#              OUT's runs into this OUT's tables without sweeping again
+#   ALIGN=1    evaluate with `mpsim eval --align-scale` (each depth map scaled by its median
+#              GT / predicted depth first): scale-invariant, for video whose pose scale drifts
+#              (`mpsim check-gt`); the bar's metric is the unaligned one
 #   TABLE_ONLY=1  print the table from the files in $OUT without running anything
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -66,6 +71,10 @@ CONSENSUS=${CONSENSUS:-mean bestk:2}
 BOXES=${BOXES:-0 5}
 LEARNED=${LEARNED:-1}
 REUSE=${REUSE:-0}
+RUNS=${RUNS:-$OUT/runs}
+ALIGN=${ALIGN:-0}
+align_args=()
+[ "$ALIGN" = 1 ] && align_args=(--align-scale)
 TABLE_ONLY=${TABLE_ONLY:-0}
 mkdir -p "$OUT"
 failed=0
@@ -76,7 +85,7 @@ one() { # part scene_tag scene_dir format ref views scale metric kind config [in
   local part=$1 tag=$2 dir=$3 fmt=$4 ref=$5 views=$6 scale=$7 metric=$8 kind=$9 config=${10}
   shift 10
   local label="$tag-$ref-n$views-$config"
-  local run="$OUT/runs/$label" csv="$OUT/metrics-$tag.csv"
+  local run="$RUNS/$label" csv="$OUT/metrics-$tag.csv"
   local fmt_args=()
   [ -n "$fmt" ] && fmt_args=(--format "$fmt")
   local t0=$SECONDS
@@ -89,7 +98,7 @@ one() { # part scene_tag scene_dir format ref views scale metric kind config [in
     return 0
   fi
   if ! "$MPSIM" eval --depth "$run/depth.pfm" --scene "$dir" "${fmt_args[@]}" --ref "$ref" --label "$label" \
-    --csv "$csv" --append >>"$OUT/logs/$label.log" 2>&1; then
+    "${align_args[@]}" --csv "$csv" --append >>"$OUT/logs/$label.log" 2>&1; then
     echo "FAILED: eval of $label (see $OUT/logs/$label.log)" >&2
     failed=$((failed + 1))
     return 0
@@ -140,7 +149,7 @@ start_part() { # part scene_tag...
 }
 
 if [ "$TABLE_ONLY" != 1 ]; then
-  mkdir -p "$OUT/runs" "$OUT/logs"
+  mkdir -p "$RUNS" "$OUT/logs"
   for part in $PARTS; do
     case $part in
       mb2005)
@@ -190,9 +199,9 @@ if [ ${#tsvs[@]} -eq 0 ]; then
   echo "no runs in $OUT for parts: $PARTS" >&2
   exit 1
 fi
-python3 - "$OUT" "$PLANES" "${tsvs[@]}" <<'EOF'
+python3 - "$OUT" "$PLANES" "$ALIGN" "${tsvs[@]}" <<'EOF'
 import csv, sys
-out, planes, tsvs = sys.argv[1], int(sys.argv[2]), sys.argv[3:]
+out, planes, align, tsvs = sys.argv[1], int(sys.argv[2]), sys.argv[3] == "1", sys.argv[4:]
 COLUMN = {"bad2": "≤2 planes %", "rel5": "≤5% of depth %"}
 NAME = {"bad2": "bad-2 %", "rel5": "≤5 % of depth %"}
 
@@ -254,6 +263,8 @@ md = [fmt(head), "|" + "|".join("-" * (x + 2) for x in w) + "|"] + [fmt(r) for r
 notes = ["", "bad-2: % of GT pixels > 2 px of full-resolution disparity off (lower is better); "
              "≤5 % of depth: % of GT pixels within 5 % of the GT depth (higher is better). "
              "Several frames: mean over the frames; the best classic configuration is chosen on that mean."]
+if align:
+    notes.append("Scale-aligned (ALIGN=1): each depth map was multiplied by its median GT / predicted depth before measuring.")
 if planes != 256:
     notes.append(f"{planes} planes: bad-2 here is 100 − '≤2 planes %', which is 2 px of disparity only at 256 planes.")
 text = "\n".join(md + notes) + "\n"
