@@ -84,6 +84,8 @@ impl IndexMetadata {
 pub struct ReferenceSummary {
     pub name: String,
     pub sources: Vec<String>,
+    /// Factor the GT depth was multiplied by (`fit_depth_scale`; 1 otherwise).
+    pub depth_scale: f64,
     /// GT points in the reference's frustum (with margin).
     pub in_frustum: usize,
     /// Points the hull saw (after `max_hull_points`).
@@ -133,6 +135,7 @@ impl PrepSummary {
             "scene",
             "ref",
             "sources",
+            "depth ×",
             "cloud",
             "in frustum",
             "hull input",
@@ -150,6 +153,7 @@ impl PrepSummary {
                         scene.name.clone(),
                         r.name.clone(),
                         r.sources.join(","),
+                        format!("{:.3}", r.depth_scale),
                         scene.cloud_points.to_string(),
                         r.in_frustum.to_string(),
                         r.hull_input.to_string(),
@@ -406,7 +410,7 @@ fn prepare_split(
             let results: Vec<Result<(ReferenceSummary, Vec<data_prep::sample::SampleSpec>)>> = batch
                 .par_iter()
                 .map(|&r| {
-                    let out = sample_one_reference(scene, scene_index as u16, r, &cloud, data);
+                    let out = sample_one_reference(scene, scene_index as u16, r, &cloud, data, entry.fit_depth_scale);
                     progress.inc(1);
                     out
                 })
@@ -563,6 +567,72 @@ pub fn gt_consistent_sources(scene: &Scene, reference: usize, count: usize, max_
     Ok(out)
 }
 
+/// The sources a reference trains with when its scene entry sets `fit_depth_scale`, and the
+/// factor its GT depth is multiplied by so that they agree with it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ScaledSources {
+    pub sources: Vec<usize>,
+    /// One of [`crate::scene_check::depth_scales`]; 1 where the GT and the poses agree.
+    pub depth_scale: f64,
+}
+
+/// [`gt_consistent_sources`] with the reference's GT depth allowed one scale factor: the
+/// candidates are walked in the view selection's order, each warped at every factor of
+/// [`crate::scene_check::depth_scales`], until `count` of them agree (gain-compensated warp error
+/// ≤ `max_error`) at one common factor; of the factors that reach `count` with the same
+/// candidate, the one with the lowest mean error of its `count` sources wins.
+///
+/// Why: a video whose SLAM poses drift (SUN3D) has a photo-consistent depth 5–20 % off its
+/// sensor depth, by a factor that changes from frame to frame. `gt_consistent_sources` then
+/// rejects most references, and the tuples it keeps are cut where the sources do not match.
+/// Rescaling the GT to the poses keeps the reference and makes its positives photo-consistent.
+pub fn scale_consistent_sources(
+    scene: &Scene,
+    reference: usize,
+    count: usize,
+    max_error: f64,
+) -> Result<ScaledSources> {
+    let scales: Vec<f64> = crate::scene_check::depth_scales().collect();
+    // agreeing[k]: (candidate, error) of those that agree at factor k, in selection order.
+    let mut agreeing: Vec<Vec<(usize, f64)>> = vec![Vec::new(); scales.len()];
+    let mut best_errors = Vec::new();
+    for c in candidate_sources(scene, reference, &ViewSelectionOptions::default())? {
+        let Some((_, errors)) = crate::scene_check::gt_depth_scale_errors(scene, reference, c) else {
+            best_errors.push(format!("{} (no overlap)", scene.views[c].name));
+            continue;
+        };
+        for (k, &(_, e)) in errors.iter().enumerate() {
+            if e <= max_error {
+                agreeing[k].push((c, e));
+            }
+        }
+        let done = agreeing
+            .iter()
+            .enumerate()
+            .filter(|(_, a)| a.len() >= count)
+            .map(|(k, a)| (k, a.iter().map(|&(_, e)| e).sum::<f64>() / count as f64))
+            .min_by(|a, b| a.1.total_cmp(&b.1));
+        if let Some((k, _)) = done {
+            return Ok(ScaledSources {
+                sources: agreeing[k].iter().take(count).map(|&(c, _)| c).collect(),
+                depth_scale: scales[k],
+            });
+        }
+        let (f, e) = errors
+            .iter()
+            .fold((1.0, f64::INFINITY), |b, &(f, e)| if e < b.1 { (f, e) } else { b });
+        best_errors.push(format!("{} ({e:.1} at ×{f:.3})", scene.views[c].name));
+    }
+    Err(Error::invalid(
+        &scene.root,
+        format!(
+            "reference view '{}': no GT depth scale in 0.80–1.25 at which {count} of its candidate sources agree within max_source_warp_error = {max_error} grey levels (best error per source: {})",
+            scene.views[reference].name,
+            best_errors.join(", ")
+        ),
+    ))
+}
+
 /// Salt of the hull-subsample RNG, so it is independent of the sampling RNG of the same seed.
 const HULL_SEED_SALT: u64 = 0x4850_525F_5355_4253; // "HPR_SUBS"
 
@@ -572,35 +642,52 @@ fn sample_one_reference(
     reference: usize,
     cloud: &[Point3<f64>],
     data: &DataConfig,
+    fit_depth_scale: bool,
 ) -> Result<(ReferenceSummary, Vec<data_prep::sample::SampleSpec>)> {
     let start = Instant::now();
     let view = &scene.views[reference];
     let ctx =
         |e: data_prep::error::PrepError| Error::invalid(&scene.root, format!("reference view '{}': {e}", view.name));
-    let sources = match &view.gt_depth {
-        Some(_) if data.max_source_warp_error > 0.0 => {
-            match gt_consistent_sources(scene, reference, data.views - 1, data.max_source_warp_error) {
-                Ok(s) => s,
-                // Too few consistent sources: this reference gives no samples (a drifting
-                // stretch of a video), the others still do.
-                Err(e) => {
-                    eprintln!("prep: skipping a reference: {e}");
-                    let summary = ReferenceSummary {
-                        name: view.name.clone(),
-                        sources: Vec::new(),
-                        in_frustum: 0,
-                        hull_input: 0,
-                        visible: 0,
-                        depth_rejected: 0,
-                        candidates: 0,
-                        pairs: 0,
-                        seconds: start.elapsed().as_secs_f64(),
-                    };
-                    return Ok((summary, Vec::new()));
-                }
+    let skipped = |e: Error| {
+        // Too few consistent sources: this reference gives no samples (a drifting stretch of
+        // a video), the others still do.
+        eprintln!("prep: skipping a reference: {e}");
+        let summary = ReferenceSummary {
+            name: view.name.clone(),
+            sources: Vec::new(),
+            depth_scale: 1.0,
+            in_frustum: 0,
+            hull_input: 0,
+            visible: 0,
+            depth_rejected: 0,
+            candidates: 0,
+            pairs: 0,
+            seconds: start.elapsed().as_secs_f64(),
+        };
+        (summary, Vec::new())
+    };
+    let (sources, depth_scale) = match &view.gt_depth {
+        Some(_) if fit_depth_scale => {
+            let max_error = if data.max_source_warp_error > 0.0 {
+                data.max_source_warp_error
+            } else {
+                255.0
+            };
+            match scale_consistent_sources(scene, reference, data.views - 1, max_error) {
+                Ok(s) => (s.sources, s.depth_scale),
+                Err(e) => return Ok(skipped(e)),
             }
         }
-        _ => select_sources(scene, reference, data.views - 1, &ViewSelectionOptions::default())?,
+        Some(_) if data.max_source_warp_error > 0.0 => {
+            match gt_consistent_sources(scene, reference, data.views - 1, data.max_source_warp_error) {
+                Ok(s) => (s, 1.0),
+                Err(e) => return Ok(skipped(e)),
+            }
+        }
+        _ => (
+            select_sources(scene, reference, data.views - 1, &ViewSelectionOptions::default())?,
+            1.0,
+        ),
     };
     let range = view.depth_range.or(scene.depth_range).ok_or_else(|| {
         Error::invalid(
@@ -650,10 +737,18 @@ fn sample_one_reference(
         negative_unit: data.negative_unit,
         seed: data.seed,
     };
-    let samples = sample_reference(&input, cloud, &visible, &opts).map_err(ctx)?;
+    let mut samples = sample_reference(&input, cloud, &visible, &opts).map_err(ctx)?;
+    if depth_scale != 1.0 {
+        // Positives and negatives move together: a negative stays its parallax away from
+        // the (rescaled) positive to first order.
+        for s in &mut samples.samples {
+            s.depth *= depth_scale as f32;
+        }
+    }
     let summary = ReferenceSummary {
         name: view.name.clone(),
         sources: sources.iter().map(|&s| scene.views[s].name.clone()).collect(),
+        depth_scale,
         in_frustum: visibility.in_frustum,
         hull_input: visibility.hull_input,
         visible: visibility.visible.len(),

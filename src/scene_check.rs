@@ -96,22 +96,36 @@ pub fn depth_scales() -> impl Iterator<Item = f64> {
     (-9..=9).map(|k| 1.025f64.powi(k))
 }
 
+/// The warp error (gain-compensated grey levels) of source `src` at each of [`depth_scales`],
+/// in that order, with the warp at factor 1; `f64::INFINITY` where a factor puts no pixel inside
+/// the source. `None` when there is no GT depth or no pixel lands inside the source at factor 1.
+pub fn gt_depth_scale_errors(scene: &Scene, reference: usize, src: usize) -> Option<(WarpAgreement, Vec<(f64, f64)>)> {
+    let gt = scene.views[reference].gt_depth.as_ref()?;
+    let at_gt = gt_warp_agreement(scene, reference, src, None)?;
+    let errors = depth_scales()
+        .map(|f| {
+            if f == 1.0 {
+                return (f, at_gt.mae_warped_gain_compensated);
+            }
+            let mut scaled = gt.clone();
+            scaled.multiply(f as f32);
+            let e = gt_warp_agreement(scene, reference, src, Some(&scaled))
+                .map_or(f64::INFINITY, |a| a.mae_warped_gain_compensated);
+            (f, e)
+        })
+        .collect();
+    Some((at_gt, errors))
+}
+
 /// Fits the reference's GT depth scale to source `src` (see [`DepthScaleFit`]); `None` when
 /// there is no GT depth or no pixel lands inside the source at factor 1.
 pub fn gt_depth_scale_fit(scene: &Scene, reference: usize, src: usize) -> Option<DepthScaleFit> {
-    let gt = scene.views[reference].gt_depth.as_ref()?;
-    let at_gt = gt_warp_agreement(scene, reference, src, None)?;
+    let (at_gt, errors) = gt_depth_scale_errors(scene, reference, src)?;
+    // Factor 1 wins ties: it is tried against the others, not after them.
     let mut best = (1.0, at_gt.mae_warped_gain_compensated);
-    for f in depth_scales() {
-        if f == 1.0 {
-            continue;
-        }
-        let mut scaled = gt.clone();
-        scaled.multiply(f as f32);
-        if let Some(a) = gt_warp_agreement(scene, reference, src, Some(&scaled))
-            && a.mae_warped_gain_compensated < best.1
-        {
-            best = (f, a.mae_warped_gain_compensated);
+    for &(f, e) in &errors {
+        if e < best.1 {
+            best = (f, e);
         }
     }
     Some(DepthScaleFit {

@@ -523,6 +523,11 @@ pub struct SceneEntry {
     /// the weights set the share of each source in the index.
     #[serde(default = "one", skip_serializing_if = "is_one")]
     pub weight: f64,
+    /// Rescale each reference's GT depth to the factor (0.80–1.25) at which its sources agree
+    /// with it (`prep::scale_consistent_sources`), for a video whose poses and depth sensor
+    /// disagree (SUN3D). Off by default: calibrated GT (Middlebury, DTU) is used as it is.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub fit_depth_scale: bool,
 }
 
 impl SceneEntry {
@@ -604,6 +609,7 @@ impl SynthEntry {
                 scale: self.scale,
                 cloud: None,
                 weight: self.weight,
+                fit_depth_scale: false,
             })
             .collect()
     }
