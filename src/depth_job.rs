@@ -120,6 +120,9 @@ pub struct DepthJobSpec {
     pub blend_box: Option<usize>,
     /// `--view-groups G`: the learned network on G groups of sources, combined by the consensus.
     pub view_groups: Option<usize>,
+    /// `--group-consensus`: how the groups combine instead (None: `consensus`, which then
+    /// still applies to a `--blend-zncc` term's pairs).
+    pub group_consensus: Option<Consensus>,
     /// error.png saturation (None: [`default_error_threshold`]).
     pub error_threshold: Option<f64>,
     /// points.ply leaves out pixels below this confidence.
@@ -184,6 +187,7 @@ impl DepthJobSpec {
             blend_window: 5,
             blend_box: None,
             view_groups: None,
+            group_consensus: None,
             error_threshold: None,
             min_confidence: 0.0,
         }
@@ -346,7 +350,15 @@ pub fn build_cost(spec: &DepthJobSpec, sources: usize) -> Result<Box<dyn PlaneCo
             if spec.similarity == Similarity::LearnedStereo {
                 Box::new(LearnedStereo::new(cost, consensus)?)
             } else if let Some(groups) = spec.view_groups.or_else(|| auto_view_groups(&cost, sources)) {
-                Box::new(LearnedGroups::new(cost, groups, consensus)?)
+                let group_consensus = spec.group_consensus.unwrap_or(consensus);
+                if let Consensus::BestK(k) = group_consensus
+                    && k > groups
+                {
+                    return Err(Error::config(format!(
+                        "group consensus bestk:{k} needs at least {k} view groups, the sweep has {groups} ({sources} sources)"
+                    )));
+                }
+                Box::new(LearnedGroups::new(cost, groups, group_consensus)?)
             } else {
                 Box::new(cost)
             }

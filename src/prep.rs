@@ -582,10 +582,12 @@ pub struct ScaledSources {
 /// ≤ `max_error`) at one common factor; of the factors that reach `count` with the same
 /// candidate, the one with the lowest mean error of its `count` sources wins.
 ///
-/// Why: a video whose SLAM poses drift (SUN3D) has a photo-consistent depth 5–20 % off its
-/// sensor depth, by a factor that changes from frame to frame. `gt_consistent_sources` then
-/// rejects most references, and the tuples it keeps are cut where the sources do not match.
-/// Rescaling the GT to the poses keeps the reference and makes its positives photo-consistent.
+/// Why: on a video whose poses and depth sensor disagree (SUN3D) the photo-consistent depth
+/// lies 10–25 % beyond the sensor's on the training frames, by a factor that changes from frame
+/// to frame. `gt_consistent_sources` still lets 36 of its 38 training references through, but
+/// their positives are cut 0.4–1.5 px of parallax (half resolution) from where the sources
+/// match, as far off as the nearest hard negatives. At the fitted factor they match.
+/// With `max_error` = 255 (no check) this is the first `count` candidates at their best factor.
 pub fn scale_consistent_sources(
     scene: &Scene,
     reference: usize,

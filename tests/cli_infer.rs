@@ -145,6 +145,10 @@ fn bad_input_fails_with_a_message_and_leaves_no_output() {
         (&["--consensus", "bestk:5"], "bestk:5 needs at least 5 source views"),
         (&["--consensus", "median"], "unknown consensus 'median'"),
         (
+            &["--group-consensus", "median"],
+            "--group-consensus: unknown consensus 'median'",
+        ),
+        (
             &["--similarity", "learned", "--model", "missing/model.bpk"],
             "missing/model",
         ),

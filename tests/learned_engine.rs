@@ -376,6 +376,27 @@ fn view_groups_combine_the_groups_plain_costs() {
         ..learned.clone()
     };
     assert!(name(&all_fused, 8).contains("-groups1-"), "{}", name(&all_fused, 8));
+    // --group-consensus: the groups combine by it, a --blend-zncc term's pairs by --consensus.
+    let by_best_group = DepthJobSpec {
+        group_consensus: Some(Consensus::BestK(1)),
+        blend_zncc: Some(8.0),
+        ..learned.clone()
+    };
+    let n = name(&by_best_group, 8);
+    assert!(n.contains("-groups2-bestk:1+") && n.ends_with("zncc-5-mean"), "{n}");
+    assert!(
+        !name(&by_best_group, 4).contains("groups"),
+        "no groups, nothing to combine"
+    );
+    let too_many = DepthJobSpec {
+        group_consensus: Some(Consensus::BestK(3)),
+        ..learned.clone()
+    };
+    let err = build_cost(&too_many, 8).err().expect("bestk:3 of 2 groups is refused");
+    assert!(
+        err.to_string().contains("bestk:3 needs at least 3 view groups"),
+        "{err}"
+    );
     let mut spec = DepthJobSpec::new("unused", "1", Similarity::Zncc);
     spec.view_groups = Some(2);
     let err = build_cost(&spec, 4).err().expect("--view-groups on zncc is refused");

@@ -125,6 +125,11 @@ pub struct SweepArgs {
     /// sources than that (9 views with a 5-view model: 2 groups of 4); 1 fuses all views.
     #[arg(long, value_name = "G")]
     pub view_groups: Option<usize>,
+    /// How the groups of --view-groups (or the automatic ones) combine per pixel: "mean" or
+    /// "bestk:K" (per plane, the mean of the K lowest group costs); default: --consensus. Lets a
+    /// --blend-zncc term keep --consensus over its pairs while the groups combine otherwise.
+    #[arg(long, value_name = "CONSENSUS")]
+    pub group_consensus: Option<String>,
     /// How the learned score p(similar) becomes a cost: neg-log (−ln p, the default), one-minus
     /// (1 − p, bounded, so one confident mismatch cannot dominate a --box-filter mean) or margin
     /// (z₀ − z₁ = ln p(not) − ln p(similar), what `[train.ranking]` trains; unbounded both
@@ -216,6 +221,11 @@ impl SweepArgs {
             blend_window: self.blend_window,
             blend_box: self.blend_box,
             view_groups: self.view_groups,
+            group_consensus: self
+                .group_consensus
+                .as_deref()
+                .map(|c| c.parse().map_err(|e| Error::config(format!("--group-consensus: {e}"))))
+                .transpose()?,
             ..DepthJobSpec::new(scene, reference, self.similarity)
         })
     }
