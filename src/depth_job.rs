@@ -123,6 +123,9 @@ pub struct DepthJobSpec {
     /// `--group-consensus`: how the groups combine instead (None: `consensus`, which then
     /// still applies to a `--blend-zncc` term's pairs).
     pub group_consensus: Option<Consensus>,
+    /// `--group-decay D`: with the mean group consensus, group g of the ranking weighs D^g
+    /// (None: [`DEFAULT_GROUP_DECAY`] with the mean, 1 with best-K).
+    pub group_decay: Option<f32>,
     /// error.png saturation (None: [`default_error_threshold`]).
     pub error_threshold: Option<f64>,
     /// points.ply leaves out pixels below this confidence.
@@ -188,6 +191,7 @@ impl DepthJobSpec {
             blend_box: None,
             view_groups: None,
             group_consensus: None,
+            group_decay: None,
             error_threshold: None,
             min_confidence: 0.0,
         }
@@ -358,7 +362,11 @@ pub fn build_cost(spec: &DepthJobSpec, sources: usize) -> Result<Box<dyn PlaneCo
                         "group consensus bestk:{k} needs at least {k} view groups, the sweep has {groups} ({sources} sources)"
                     )));
                 }
-                Box::new(LearnedGroups::new(cost, groups, group_consensus)?)
+                let decay = spec.group_decay.unwrap_or(match group_consensus {
+                    Consensus::Mean => DEFAULT_GROUP_DECAY,
+                    Consensus::BestK(_) => 1.0,
+                });
+                Box::new(LearnedGroups::weighted(cost, groups, group_consensus, decay)?)
             } else {
                 Box::new(cost)
             }
@@ -377,6 +385,15 @@ pub fn build_cost(spec: &DepthJobSpec, sources: usize) -> Result<Box<dyn PlaneCo
         }
     })
 }
+
+/// The weight ratio of consecutive view groups in their mean (`--group-decay`): group g of the
+/// source ranking weighs 0.25^g. Why: the first group holds the best-ranked sources (with 9
+/// views and the shipped 5-view model, exactly the 5-view sweep's); later groups add evidence
+/// but, on a drifting video, also sources whose poses disagree. Chosen on the validation frames
+/// at 9 views (SUN3D 000957–000963 every 2nd, within 5 % of the depth: plain mean 20.49, 0.5
+/// 21.70, 0.25 22.20, 5 views 21.92; HoloLens 00180–00196 every 4th: mean 62.56, 0.25 62.92,
+/// 5 views 61.50).
+pub const DEFAULT_GROUP_DECAY: f32 = 0.25;
 
 /// Without `--view-groups`: the groups a learned n-view model (mean or mean_var fusion) gets
 /// when the sweep has more sources than it was trained with, i.e. blocks of the ranking of at

@@ -352,6 +352,48 @@ fn view_groups_combine_the_groups_plain_costs() {
             }
             assert!(finite > len / 2, "{name}: most scores are finite");
         }
+        // --group-decay: group g weighs D^g in the mean over the groups that see the pixel.
+        let weighted = LearnedGroups::weighted(build(), 2, Consensus::Mean, 0.25).unwrap();
+        assert!(
+            weighted.name().ends_with("-groups2-mean-decay0.25"),
+            "{}",
+            weighted.name()
+        );
+        let got = run(&weighted, &v);
+        let group = |ks: [usize; 2]| SweepViews {
+            reference: v.reference,
+            sources: ks.iter().map(|&k| v.sources[k]).collect(),
+        };
+        let (g0, g1) = (run(&build(), &group([0, 1])), run(&build(), &group([2, 3])));
+        for i in 0..len {
+            let expected = match (g0[i].is_finite(), g1[i].is_finite()) {
+                (true, true) => (g0[i] + 0.25 * g1[i]) / 1.25,
+                (true, false) => g0[i],
+                (false, true) => g1[i],
+                (false, false) => f32::INFINITY,
+            };
+            if expected.is_infinite() {
+                assert_eq!(expected, got[i], "{name} decay: value {i}");
+            } else {
+                assert!(
+                    (expected - got[i]).abs() <= 1e-5 * (1.0 + expected.abs()),
+                    "{name} decay: value {i}: {} vs {expected}",
+                    got[i]
+                );
+            }
+        }
+    }
+    for (decay, consensus, want) in [
+        (0.0, Consensus::Mean, "must be in (0, 1]"),
+        (1.5, Consensus::Mean, "must be in (0, 1]"),
+        (f32::NAN, Consensus::Mean, "must be in (0, 1]"),
+        (0.5, Consensus::BestK(1), "weighs the mean of the groups"),
+    ] {
+        let tiny_cost = LearnedCost::load(&tiny(), LearnedCostOptions::default()).unwrap();
+        let err = LearnedGroups::weighted(tiny_cost, 2, consensus, decay)
+            .err()
+            .expect("refused");
+        assert!(err.to_string().contains(want), "{decay} {consensus}: {err}");
     }
     let err = LearnedGroups::new(
         LearnedCost::load(&tiny(), LearnedCostOptions::default()).unwrap(),
@@ -369,7 +411,11 @@ fn view_groups_combine_the_groups_plain_costs() {
     let learned = DepthJobSpec::new("unused", "1", Similarity::Learned);
     let name = |spec: &DepthJobSpec, sources: usize| build_cost(spec, sources).unwrap().name();
     assert!(!name(&learned, 4).contains("groups"), "{}", name(&learned, 4));
-    assert!(name(&learned, 8).contains("-groups2-mean"), "{}", name(&learned, 8));
+    assert!(
+        name(&learned, 8).contains("-groups2-mean-decay0.25"),
+        "{}",
+        name(&learned, 8)
+    );
     assert!(name(&learned, 9).contains("-groups3-mean"), "{}", name(&learned, 9));
     let all_fused = DepthJobSpec {
         view_groups: Some(1),
@@ -384,6 +430,15 @@ fn view_groups_combine_the_groups_plain_costs() {
     };
     let n = name(&by_best_group, 8);
     assert!(n.contains("-groups2-bestk:1+") && n.ends_with("zncc-5-mean"), "{n}");
+    let plain_mean = DepthJobSpec {
+        group_decay: Some(1.0),
+        ..learned.clone()
+    };
+    assert!(
+        name(&plain_mean, 8).ends_with("-groups2-mean"),
+        "{}",
+        name(&plain_mean, 8)
+    );
     assert!(
         !name(&by_best_group, 4).contains("groups"),
         "no groups, nothing to combine"

@@ -130,6 +130,11 @@ pub struct SweepArgs {
     /// --blend-zncc term keep --consensus over its pairs while the groups combine otherwise.
     #[arg(long, value_name = "CONSENSUS")]
     pub group_consensus: Option<String>,
+    /// With the mean group consensus: group g of the source ranking (0 = the best-ranked
+    /// sources) weighs D^g, so later groups count less (1: the plain mean; 0 < D ≤ 1; default
+    /// 0.25 with the mean, chosen on the validation frames at 9 views; refused with best-K).
+    #[arg(long, value_name = "D")]
+    pub group_decay: Option<f32>,
     /// How the learned score p(similar) becomes a cost: neg-log (−ln p, the default), one-minus
     /// (1 − p, bounded, so one confident mismatch cannot dominate a --box-filter mean) or margin
     /// (z₀ − z₁ = ln p(not) − ln p(similar), what `[train.ranking]` trains; unbounded both
@@ -191,6 +196,11 @@ impl SweepArgs {
                 )));
             }
         };
+        if let Some(d) = self.group_decay
+            && !(d.is_finite() && d > 0.0 && d <= 1.0)
+        {
+            return Err(Error::config(format!("--group-decay {d}: must be in (0, 1]")));
+        }
         Ok(DepthJobSpec {
             views: self.views,
             planes: self.planes,
@@ -221,6 +231,7 @@ impl SweepArgs {
             blend_window: self.blend_window,
             blend_box: self.blend_box,
             view_groups: self.view_groups,
+            group_decay: self.group_decay,
             group_consensus: self
                 .group_consensus
                 .as_deref()

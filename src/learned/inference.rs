@@ -122,12 +122,14 @@ impl Cascade {
 /// Sources scored in groups, each group fused with the reference on its own, the groups'
 /// costs combined per pixel by a consensus (the classic costs' pairwise consensus, with groups
 /// for pairs).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Grouping {
     /// Number of groups, each a block of the selection's ranking (the first ⌈m/G⌉ sources,
     /// the next, …; [`rank_blocks`]); None: one group per source, the 2-view mode.
     pub groups: Option<usize>,
     pub consensus: Consensus,
+    /// With the mean consensus: group g of the ranking weighs `decay`^g (1: the plain mean).
+    pub decay: f32,
 }
 
 /// Source order that makes the engine's strided groups (group g = positions g, g + G, …)
@@ -432,6 +434,7 @@ impl LearnedCost {
             groups,
             pairs: grouping.is_some_and(|g| g.groups.is_none()),
             consensus: grouping.map(|g| g.consensus),
+            decay: grouping.map_or(1.0, |g| g.decay),
             blocks: Mutex::new(Vec::new()),
         })
     }
@@ -1126,6 +1129,8 @@ pub(crate) struct PreparedLearned<'a> {
     pairs: bool,
     /// How the groups combine per pixel (None with one group).
     consensus: Option<Consensus>,
+    /// [`Grouping::decay`].
+    decay: f32,
     /// One call's tile scores, kept between calls.  // [P, groups · gx·gy] tile-major
     blocks: Mutex<Vec<f32>>,
 }
@@ -1207,6 +1212,28 @@ impl PreparedCost for PreparedLearned<'_> {
             let homs = &self.homs[p * m..(p + 1) * m];
             match self.consensus {
                 None => self.interpolate_row(plane, 0, 1, homs, y, dst),
+                Some(Consensus::Mean) if self.decay != 1.0 => ROW_WEIGHTED.with_borrow_mut(|(group, sum, weights)| {
+                    // The weighted mean over the groups that see the pixel: Σ wg·cg / Σ wg.
+                    group.resize(w, 0.0);
+                    sum.clear();
+                    sum.resize(w, 0.0); // [W] Σ wg·cg
+                    weights.clear();
+                    weights.resize(w, 0.0); // [W] Σ wg
+                    let mut weight = 1.0f32;
+                    for g in 0..groups {
+                        self.interpolate_row(plane, g, groups, homs, y, group);
+                        for ((s, n), &c) in sum.iter_mut().zip(weights.iter_mut()).zip(group.iter()) {
+                            if c.is_finite() {
+                                *s += weight * c;
+                                *n += weight;
+                            }
+                        }
+                        weight *= self.decay;
+                    }
+                    for ((o, &s), &n) in dst.iter_mut().zip(sum.iter()).zip(weights.iter()) {
+                        *o = if n > 0.0 { s / n } else { f32::INFINITY };
+                    }
+                }),
                 Some(consensus) => ROW_CONSENSUS.with_borrow_mut(|(acc, group)| {
                     acc.reset(consensus, w);
                     group.resize(w, 0.0);
@@ -1225,6 +1252,8 @@ impl PreparedCost for PreparedLearned<'_> {
 thread_local! {
     /// Per-thread consensus of the grouped modes: the accumulator and one group's row.
     static ROW_CONSENSUS: RefCell<(Accumulator, Vec<f32>)> = RefCell::new(Default::default());
+    /// The same for `--group-decay`: one group's row, the weighted sum and the weight sum.
+    static ROW_WEIGHTED: RefCell<(Vec<f32>, Vec<f32>, Vec<f32>)> = RefCell::new(Default::default());
 }
 
 impl PreparedLearned<'_> {

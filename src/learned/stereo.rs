@@ -52,6 +52,7 @@ impl PlaneCost for LearnedStereo {
                 Some(Grouping {
                     groups: None,
                     consensus: self.consensus,
+                    decay: 1.0,
                 }),
             )?));
         }

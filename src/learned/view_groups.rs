@@ -17,6 +17,10 @@
 //! k mod G) put bad views in every group and gave 16.6 %. Each source's branch still runs
 //! once per plane; the head runs once per group.
 //!
+//! The groups' mean is weighted by rank (`--group-decay`, default
+//! [`crate::depth_job::DEFAULT_GROUP_DECAY`]): group g weighs 0.25^g, so the best-ranked block
+//! leads and the others refine it.
+//!
 //! Host engine only (the CPU path); `G = 1` is the plain learned cost.
 
 use crate::error::{Error, Result};
@@ -34,6 +38,20 @@ impl LearnedGroups {
     /// Fails for a cost on the burn engine, G = 0, or a fixed-view model (concat fusion) that
     /// cannot take a group's view count (checked per depth map, when the group size is known).
     pub fn new(cost: LearnedCost, groups: usize, consensus: Consensus) -> Result<Self> {
+        Self::weighted(cost, groups, consensus, 1.0)
+    }
+
+    /// [`LearnedGroups::new`] with group g of the ranking weighing `decay`^g in the mean
+    /// consensus (`--group-decay`; 1 is the plain mean).
+    pub fn weighted(cost: LearnedCost, groups: usize, consensus: Consensus, decay: f32) -> Result<Self> {
+        if !(decay.is_finite() && decay > 0.0 && decay <= 1.0) {
+            return Err(Error::config(format!("--group-decay {decay}: must be in (0, 1]")));
+        }
+        if decay != 1.0 && consensus != Consensus::Mean {
+            return Err(Error::config(format!(
+                "--group-decay {decay} weighs the mean of the groups; the group consensus is {consensus}"
+            )));
+        }
         if groups == 0 {
             return Err(Error::config("--view-groups G: G must be ≥ 1"));
         }
@@ -47,6 +65,7 @@ impl LearnedGroups {
             grouping: Grouping {
                 groups: Some(groups),
                 consensus,
+                decay,
             },
         })
     }
@@ -55,7 +74,11 @@ impl LearnedGroups {
 impl PlaneCost for LearnedGroups {
     fn name(&self) -> String {
         let g = self.grouping.groups.unwrap_or(0);
-        format!("{}-groups{g}-{}", self.cost.name(), self.grouping.consensus)
+        let decay = match self.grouping.decay {
+            1.0 => String::new(),
+            d => format!("-decay{d}"),
+        };
+        format!("{}-groups{g}-{}{decay}", self.cost.name(), self.grouping.consensus)
     }
 
     fn planes_per_call(&self) -> usize {
