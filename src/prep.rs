@@ -620,9 +620,7 @@ pub fn scale_consistent_sources(
                 depth_scale: scales[k],
             });
         }
-        let (f, e) = errors
-            .iter()
-            .fold((1.0, f64::INFINITY), |b, &(f, e)| if e < b.1 { (f, e) } else { b });
+        let (f, e) = crate::scene_check::lowest_error(&errors);
         best_errors.push(format!("{} ({e:.1} at ×{f:.3})", scene.views[c].name));
     }
     Err(Error::invalid(

@@ -121,18 +121,20 @@ pub fn gt_depth_scale_errors(scene: &Scene, reference: usize, src: usize) -> Opt
 /// there is no GT depth or no pixel lands inside the source at factor 1.
 pub fn gt_depth_scale_fit(scene: &Scene, reference: usize, src: usize) -> Option<DepthScaleFit> {
     let (at_gt, errors) = gt_depth_scale_errors(scene, reference, src)?;
-    // Factor 1 wins ties: it is tried against the others, not after them.
-    let mut best = (1.0, at_gt.mae_warped_gain_compensated);
-    for &(f, e) in &errors {
-        if e < best.1 {
-            best = (f, e);
-        }
-    }
-    Some(DepthScaleFit {
-        scale: best.0,
-        error: best.1,
-        at_gt,
-    })
+    let (scale, error) = lowest_error(&errors);
+    Some(DepthScaleFit { scale, error, at_gt })
+}
+
+/// The (factor, error) of [`gt_depth_scale_errors`]'s list with the lowest error; factor 1
+/// wins a tie with any other.
+pub fn lowest_error(errors: &[(f64, f64)]) -> (f64, f64) {
+    let at_one = errors
+        .iter()
+        .find(|(f, _)| *f == 1.0)
+        .map_or(f64::INFINITY, |&(_, e)| e);
+    errors
+        .iter()
+        .fold((1.0, at_one), |best, &(f, e)| if e < best.1 { (f, e) } else { best })
 }
 
 /// Settings of [`epipolar_agreement`].

@@ -196,10 +196,9 @@ impl SweepArgs {
                 )));
             }
         };
-        if let Some(d) = self.group_decay
-            && !(d.is_finite() && d > 0.0 && d <= 1.0)
-        {
-            return Err(Error::config(format!("--group-decay {d}: must be in (0, 1]")));
+        // Checked here too: a sweep without groups never reaches LearnedGroups.
+        if let Some(d) = self.group_decay {
+            crate::learned::view_groups::check_group_decay(d)?;
         }
         Ok(DepthJobSpec {
             views: self.views,

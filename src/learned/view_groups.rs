@@ -44,9 +44,7 @@ impl LearnedGroups {
     /// [`LearnedGroups::new`] with group g of the ranking weighing `decay`^g in the mean
     /// consensus (`--group-decay`; 1 is the plain mean).
     pub fn weighted(cost: LearnedCost, groups: usize, consensus: Consensus, decay: f32) -> Result<Self> {
-        if !(decay.is_finite() && decay > 0.0 && decay <= 1.0) {
-            return Err(Error::config(format!("--group-decay {decay}: must be in (0, 1]")));
-        }
+        check_group_decay(decay)?;
         if decay != 1.0 && consensus != Consensus::Mean {
             return Err(Error::config(format!(
                 "--group-decay {decay} weighs the mean of the groups; the group consensus is {consensus}"
@@ -68,6 +66,15 @@ impl LearnedGroups {
                 decay,
             },
         })
+    }
+}
+
+/// `--group-decay D` must lie in (0, 1].
+pub fn check_group_decay(decay: f32) -> Result<()> {
+    if decay.is_finite() && decay > 0.0 && decay <= 1.0 {
+        Ok(())
+    } else {
+        Err(Error::config(format!("--group-decay {decay}: must be in (0, 1]")))
     }
 }
 
