@@ -355,13 +355,6 @@ pub fn build_cost(spec: &DepthJobSpec, sources: usize) -> Result<Box<dyn PlaneCo
                 Box::new(LearnedStereo::new(cost, consensus)?)
             } else if let Some(groups) = spec.view_groups.or_else(|| auto_view_groups(&cost, sources)) {
                 let group_consensus = spec.group_consensus.unwrap_or(consensus);
-                if let Consensus::BestK(k) = group_consensus
-                    && k > groups
-                {
-                    return Err(Error::config(format!(
-                        "group consensus bestk:{k} needs at least {k} view groups, the sweep has {groups} ({sources} sources)"
-                    )));
-                }
                 let decay = spec.group_decay.unwrap_or(match group_consensus {
                     Consensus::Mean => DEFAULT_GROUP_DECAY,
                     Consensus::BestK(_) => 1.0,

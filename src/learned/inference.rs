@@ -1212,34 +1212,15 @@ impl PreparedCost for PreparedLearned<'_> {
             let homs = &self.homs[p * m..(p + 1) * m];
             match self.consensus {
                 None => self.interpolate_row(plane, 0, 1, homs, y, dst),
-                Some(Consensus::Mean) if self.decay != 1.0 => ROW_WEIGHTED.with_borrow_mut(|(group, sum, weights)| {
-                    // The weighted mean over the groups that see the pixel: Σ wg·cg / Σ wg.
-                    group.resize(w, 0.0);
-                    sum.clear();
-                    sum.resize(w, 0.0); // [W] Σ wg·cg
-                    weights.clear();
-                    weights.resize(w, 0.0); // [W] Σ wg
-                    let mut weight = 1.0f32;
-                    for g in 0..groups {
-                        self.interpolate_row(plane, g, groups, homs, y, group);
-                        for ((s, n), &c) in sum.iter_mut().zip(weights.iter_mut()).zip(group.iter()) {
-                            if c.is_finite() {
-                                *s += weight * c;
-                                *n += weight;
-                            }
-                        }
-                        weight *= self.decay;
-                    }
-                    for ((o, &s), &n) in dst.iter_mut().zip(sum.iter()).zip(weights.iter()) {
-                        *o = if n > 0.0 { s / n } else { f32::INFINITY };
-                    }
-                }),
                 Some(consensus) => ROW_CONSENSUS.with_borrow_mut(|(acc, group)| {
                     acc.reset(consensus, w);
                     group.resize(w, 0.0);
+                    // Group g weighs decay^g in a mean (--group-decay; 1: the plain mean).
+                    let mut weight = 1.0f32;
                     for g in 0..groups {
                         self.interpolate_row(plane, g, groups, homs, y, group);
-                        acc.add(group); // [W] group g → running consensus
+                        acc.add_weighted(group, weight); // [W] group g → running consensus
+                        weight *= self.decay;
                     }
                     acc.finish(dst); // [W]
                 }),
@@ -1252,8 +1233,6 @@ impl PreparedCost for PreparedLearned<'_> {
 thread_local! {
     /// Per-thread consensus of the grouped modes: the accumulator and one group's row.
     static ROW_CONSENSUS: RefCell<(Accumulator, Vec<f32>)> = RefCell::new(Default::default());
-    /// The same for `--group-decay`: one group's row, the weighted sum and the weight sum.
-    static ROW_WEIGHTED: RefCell<(Vec<f32>, Vec<f32>, Vec<f32>)> = RefCell::new(Default::default());
 }
 
 impl PreparedLearned<'_> {

@@ -53,6 +53,13 @@ impl LearnedGroups {
         if groups == 0 {
             return Err(Error::config("--view-groups G: G must be ≥ 1"));
         }
+        if let Consensus::BestK(k) = consensus
+            && k > groups
+        {
+            return Err(Error::config(format!(
+                "group consensus bestk:{k} needs at least {k} view groups, the sweep has {groups}"
+            )));
+        }
         if !cost.host_engine() {
             return Err(Error::config(
                 "--view-groups runs on the host engine only (--engine host, CPU backends)",

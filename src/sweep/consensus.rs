@@ -76,8 +76,8 @@ pub(crate) struct Accumulator {
     pixels: usize,
     /// Mean: sum of scored costs. BestK: the K lowest costs so far, sorted, pixel-major.  // [W·H] or [W·H, K]
     values: Vec<f32>,
-    /// Mean: number of scored pairs.  // [W·H]
-    counts: Vec<u16>,
+    /// Mean: summed weights of the scored pairs (their number, unweighted).  // [W·H]
+    counts: Vec<f32>,
 }
 
 impl Accumulator {
@@ -96,19 +96,25 @@ impl Accumulator {
         match kind {
             Consensus::Mean => {
                 self.values.resize(pixels, 0.0);
-                self.counts.resize(pixels, 0);
+                self.counts.resize(pixels, 0.0);
             }
             Consensus::BestK(k) => self.values.resize(pixels * k, f32::INFINITY),
         }
     }
 
     pub(crate) fn add(&mut self, pair: &[f32]) {
+        self.add_weighted(pair, 1.0)
+    }
+
+    /// [`Accumulator::add`] with the pair weighing `weight` in the mean (Σ w·c / Σ w over the
+    /// finite costs; `--group-decay`). Best-K ignores it.
+    pub(crate) fn add_weighted(&mut self, pair: &[f32], weight: f32) {
         match self.kind.unwrap_or(Consensus::Mean) {
             Consensus::Mean => {
                 for ((s, n), &c) in self.values.iter_mut().zip(self.counts.iter_mut()).zip(pair) {
                     if c.is_finite() {
-                        *s += c;
-                        *n += 1;
+                        *s += weight * c;
+                        *n += weight;
                     }
                 }
             }
@@ -133,7 +139,7 @@ impl Accumulator {
         match self.kind.unwrap_or(Consensus::Mean) {
             Consensus::Mean => {
                 for ((o, &s), &n) in out.iter_mut().zip(&self.values).zip(&self.counts) {
-                    *o = if n > 0 { s / n as f32 } else { f32::INFINITY };
+                    *o = if n > 0.0 { s / n } else { f32::INFINITY };
                 }
             }
             Consensus::BestK(k) => {
