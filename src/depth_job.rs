@@ -10,7 +10,7 @@ use crate::io::atomic::write_bytes_atomic;
 use crate::io::colmap_array::write_colmap_depth;
 use crate::io::pfm::write_pfm;
 use crate::learned::backend::BackendKind;
-use crate::learned::inference::{Cascade, Engine, LearnedCost, LearnedCostOptions, ScoreCost};
+use crate::learned::inference::{Cascade, Engine, LearnedCost, LearnedCostOptions, ScoreCost, rank_group_weights};
 use crate::learned::stereo::LearnedStereo;
 use crate::learned::view_groups::LearnedGroups;
 use crate::output::depth_png::{colorize_depth, encode_png};
@@ -314,6 +314,8 @@ pub fn build_cost(spec: &DepthJobSpec, sources: usize) -> Result<Box<dyn PlaneCo
             "--blend-box and --guided-eps both choose the cost filter; use one of them",
         ));
     }
+    // The learned groups' per-source weights (`--group-decay`), which a blended ZNCC's pairs follow.
+    let mut pair_weights: Option<Vec<f32>> = None;
     let cost: Box<dyn PlaneCost> = match spec.similarity {
         Similarity::Sad => Box::new(PairwiseConsensus::new(Sad::new(spec.window())?, consensus)),
         Similarity::Zncc => Box::new(PairwiseConsensus::new(Zncc::new(spec.window())?, consensus)),
@@ -359,6 +361,9 @@ pub fn build_cost(spec: &DepthJobSpec, sources: usize) -> Result<Box<dyn PlaneCo
                     Consensus::Mean => DEFAULT_GROUP_DECAY,
                     Consensus::BestK(_) => 1.0,
                 });
+                if decay != 1.0 {
+                    pair_weights = Some(rank_group_weights(sources, groups, decay));
+                }
                 Box::new(LearnedGroups::weighted(cost, groups, group_consensus, decay)?)
             } else {
                 Box::new(cost)
@@ -370,7 +375,11 @@ pub fn build_cost(spec: &DepthJobSpec, sources: usize) -> Result<Box<dyn PlaneCo
         Some(weight) => {
             let window = Zncc::new(spec.blend_window)
                 .map_err(|e| Error::config(format!("--blend-window {}: {e}", spec.blend_window)))?;
-            let blend = BlendedCost::new(cost, Box::new(PairwiseConsensus::new(window, consensus)), weight)?;
+            let mut zncc = PairwiseConsensus::new(window, consensus);
+            if let (Some(weights), Consensus::Mean) = (pair_weights, consensus) {
+                zncc = zncc.with_source_weights(weights)?;
+            }
+            let blend = BlendedCost::new(cost, Box::new(zncc), weight)?;
             Box::new(match spec.blend_box {
                 Some(m) => blend.with_filters(spec.box_filter, m),
                 None => blend,
@@ -385,7 +394,10 @@ pub fn build_cost(spec: &DepthJobSpec, sources: usize) -> Result<Box<dyn PlaneCo
 /// but, on a drifting video, also sources whose poses disagree. Chosen on the validation frames
 /// at 9 views (SUN3D 000957–000963 every 2nd, within 5 % of the depth: plain mean 20.49, 0.5
 /// 21.70, 0.25 22.20, 5 views 21.92; HoloLens 00180–00196 every 4th: mean 62.56, 0.25 62.92,
-/// 5 views 61.50).
+/// 5 views 61.50). A `--blend-zncc` term's pairs (mean consensus) take the same weights by their
+/// sources' groups ([`rank_group_weights`]): otherwise its ZNCC trusts the later sources as much
+/// as the first (validation at 9 views, SUN3D 000955–000963 every 2nd: 26.15 → 26.74; HoloLens
+/// 00180–00196 every 4th: 62.92 → 62.77).
 pub const DEFAULT_GROUP_DECAY: f32 = 0.25;
 
 /// Without `--view-groups`: the groups a learned n-view model (mean or mean_var fusion) gets

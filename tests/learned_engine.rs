@@ -408,6 +408,14 @@ fn view_groups_combine_the_groups_plain_costs() {
     assert_eq!(rank_blocks(5, 2), [0, 3, 1, 4, 2]);
     assert_eq!(rank_blocks(4, 1), [0, 1, 2, 3]);
     assert_eq!(rank_blocks(3, 3), [0, 1, 2]);
+    // Their weights in ranking order (--group-decay), which a --blend-zncc term's pairs follow.
+    use mpsim::learned::inference::rank_group_weights;
+    assert_eq!(
+        rank_group_weights(8, 2, 0.25),
+        [1.0, 1.0, 1.0, 1.0, 0.25, 0.25, 0.25, 0.25]
+    );
+    assert_eq!(rank_group_weights(5, 2, 0.5), [1.0, 1.0, 1.0, 0.5, 0.5]);
+    assert_eq!(rank_group_weights(3, 3, 0.5), [1.0, 0.5, 0.25]);
     let learned = DepthJobSpec::new("unused", "1", Similarity::Learned);
     let name = |spec: &DepthJobSpec, sources: usize| build_cost(spec, sources).unwrap().name();
     assert!(!name(&learned, 4).contains("groups"), "{}", name(&learned, 4));
@@ -430,6 +438,17 @@ fn view_groups_combine_the_groups_plain_costs() {
     };
     let n = name(&by_best_group, 8);
     assert!(n.contains("-groups2-bestk:1+") && n.ends_with("zncc-5-mean"), "{n}");
+    // With the default decay the blend's pairs weigh as their sources' groups do.
+    let blended = DepthJobSpec {
+        blend_zncc: Some(8.0),
+        ..learned.clone()
+    };
+    let n = name(&blended, 8);
+    assert!(
+        n.contains("-decay0.25+") && n.ends_with("zncc-5-mean-rank-weighted"),
+        "{n}"
+    );
+    assert!(name(&blended, 4).ends_with("zncc-5-mean"), "{}", name(&blended, 4));
     let plain_mean = DepthJobSpec {
         group_decay: Some(1.0),
         ..learned.clone()

@@ -619,3 +619,74 @@ fn textured_scene_switch_picks_the_small_filter_on_texture_only() {
     let err = refused.validate_for(100, 100).expect_err("the same filter twice");
     assert!(err.to_string().contains("--textured-scene-filter"), "{err}");
 }
+
+/// Source weights in the mean (how a `--blend-zncc` term follows `--group-decay`): on the real
+/// Art sample the weighted ZNCC consensus is, per pixel and plane, Σ wₖ cₖ / Σ wₖ over the
+/// sources that score it, each cₖ the one-source sweep's cost; best-K ignores the weights;
+/// bad weights and a count that does not match the sweep's sources are refused.
+#[test]
+fn source_weights_weigh_each_pair_in_the_mean() {
+    use mpsim::sweep::cost::PlaneCost;
+    let scene = art_sample();
+    let views = art_views(&scene);
+    let (w, h) = (views.reference.image.width, views.reference.image.height);
+    let n = 6;
+    let planes = DepthPlanes::new(scene.depth_range.unwrap(), n).unwrap();
+    let run = |cost: &dyn PlaneCost, views: &SweepViews| {
+        let mut out = vec![0f32; n * w * h];
+        cost.cost_planes(views, &planes, 0..n, &mut out).unwrap();
+        out
+    };
+    let zncc = |consensus| PairwiseConsensus::new(Zncc::new(5).unwrap(), consensus);
+    let weights = [1.0f32, 1.0, 0.25, 0.25];
+    let weighted = zncc(Consensus::Mean).with_source_weights(weights.to_vec()).unwrap();
+    assert!(weighted.name().ends_with("-mean-rank-weighted"), "{}", weighted.name());
+    let got = run(&weighted, &views);
+    let singles: Vec<Vec<f32>> = (0..4)
+        .map(|k| {
+            let one = SweepViews {
+                reference: views.reference,
+                sources: vec![views.sources[k]],
+            };
+            run(&zncc(Consensus::Mean), &one)
+        })
+        .collect();
+    let mut finite = 0;
+    for i in 0..got.len() {
+        let (mut s, mut sw) = (0f32, 0f32);
+        for (single, &wk) in singles.iter().zip(&weights) {
+            if single[i].is_finite() {
+                s += wk * single[i];
+                sw += wk;
+            }
+        }
+        if sw == 0.0 {
+            assert_eq!(got[i], f32::INFINITY, "value {i}");
+            continue;
+        }
+        finite += 1;
+        let expected = s / sw;
+        assert!((got[i] - expected).abs() <= 1e-5, "value {i}: {} vs {expected}", got[i]);
+    }
+    assert!(finite > got.len() / 2, "most costs are scored");
+    let best2 = zncc(Consensus::BestK(2));
+    let best2_weighted = zncc(Consensus::BestK(2)).with_source_weights(weights.to_vec()).unwrap();
+    assert_eq!(
+        run(&best2, &views),
+        run(&best2_weighted, &views),
+        "best-K ignores the weights"
+    );
+    for bad in [0.0, -1.0, f32::NAN, f32::INFINITY] {
+        let err = zncc(Consensus::Mean)
+            .with_source_weights(vec![1.0, bad])
+            .err()
+            .expect("refused");
+        assert!(err.to_string().contains("finite and > 0"), "{bad}: {err}");
+    }
+    let three = zncc(Consensus::Mean).with_source_weights(vec![1.0; 3]).unwrap();
+    let err = three.prepare(&views, &planes).err().expect("3 weights for 4 sources");
+    assert!(
+        err.to_string().contains("weights for 3 sources, the sweep has 4"),
+        "{err}"
+    );
+}

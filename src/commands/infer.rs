@@ -133,6 +133,7 @@ pub struct SweepArgs {
     /// With the mean group consensus: group g of the source ranking (0 = the best-ranked
     /// sources) weighs D^g, so later groups count less (1: the plain mean; 0 < D ≤ 1; default
     /// 0.25 with the mean, chosen on the validation frames at 9 views; refused with best-K).
+    /// A --blend-zncc term with the mean consensus weighs each source's pair as its group.
     #[arg(long, value_name = "D")]
     pub group_decay: Option<f32>,
     /// How the learned score p(similar) becomes a cost: neg-log (−ln p, the default), one-minus

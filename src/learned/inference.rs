@@ -152,6 +152,20 @@ pub fn rank_blocks(m: usize, groups: usize) -> Vec<usize> {
     order
 }
 
+/// Each source's weight in the groups' weighted mean, in ranking order: the source of rank r
+/// lies in block g of [`rank_blocks`] (group g holds ⌈(m − g)/G⌉ sources, after group g − 1's)
+/// and weighs `decay`^g. A `--blend-zncc` term's pairs take the same weights, so both terms
+/// trust the ranking alike.
+pub fn rank_group_weights(m: usize, groups: usize, decay: f32) -> Vec<f32> {
+    let groups = groups.clamp(1, m.max(1));
+    let mut weights = Vec::with_capacity(m);
+    for g in 0..groups {
+        let size = (m - g).div_ceil(groups);
+        weights.extend(std::iter::repeat_n(decay.powi(g as i32), size));
+    }
+    weights
+}
+
 impl Grouping {
     /// The number of groups for `m` sources; fails unless 1 ≤ G ≤ m.
     pub fn groups_for(&self, m: usize) -> Result<usize> {

@@ -175,11 +175,30 @@ thread_local! {
 pub struct PairwiseConsensus<C: PairwiseCost> {
     pub cost: C,
     pub consensus: Consensus,
+    /// Per source (in the sweep's order), its pair's weight in the mean; empty: all 1. Best-K
+    /// ignores it.
+    source_weights: Vec<f32>,
 }
 
 impl<C: PairwiseCost> PairwiseConsensus<C> {
     pub fn new(cost: C, consensus: Consensus) -> Self {
-        PairwiseConsensus { cost, consensus }
+        PairwiseConsensus {
+            cost,
+            consensus,
+            source_weights: Vec::new(),
+        }
+    }
+
+    /// The mean weighs source k's pair `weights[k]` (finite, > 0; one per source of the sweep,
+    /// checked when it is prepared): how a `--blend-zncc` term follows `--group-decay`.
+    pub fn with_source_weights(mut self, weights: Vec<f32>) -> Result<Self> {
+        if let Some(w) = weights.iter().find(|w| !(w.is_finite() && **w > 0.0)) {
+            return Err(Error::config(format!(
+                "a pair's weight in the consensus must be finite and > 0, got {w}"
+            )));
+        }
+        self.source_weights = weights;
+        Ok(self)
     }
 }
 
@@ -195,7 +214,12 @@ pub struct PreparedConsensus<'a, C: PairwiseCost> {
 
 impl<C: PairwiseCost> PlaneCost for PairwiseConsensus<C> {
     fn name(&self) -> String {
-        format!("{}-{}", self.cost.name(), self.consensus)
+        let weighted = if self.source_weights.is_empty() {
+            ""
+        } else {
+            "-rank-weighted"
+        };
+        format!("{}-{}{weighted}", self.cost.name(), self.consensus)
     }
 
     fn concurrent_calls(&self) -> bool {
@@ -216,6 +240,13 @@ impl<C: PairwiseCost> PairwiseConsensus<C> {
     ) -> Result<PreparedConsensus<'a, C>> {
         if views.sources.is_empty() {
             return Err(Error::config("the sweep needs at least one source view"));
+        }
+        if !self.source_weights.is_empty() && self.source_weights.len() != views.sources.len() {
+            return Err(Error::config(format!(
+                "the consensus has weights for {} sources, the sweep has {}",
+                self.source_weights.len(),
+                views.sources.len()
+            )));
         }
         let reference = views.reference;
         Ok(PreparedConsensus {
@@ -253,10 +284,11 @@ impl<C: PairwiseCost> PreparedCost for PreparedConsensus<'_, C> {
             for (p, plane_out) in planes.zip(out.chunks_exact_mut(pixels)) {
                 let depth = self.depth_planes.depth(p);
                 acc.reset(consensus, pixels);
-                for (src, hom) in views.sources.iter().zip(&self.homographies) {
+                for (k, (src, hom)) in views.sources.iter().zip(&self.homographies).enumerate() {
                     let warped = WarpedSource::new(&src.image, hom.at_depth(depth), w, h);
                     cost.pair_cost(&reference.image, &self.reference, &warped, pair);
-                    acc.add(pair); // [W·H] pairwise → running consensus
+                    let weight = self.owner.source_weights.get(k).copied().unwrap_or(1.0);
+                    acc.add_weighted(pair, weight); // [W·H] pairwise → running consensus
                 }
                 acc.finish(plane_out); // [W·H]
             }
