@@ -159,9 +159,12 @@ pub fn rank_blocks(m: usize, groups: usize) -> Vec<usize> {
 pub fn rank_group_weights(m: usize, groups: usize, decay: f32) -> Vec<f32> {
     let groups = groups.clamp(1, m.max(1));
     let mut weights = Vec::with_capacity(m);
+    // The same running product as the engine's group weights, so both terms agree to the bit.
+    let mut weight = 1.0f32;
     for g in 0..groups {
         let size = (m - g).div_ceil(groups);
-        weights.extend(std::iter::repeat_n(decay.powi(g as i32), size));
+        weights.extend(std::iter::repeat_n(weight, size));
+        weight *= decay;
     }
     weights
 }
