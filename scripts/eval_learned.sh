@@ -37,7 +37,11 @@
 #   VIEWS "3 5 9"; SIMS "sad zncc"; WINDOWS "5 9 15 32"; CONSENSUS "mean bestk:2"; BOXES "0 5"
 #              (a BOXES entry "NgE" is the guided filter, --box-filter N --guided-eps E)
 #   LEARNED    1 (default) runs the learned similarity, 0 the classic grid only
-#   LEARNED_ARGS extra infer arguments of the learned runs, e.g. "--prune 16" (the cascade)
+#   LEARNED_ARGS extra infer arguments of the learned runs, e.g. "--prune 16" (the cascade);
+#              without them the learned runs use infer's default, the preset for the scene's
+#              layout (README, "Presets": video for the posed-video frames, stills for
+#              Middlebury), or with MODEL set the paper's bare sweep ("--preset auto" gives
+#              a model of your own the presets)
 #   LEARNED_SIMILARITY  learned (default) or learned-stereo (the network on pairs + --consensus)
 #   LEARNED_TAG  names the learned runs "learned-TAG" (default "learned"), so several learned
 #              settings can share one $OUT and its classic runs (REUSE=1): the table of each

@@ -31,6 +31,7 @@ use crate::sweep::sad::Sad;
 use crate::sweep::sift::Sift;
 use crate::sweep::texture_switch::TexturedScene;
 use crate::sweep::zncc::Zncc;
+use crate::sweep_preset::SweepPreset;
 use crate::view_selection::{ViewSelectionOptions, select_sources, sources_by_name};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -126,6 +127,8 @@ pub struct DepthJobSpec {
     /// `--group-decay D`: with the mean group consensus, group g of the ranking weighs D^g
     /// (None: [`DEFAULT_GROUP_DECAY`] with the mean, 1 with best-K).
     pub group_decay: Option<f32>,
+    /// The `--preset` applied to the options (None: none was, i.e. the options as given).
+    pub preset: Option<SweepPreset>,
     /// error.png saturation (None: [`default_error_threshold`]).
     pub error_threshold: Option<f64>,
     /// points.ply leaves out pixels below this confidence.
@@ -192,9 +195,37 @@ impl DepthJobSpec {
             view_groups: None,
             group_consensus: None,
             group_decay: None,
+            preset: None,
             error_threshold: None,
             min_confidence: 0.0,
         }
+    }
+
+    /// The learned cost's options as command-line flags (cost, filter, blend, consensus, warp),
+    /// e.g. what a preset set.
+    pub fn learned_options(&self) -> String {
+        let mut flags = vec![format!("--learned-cost {}", self.learned_cost.name())];
+        if self.box_filter > 0 {
+            flags.push(format!("--box-filter {}", self.box_filter));
+        }
+        if let Some(e) = self.guided_eps {
+            flags.push(format!("--guided-eps {}", crate::limits::format_number(e as f64)));
+        }
+        if let Some(t) = self.textured_scene {
+            flags.push(format!("--textured-scene-filter {}", t.filter));
+        }
+        if let Some(w) = self.blend_zncc {
+            flags.push(format!(
+                "--blend-zncc {} --blend-window {}",
+                crate::limits::format_number(w as f64),
+                self.blend_window
+            ));
+        }
+        flags.push(format!("--consensus {}", self.consensus));
+        if let Some(s) = self.feature_warp {
+            flags.push(format!("--feature-warp {s}"));
+        }
+        flags.join(" ")
     }
 
     /// The window, or the similarity's default (64 for sift, as in the paper; the shipped
@@ -724,6 +755,13 @@ pub fn sweep(spec: &DepthJobSpec) -> Result<DepthJob> {
         cost.name(),
         workload / 1e9
     );
+    if let Some(p) = spec.preset.filter(|p| *p != SweepPreset::Paper) {
+        eprintln!(
+            "preset {}: {} (the groups of options not given on the command line; --preset paper for the paper's sweep)",
+            p.name(),
+            spec.learned_options()
+        );
+    }
     let t = Instant::now();
     let result = PlaneSweep::new(options).run(&views, &prep.planes, cost.as_ref())?;
     let seconds = t.elapsed().as_secs_f64();
@@ -769,6 +807,7 @@ pub fn sweep(spec: &DepthJobSpec) -> Result<DepthJob> {
         depth_min: Some(prep.range.min),
         depth_max: Some(prep.range.max),
         similarity: Some(spec.similarity.name().into()),
+        preset: spec.preset.map(|p| p.name().into()),
         cost: Some(cost.name()),
         window: Some(spec.window()),
         consensus: Some(spec.consensus.to_string()),
@@ -983,7 +1022,8 @@ mod tests {
 
     #[test]
     fn learned_defaults_to_the_shipped_model_and_names_a_missing_one() {
-        let cost = build_cost(&args(&["--similarity", "learned"]), 4).unwrap();
+        // (--preset paper: the default preset would detect the layout of the made-up folder.)
+        let cost = build_cost(&args(&["--similarity", "learned", "--preset", "paper"]), 4).unwrap();
         assert!(cost.name().starts_with("learned"), "{}", cost.name());
         let e = build_cost(
             &args(&["--similarity", "learned-stereo", "--model", "missing/m.bpk"]),

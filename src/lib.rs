@@ -24,6 +24,7 @@ pub mod resources;
 pub mod scene;
 pub mod scene_check;
 pub mod sweep;
+pub mod sweep_preset;
 pub mod synth;
 pub mod table;
 pub mod view_selection;

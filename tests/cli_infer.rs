@@ -190,6 +190,8 @@ fn learned_cost_one_minus_gives_bounded_costs_and_is_recorded() {
             &[
                 "--similarity",
                 "learned",
+                "--preset",
+                "paper",
                 "--planes",
                 "8",
                 "--scale",

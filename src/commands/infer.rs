@@ -8,9 +8,11 @@ use crate::depth_job::{DepthJobSpec, OUTPUT_FILES, default_error_threshold, swee
 use crate::error::{Error, Result};
 use crate::learned::backend::BackendKind;
 use crate::learned::inference::{Engine, ScoreCost};
+use crate::readers::Format;
 use crate::scene::DepthRange;
 use crate::sweep::cost_filter::{CostFilter, TexturedBox};
 use crate::sweep::texture_switch::TexturedScene;
+use crate::sweep_preset::{GivenGroups, SweepPreset};
 use std::path::PathBuf;
 
 #[derive(clap::Args, Debug, Clone)]
@@ -48,6 +50,14 @@ pub struct InferArgs {
 pub struct SweepArgs {
     #[arg(long, value_enum, default_value_t = Similarity::Zncc)]
     pub similarity: Similarity,
+    /// The setting --similarity learned starts from (README, "Presets"): auto (the default with
+    /// the shipped model) is video for posed video and stills for every other layout; paper is
+    /// the paper's bare sweep (the default with --model). A flag you give replaces its group of
+    /// the preset: cost (--learned-cost), filter (--box-filter, --guided-eps,
+    /// --textured-scene-filter, --textured-box), blend (--blend-zncc, --blend-window,
+    /// --blend-box), --consensus, --feature-warp.
+    #[arg(long, value_enum)]
+    pub preset: Option<SweepPreset>,
     /// Views per depth map, reference included (the reference's nearest views are the sources).
     #[arg(long, default_value_t = 5)]
     pub views: usize,
@@ -61,12 +71,13 @@ pub struct SweepArgs {
     /// Image scale (0.5 = half resolution); depth.pfm is at this resolution.
     #[arg(long, default_value_t = 1.0)]
     pub scale: f64,
-    /// Pairwise consensus: "mean" or "bestk:K" (mean of the K best pairs).
-    #[arg(long, default_value = "mean")]
-    pub consensus: String,
-    /// Box filter side on each plane's costs (0 = off).
-    #[arg(long, default_value_t = 0)]
-    pub box_filter: usize,
+    /// Pairwise consensus: "mean" or "bestk:K" (mean of the K best pairs); default mean, or
+    /// the --preset's.
+    #[arg(long)]
+    pub consensus: Option<String>,
+    /// Box filter side on each plane's costs (0 = off); default 0, or the --preset's.
+    #[arg(long)]
+    pub box_filter: Option<usize>,
     /// Beyond the paper: box side M (smaller than --box-filter; 1 = none) on the pixels where
     /// the reference is textured, i.e. its grey-level standard deviation over the --box-filter
     /// window reaches --texture-std.
@@ -136,21 +147,22 @@ pub struct SweepArgs {
     /// A --blend-zncc term with the mean consensus weighs each source's pair as its group.
     #[arg(long, value_name = "D")]
     pub group_decay: Option<f32>,
-    /// How the learned score p(similar) becomes a cost: neg-log (−ln p, the default), one-minus
+    /// How the learned score p(similar) becomes a cost: neg-log (−ln p), one-minus
     /// (1 − p, bounded, so one confident mismatch cannot dominate a --box-filter mean) or margin
     /// (z₀ − z₁ = ln p(not) − ln p(similar), what `[train.ranking]` trains; unbounded both
     /// ways, so a confident match weighs more in a --box-filter mean; the confidence map, a
-    /// ratio of costs, is then only 0 or 1 where the costs are negative).
-    #[arg(long, value_enum, default_value_t = ScoreCost::NegLog)]
-    pub learned_cost: ScoreCost,
+    /// ratio of costs, is then only 0 or 1 where the costs are negative). Default neg-log, or
+    /// the --preset's.
+    #[arg(long, value_enum)]
+    pub learned_cost: Option<ScoreCost>,
     /// Beyond the paper: add W × a small-window ZNCC (with --consensus) to the learned cost,
     /// per pixel and plane, before --box-filter: ZNCC keeps depth edges the network's 11×11
     /// support blurs (see the README for the weight chosen on validation scenes).
     #[arg(long, value_name = "W")]
     pub blend_zncc: Option<f32>,
-    /// The window of --blend-zncc's ZNCC.
-    #[arg(long, default_value_t = 5, requires = "blend_zncc")]
-    pub blend_window: usize,
+    /// The window of --blend-zncc's ZNCC (default 5).
+    #[arg(long, requires = "blend_zncc")]
+    pub blend_window: Option<usize>,
     /// Beyond the paper: box-filter --blend-zncc's ZNCC with side M on its own, and the learned
     /// cost with --box-filter, before the sum (default: the sum gets --box-filter).
     #[arg(long, value_name = "M", requires = "blend_zncc")]
@@ -170,11 +182,14 @@ impl InferArgs {
     /// The typed, validated job these arguments describe.
     pub fn spec(&self) -> Result<DepthJobSpec> {
         let spec = DepthJobSpec {
-            format: self.format.clone(),
-            sources: self.sources.clone(),
             error_threshold: self.error_threshold,
             min_confidence: self.min_confidence,
-            ..self.sweep.spec(self.scene.clone(), self.reference.clone())?
+            ..self.sweep.spec(
+                self.scene.clone(),
+                self.reference.clone(),
+                self.format.clone(),
+                self.sources.clone(),
+            )?
         };
         spec.validate()?;
         Ok(spec)
@@ -182,9 +197,16 @@ impl InferArgs {
 }
 
 impl SweepArgs {
-    /// A job on `scene`'s view `reference` with these options (consensus and depth range
-    /// parsed; not yet validated).
-    pub fn spec(&self, scene: PathBuf, reference: String) -> Result<DepthJobSpec> {
+    /// A job on `scene`'s view `reference` (layout `format`, or detected; `sources` instead of
+    /// the view selection) with these options: consensus and depth range parsed, the --preset
+    /// applied to the groups not given; not yet validated.
+    pub fn spec(
+        &self,
+        scene: PathBuf,
+        reference: String,
+        format: Option<String>,
+        sources: Option<Vec<String>>,
+    ) -> Result<DepthJobSpec> {
         let depth_range = match self.depth_range.as_deref() {
             None => None,
             Some([min, max]) => {
@@ -201,14 +223,16 @@ impl SweepArgs {
         if let Some(d) = self.group_decay {
             crate::learned::view_groups::check_group_decay(d)?;
         }
-        Ok(DepthJobSpec {
+        let mut spec = DepthJobSpec {
+            format,
+            sources,
             views: self.views,
             planes: self.planes,
             depth_range,
             window: self.window,
             scale: self.scale,
-            consensus: self.consensus.parse()?,
-            box_filter: self.box_filter,
+            consensus: self.consensus.as_deref().unwrap_or("mean").parse()?,
+            box_filter: self.box_filter.unwrap_or(0),
             textured_box: self.textured_box.map(|size| TexturedBox {
                 size,
                 min_std: self.texture_std,
@@ -226,9 +250,9 @@ impl SweepArgs {
             prune: self.prune,
             feature_warp: self.feature_warp,
             engine: self.engine,
-            learned_cost: self.learned_cost,
+            learned_cost: self.learned_cost.unwrap_or(ScoreCost::NegLog),
             blend_zncc: self.blend_zncc,
-            blend_window: self.blend_window,
+            blend_window: self.blend_window.unwrap_or(5),
             blend_box: self.blend_box,
             view_groups: self.view_groups,
             group_decay: self.group_decay,
@@ -238,7 +262,45 @@ impl SweepArgs {
                 .map(|c| c.parse().map_err(|e| Error::config(format!("--group-consensus: {e}"))))
                 .transpose()?,
             ..DepthJobSpec::new(scene, reference, self.similarity)
-        })
+        };
+        self.apply_preset(&mut spec)?;
+        Ok(spec)
+    }
+
+    /// The --preset (by default auto with the shipped model, paper with --model) on the groups
+    /// of options not given; the layout it resolves by is detected here (file names only) when
+    /// --format is left out.
+    fn apply_preset(&self, spec: &mut DepthJobSpec) -> Result<()> {
+        let preset = match self.preset {
+            Some(p) => p,
+            None if self.similarity == Similarity::Learned && self.model.is_none() => SweepPreset::Auto,
+            None => return Ok(()),
+        };
+        if self.similarity != Similarity::Learned {
+            if preset == SweepPreset::Paper {
+                return Ok(());
+            }
+            return Err(Error::config(format!(
+                "--preset {} sets the options of --similarity learned; --similarity {} has none (use --preset paper or leave it out)",
+                preset.name(),
+                self.similarity.name()
+            )));
+        }
+        // Only auto depends on the layout; the others need no scene to resolve.
+        let preset = match (preset, spec.format.as_deref()) {
+            (SweepPreset::Auto, Some(name)) => preset.resolve(Format::parse(name)?),
+            (SweepPreset::Auto, None) => preset.resolve(crate::readers::detect(&spec.scene)?),
+            _ => preset,
+        };
+        let given = GivenGroups {
+            cost: self.learned_cost.is_some(),
+            filter: self.box_filter.is_some(),
+            blend: self.blend_zncc.is_some() || self.blend_box.is_some(),
+            consensus: self.consensus.is_some(),
+            warp: self.feature_warp.is_some(),
+        };
+        preset.apply(spec, given);
+        Ok(())
     }
 }
 

@@ -2,7 +2,7 @@
 //! [`crate::reconstruct`]; this file is its arguments).
 
 use crate::commands::infer::SweepArgs;
-use crate::depth_job::{DepthJobSpec, thread_pool};
+use crate::depth_job::thread_pool;
 use crate::fusion::FusionOptions;
 use crate::reconstruct::{ReconstructJob, Shard, ViewList};
 use std::path::PathBuf;
@@ -49,11 +49,9 @@ pub struct ReconstructArgs {
 }
 
 pub fn run(args: ReconstructArgs) -> anyhow::Result<()> {
-    let sweep = args.sweep.spec(args.scene.clone(), String::new())?;
-    let sweep = DepthJobSpec {
-        format: args.format.clone(),
-        ..sweep
-    };
+    let sweep = args
+        .sweep
+        .spec(args.scene.clone(), String::new(), args.format.clone(), None)?;
     sweep.validate()?;
     let job = ReconstructJob {
         sweep,

@@ -37,6 +37,9 @@ pub struct SweepRecord {
     /// `--similarity` (sad, zncc, sift, learned, learned-stereo).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub similarity: Option<String>,
+    /// The `--preset` the options came from ("stills", "video", "paper"; absent: none).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub preset: Option<String>,
     /// The cost's full name, e.g. "zncc-9-bestk:2".
     #[serde(skip_serializing_if = "Option::is_none")]
     pub cost: Option<String>,

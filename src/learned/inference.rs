@@ -66,6 +66,17 @@ pub enum ScoreCost {
     Margin,
 }
 
+impl ScoreCost {
+    /// The `--learned-cost` value.
+    pub fn name(self) -> &'static str {
+        match self {
+            ScoreCost::NegLog => "neg-log",
+            ScoreCost::OneMinus => "one-minus",
+            ScoreCost::Margin => "margin",
+        }
+    }
+}
+
 /// Which forward computes the scores (both give the same scores to ~1e-6).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
 pub enum Engine {

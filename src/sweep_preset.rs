@@ -1,0 +1,155 @@
+//! Sweep presets: the learned cost's sweep options chosen on validation data, one set per kind
+//! of scene, so `mpsim infer --similarity learned` on a scene nobody tuned for gets the validated
+//! setting and not the paper's bare sweep.
+//!
+//! A preset sets five groups of options. A flag the user gives replaces its whole group (so
+//! `--box-filter 9` is a plain 9×9 box, not a 9×9 guided filter with the preset's ε):
+//!
+//! | group | flags |
+//! |---|---|
+//! | cost | `--learned-cost` |
+//! | filter | `--box-filter`, `--guided-eps`, `--textured-scene-filter`, `--textured-box` |
+//! | blend | `--blend-zncc`, `--blend-window`, `--blend-box` |
+//! | consensus | `--consensus` |
+//! | warp | `--feature-warp` |
+//!
+//! The settings were chosen for the shipped model (README, Results): `stills` on the Middlebury
+//! validation views, `video` on the SUN3D and HoloLens validation frames.
+
+use crate::depth_job::{DepthJobSpec, Similarity};
+use crate::learned::backend::BackendKind;
+use crate::learned::inference::{Engine, ScoreCost};
+use crate::readers::Format;
+use crate::sweep::consensus::Consensus;
+use crate::sweep::cost_filter::CostFilter;
+use crate::sweep::texture_switch::TexturedScene;
+
+/// `--preset`: which validated setting the learned sweep starts from.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SweepPreset {
+    /// `video` for posed video (the `video` layout), `stills` for every other layout.
+    Auto,
+    /// The paper's sweep: −ln p, no cost filter, no blend, the mean over the sources, the
+    /// image warped per plane.
+    Paper,
+    /// Photographs of a rig or a walk-around (chosen on Middlebury): the guided filter 15×15
+    /// ε 16, the 5×5 box for textured scenes, + 8 × ZNCC 5×5, best-2 of the pairs.
+    Stills,
+    /// Posed video (chosen on SUN3D and HoloLens): the guided filter 31×31 ε 256, the 5×5 box
+    /// for textured scenes, + 16 × ZNCC 5×5, the mean of the pairs.
+    Video,
+}
+
+/// Which option groups the user set (the preset leaves those alone).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct GivenGroups {
+    pub cost: bool,
+    pub filter: bool,
+    pub blend: bool,
+    pub consensus: bool,
+    pub warp: bool,
+}
+
+/// The options of one preset, by group.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PresetSetting {
+    pub learned_cost: ScoreCost,
+    /// Box side, guided ε, textured-scene filter.
+    pub filter: (usize, Option<f32>, Option<TexturedScene>),
+    /// ZNCC weight and window.
+    pub blend: Option<(f32, usize)>,
+    /// Best-K of the pairs (with fewer than K + 1 sources the mean, which best-K then equals or
+    /// cannot be computed).
+    pub best_k: Option<usize>,
+    pub feature_warp: Option<usize>,
+}
+
+/// The textured-scene switch both presets use: the 5×5 box where ≥ 79 % of the pixels' winners
+/// are distinctive (README, "The scene picks its filter").
+const TEXTURED_SCENE: TexturedScene = TexturedScene {
+    filter: CostFilter {
+        size: 5,
+        guided_eps: None,
+    },
+    min_share: 79.0,
+};
+
+impl SweepPreset {
+    pub fn name(self) -> &'static str {
+        match self {
+            SweepPreset::Auto => "auto",
+            SweepPreset::Paper => "paper",
+            SweepPreset::Stills => "stills",
+            SweepPreset::Video => "video",
+        }
+    }
+
+    /// The preset `auto` stands for on a scene of this layout (the others stand for themselves).
+    pub fn resolve(self, format: Format) -> SweepPreset {
+        match (self, format) {
+            (SweepPreset::Auto, Format::Video) => SweepPreset::Video,
+            (SweepPreset::Auto, _) => SweepPreset::Stills,
+            (p, _) => p,
+        }
+    }
+
+    /// The options of a resolved preset (`auto` is resolved as `stills`).
+    pub fn setting(self) -> PresetSetting {
+        let learned = |box_filter, eps, weight| PresetSetting {
+            learned_cost: ScoreCost::Margin,
+            filter: (box_filter, Some(eps), Some(TEXTURED_SCENE)),
+            blend: Some((weight, 5)),
+            best_k: None,
+            feature_warp: Some(1),
+        };
+        match self {
+            SweepPreset::Paper => PresetSetting {
+                learned_cost: ScoreCost::NegLog,
+                filter: (0, None, None),
+                blend: None,
+                best_k: None,
+                feature_warp: None,
+            },
+            SweepPreset::Auto | SweepPreset::Stills => PresetSetting {
+                best_k: Some(2),
+                ..learned(15, 16.0, 8.0)
+            },
+            SweepPreset::Video => learned(31, 256.0, 16.0),
+        }
+    }
+
+    /// Sets the groups of `spec` the user did not give to this preset's ([`resolve`](Self::resolve)
+    /// `auto` first: unresolved it is `stills`) and records it in `spec.preset`. Only
+    /// `--similarity learned` has the options; feature warping only runs on the host engine, so
+    /// the warp group stays the image warp on wgpu or with `--engine burn`.
+    pub fn apply(self, spec: &mut DepthJobSpec, given: GivenGroups) {
+        if spec.similarity != Similarity::Learned {
+            return;
+        }
+        spec.preset = Some(self);
+        let s = self.setting();
+        if !given.cost {
+            spec.learned_cost = s.learned_cost;
+        }
+        if !given.filter {
+            (spec.box_filter, spec.guided_eps, spec.textured_scene) = s.filter;
+        }
+        if !given.blend
+            && let Some((weight, window)) = s.blend
+        {
+            spec.blend_zncc = Some(weight);
+            spec.blend_window = window;
+        }
+        let sources = spec.sources.as_ref().map_or(spec.views.saturating_sub(1), |s| s.len());
+        if !given.consensus
+            && let Some(k) = s.best_k
+            && sources > k
+        {
+            spec.consensus = Consensus::BestK(k);
+        }
+        let host = spec.backend != BackendKind::Wgpu && spec.engine != Engine::Burn;
+        if !given.warp && host {
+            spec.feature_warp = s.feature_warp;
+        }
+    }
+}
