@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The learned similarity against the BEST classic configuration chosen on the same data, on
 # scenes held out of training, at the same resolution and planes, for 3, 5 and 9 views (9 only
-# where the scene has ≥ 9 views). The classic grid: SAD/ZNCC × window {5, 9, 15, 32} ×
+# where the scene has ≥ 9 views). One sweep per similarity × window × consensus gives every
+# BOXES filter (`mpsim infer --also-filters`: each map exactly its own sweep). The classic grid: SAD/ZNCC × window {5, 9, 15, 32} ×
 # consensus {mean, bestk:2} × box filter {none, 5} (bestk:2 is left out at 3 views, where it is
 # the mean of the same two pairs). Choosing the classic configuration on the evaluation data
 # favours the classic side; the learned side has one fixed model.
@@ -85,47 +86,97 @@ failed=0
 
 # One line per run in $OUT/runs-<part>.tsv: scene, metric, frame, views, kind, config, label, csv.
 # The table is built from these files and the metric CSVs.
-one() { # part scene_tag scene_dir format ref views scale metric kind config [infer args...]
-  local part=$1 tag=$2 dir=$3 fmt=$4 ref=$5 views=$6 scale=$7 metric=$8 kind=$9 config=${10}
-  shift 10
+run_dir() { # scene_tag ref views config → the run folder
+  echo "$RUNS/$1-$2-n$3-$4"
+}
+
+done_run() { # run folder → true when REUSE=1 and it holds a finished run
+  [ "$REUSE" = 1 ] && [ -f "$1/depth.pfm" ] && [ -f "$1/sweep.json" ]
+}
+
+sweep() { # scene_dir format ref views scale run log [infer args...]: false (counted) on failure
+  local dir=$1 fmt=$2 ref=$3 views=$4 scale=$5 run=$6 log=$7
+  shift 7
+  local fmt_args=()
+  [ -n "$fmt" ] && fmt_args=(--format "$fmt")
+  if ! "$MPSIM" infer --scene "$dir" "${fmt_args[@]}" --ref "$ref" --views "$views" --scale "$scale" \
+    --planes "$PLANES" --out "$run" "$@" >"$log" 2>&1; then
+    echo "FAILED: $(basename "$run") (see $log)" >&2
+    failed=$((failed + 1))
+    return 1
+  fi
+}
+
+measure() { # part scene_tag scene_dir format ref views metric kind config log: eval one run folder
+  local part=$1 tag=$2 dir=$3 fmt=$4 ref=$5 views=$6 metric=$7 kind=$8 config=$9 log=${10}
   local label="$tag-$ref-n$views-$config"
   local run="$RUNS/$label" csv="$OUT/metrics-$tag.csv"
   local fmt_args=()
   [ -n "$fmt" ] && fmt_args=(--format "$fmt")
-  local t0=$SECONDS
-  if [ "$REUSE" = 1 ] && [ -f "$run/depth.pfm" ] && [ -f "$run/sweep.json" ]; then
-    :
-  elif ! "$MPSIM" infer --scene "$dir" "${fmt_args[@]}" --ref "$ref" --views "$views" --scale "$scale" \
-    --planes "$PLANES" --out "$run" "$@" >"$OUT/logs/$label.log" 2>&1; then
-    echo "FAILED: $label (see $OUT/logs/$label.log)" >&2
+  if [ ! -f "$run/depth.pfm" ]; then
+    echo "FAILED: $label has no depth.pfm (see $log)" >&2
     failed=$((failed + 1))
     return 0
   fi
   if ! "$MPSIM" eval --depth "$run/depth.pfm" --scene "$dir" "${fmt_args[@]}" --ref "$ref" --label "$label" \
-    "${align_args[@]}" --csv "$csv" --append >>"$OUT/logs/$label.log" 2>&1; then
-    echo "FAILED: eval of $label (see $OUT/logs/$label.log)" >&2
+    "${align_args[@]}" --csv "$csv" --append >>"$log" 2>&1; then
+    echo "FAILED: eval of $label (see $log)" >&2
     failed=$((failed + 1))
     return 0
   fi
   printf '%s\t%s\t%s\t%s\t%s\t%s\t%s\t%s\n' "$tag" "$metric" "$ref" "$views" "$kind" "$config" "$label" "$csv" \
     >>"$OUT/runs-$part.tsv"
-  echo "$label: $((SECONDS - t0)) s" >&2
+}
+
+one() { # part scene_tag scene_dir format ref views scale metric kind config [infer args...]
+  local part=$1 tag=$2 dir=$3 fmt=$4 ref=$5 views=$6 scale=$7 metric=$8 kind=$9 config=${10}
+  shift 10
+  local run log="$OUT/logs/$tag-$ref-n$views-$config.log" t0=$SECONDS
+  run=$(run_dir "$tag" "$ref" "$views" "$config")
+  if ! done_run "$run"; then
+    sweep "$dir" "$fmt" "$ref" "$views" "$scale" "$run" "$log" "$@" || return 0
+  fi
+  measure "$part" "$tag" "$dir" "$fmt" "$ref" "$views" "$metric" "$kind" "$config" "$log"
+  echo "$tag-$ref-n$views-$config: $((SECONDS - t0)) s" >&2
+}
+
+filter_args() { # BOXES entry → infer's filter flags ("NgE": the guided filter, ε E, over N×N)
+  local box=$1
+  echo "--box-filter ${box%g*}"
+  [ "$box" != "${box#*g}" ] && echo "--guided-eps ${box#*g}"
+  return 0
 }
 
 unit() { # part scene_tag scene_dir format ref views scale metric: the classic grid + the learned run
   local part=$1 tag=$2 dir=$3 fmt=$4 ref=$5 views=$6 scale=$7 metric=$8
+  local boxes=($BOXES)
   for sim in $SIMS; do
     for win in $WINDOWS; do
       for cons in $CONSENSUS; do
         [ "$cons" = bestk:2 ] && [ "$views" -le 3 ] && continue
-        for box in $BOXES; do
-          # "NgE": the guided filter with ε E over an N×N window instead of the box.
-          local filter=(--box-filter "${box%g*}")
-          [ "$box" != "${box#*g}" ] && filter+=(--guided-eps "${box#*g}")
-          one "$part" "$tag" "$dir" "$fmt" "$ref" "$views" "$scale" "$metric" classic \
-            "$sim-w$win-${cons/:/}-box$box" \
-            --similarity "$sim" --window "$win" --consensus "$cons" "${filter[@]}"
+        # One sweep per similarity, window and consensus: the first BOXES entry is its filter,
+        # the others come from the same costs (--also-filters), each exactly its own sweep.
+        local prefix="$sim-w$win-${cons/:/}" todo=0 box t0=$SECONDS
+        local log="$OUT/logs/$tag-$ref-n$views-$prefix.log"
+        for box in "${boxes[@]}"; do
+          done_run "$(run_dir "$tag" "$ref" "$views" "$prefix-box$box")" || todo=1
         done
+        if [ "$todo" = 1 ]; then
+          local also=(${boxes[@]:1})
+          local also_args=()
+          if [ ${#also[@]} -gt 0 ]; then
+            also_args=(--also-filters "$(IFS=,; echo "${also[*]}")"
+              --also-out "$(run_dir "$tag" "$ref" "$views" "$prefix-box{filter}")")
+          fi
+          # shellcheck disable=SC2046 # filter_args prints separate words on purpose
+          sweep "$dir" "$fmt" "$ref" "$views" "$scale" "$(run_dir "$tag" "$ref" "$views" "$prefix-box${boxes[0]}")" \
+            "$log" --similarity "$sim" --window "$win" --consensus "$cons" $(filter_args "${boxes[0]}") \
+            "${also_args[@]}" || continue
+        fi
+        for box in "${boxes[@]}"; do
+          measure "$part" "$tag" "$dir" "$fmt" "$ref" "$views" "$metric" classic "$prefix-box$box" "$log"
+        done
+        echo "$tag-$ref-n$views-$prefix (${#boxes[@]} filters): $((SECONDS - t0)) s" >&2
       done
     done
   done

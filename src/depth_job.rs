@@ -22,7 +22,7 @@ use crate::scene::{DepthRange, Scene};
 use crate::sweep::blend::BlendedCost;
 use crate::sweep::consensus::{Consensus, PairwiseConsensus};
 use crate::sweep::cost::{PlaneCost, SweepViews};
-use crate::sweep::cost_filter::{TexturedBox, filter_reach};
+use crate::sweep::cost_filter::{CostFilter, TexturedBox, filter_reach};
 use crate::sweep::depth_planes::DepthPlanes;
 use crate::sweep::descriptor::DescriptorCost;
 use crate::sweep::pairwise::{check_window, check_window_fits};
@@ -127,6 +127,9 @@ pub struct DepthJobSpec {
     /// `--group-decay D`: with the mean group consensus, group g of the ranking weighs D^g
     /// (None: [`DEFAULT_GROUP_DECAY`] with the mean, 1 with best-K).
     pub group_decay: Option<f32>,
+    /// `--also-filters`: more depth maps from the same costs, one per filter
+    /// ([`SweepOptions::extra_filters`]).
+    pub also_filters: Vec<CostFilter>,
     /// The `--preset` applied to the options (None: none was, i.e. the options as given).
     pub preset: Option<SweepPreset>,
     /// error.png saturation (None: [`default_error_threshold`]).
@@ -153,6 +156,7 @@ impl DepthJobSpec {
             } else {
                 self.textured_scene
             },
+            extra_filters: self.also_filters.clone(),
         }
     }
 
@@ -195,6 +199,7 @@ impl DepthJobSpec {
             view_groups: None,
             group_consensus: None,
             group_decay: None,
+            also_filters: Vec::new(),
             preset: None,
             error_threshold: None,
             min_confidence: 0.0,
@@ -279,6 +284,30 @@ impl DepthJobSpec {
     }
 }
 
+/// `--also-filters` gives depth maps exactly like separate sweeps with those filters, so it
+/// refuses what would make them differ or collide.
+fn check_also_filters(spec: &DepthJobSpec) -> Result<()> {
+    if spec.also_filters.is_empty() {
+        return Ok(());
+    }
+    if spec.blend_box.is_some() {
+        return Err(Error::config(
+            "--also-filters filters the sweep's costs; with --blend-box the blend filters its terms itself",
+        ));
+    }
+    if spec.prune.is_some() {
+        return Err(Error::config(
+            "--also-filters: the cascade (--prune) spreads its nominations over the --box-filter reach, so other filters would see other planes; sweep them one by one",
+        ));
+    }
+    for (i, f) in spec.also_filters.iter().enumerate() {
+        if spec.also_filters[..i].contains(f) {
+            return Err(Error::config(format!("--also-filters names {f} twice")));
+        }
+    }
+    Ok(())
+}
+
 /// A swept depth map and its record, not yet written.
 pub struct DepthJob {
     pub prep: PreparedSweep,
@@ -330,6 +359,7 @@ pub fn build_cost(spec: &DepthJobSpec, sources: usize) -> Result<Box<dyn PlaneCo
             "--blend-box filters the ZNCC of --blend-zncc W; give --blend-zncc",
         ));
     }
+    check_also_filters(spec)?;
     if spec.blend_box.is_some() && spec.textured_box.is_some() {
         return Err(Error::config(
             "--blend-box and --textured-box both choose box filters; use one of them",
@@ -548,6 +578,7 @@ pub fn prepare_scene(spec: &DepthJobSpec, full: Scene) -> Result<PreparedSweep> 
         textured_box: spec.textured_box,
         guided_eps: spec.guided_eps,
         textured_scene: spec.textured_scene,
+        extra_filters: spec.also_filters.clone(),
     }
     .validate_for(reference.width, reference.height)?;
     Ok(PreparedSweep {
@@ -623,7 +654,7 @@ pub fn job_sizes(
         },
         cost,
         resident_bytes,
-        second_winner: spec.textured_scene.is_some(),
+        side_winners: usize::from(spec.textured_scene.is_some()) + spec.also_filters.len(),
     })
 }
 
@@ -833,6 +864,20 @@ pub fn sweep(spec: &DepthJobSpec) -> Result<DepthJob> {
         result,
         record: meta,
     })
+}
+
+/// The record of the depth map under `filter` of `--also-filters`: the job's, with `filter` the
+/// sweep's only cost filter (the textured-scene switch and its outcome belong to the main map).
+pub fn record_for_filter(record: &SweepRecord, filter: CostFilter) -> SweepRecord {
+    SweepRecord {
+        box_filter: Some(filter.size),
+        guided_eps: filter.guided_eps,
+        textured_box: None,
+        textured_scene: None,
+        distinct_share: None,
+        filter_used: None,
+        ..record.clone()
+    }
 }
 
 /// The paper's 20 mm in the scene's unit, or 1 % of the depth range when the unit is unknown.

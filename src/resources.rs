@@ -212,8 +212,9 @@ pub struct JobSizes {
     pub cost: CostShape,
     /// Bytes the caller holds through the whole job (a reconstruction's loaded scene).
     pub resident_bytes: f64,
-    /// `--textured-scene-filter`: a second winner-take-all over a second chunk of slices.
-    pub second_winner: bool,
+    /// `--textured-scene-filter` and `--also-filters`: one more winner-take-all over one more
+    /// chunk of slices each.
+    pub side_winners: usize,
 }
 
 impl JobSizes {
@@ -362,16 +363,16 @@ pub fn estimate_memory(s: &JobSizes) -> MemoryEstimate {
         bytes: px * WINNER_BYTES_PER_PIXEL,
         options: &["--scale"],
     });
-    if s.second_winner {
+    if s.side_winners > 0 {
         // One plane per thread for the pairwise costs, a call's planes for the learned one.
         let chunk_planes = match s.cost {
             CostShape::Learned { planes_per_call, .. } => planes_per_call.max(1) as f64,
             _ => threads,
         };
         sweep.push(Part {
-            what: "the textured-scene filter's winner and cost slices",
-            bytes: px * (WINNER_BYTES_PER_PIXEL + chunk_planes * f),
-            options: &["--textured-scene-filter", "--scale"],
+            what: "the side filters' winners and cost slices (textured-scene, --also-filters)",
+            bytes: s.side_winners as f64 * px * (WINNER_BYTES_PER_PIXEL + chunk_planes * f),
+            options: &["--textured-scene-filter", "--also-filters", "--scale"],
         });
     }
     let acc = if s.best_k > 0 { f * s.best_k as f64 } else { 6.0 };
@@ -742,7 +743,7 @@ mod tests {
             best_k: 0,
             cost,
             resident_bytes: 0.0,
-            second_winner: false,
+            side_winners: 0,
         }
     }
 

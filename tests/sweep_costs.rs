@@ -304,6 +304,7 @@ fn textured_box_takes_each_pixels_box_from_the_texture_mask() {
             textured_box,
             guided_eps: None,
             textured_scene: None,
+            extra_filters: Vec::new(),
         })
         .quiet()
         .run(&views, &planes, &cost)
@@ -340,6 +341,7 @@ fn textured_box_takes_each_pixels_box_from_the_texture_mask() {
             textured_box: Some(bad),
             guided_eps: None,
             textured_scene: None,
+            extra_filters: Vec::new(),
         };
         let err = options.validate_for(100, 100).expect_err("refused");
         assert!(err.to_string().contains("--textured-box"), "{err}");
@@ -418,6 +420,7 @@ fn blend_box_filters_each_term_on_its_own() {
             textured_box: None,
             guided_eps: None,
             textured_scene: None,
+            extra_filters: Vec::new(),
         })
         .quiet()
         .run(&views, &planes, cost)
@@ -515,6 +518,7 @@ fn guided_filter_beats_the_box_on_a_real_scene() {
             textured_box: None,
             guided_eps,
             textured_scene: None,
+            extra_filters: Vec::new(),
         })
         .quiet()
         .run(&views, &planes, &cost)
@@ -544,6 +548,7 @@ fn guided_filter_beats_the_box_on_a_real_scene() {
             textured_box,
             guided_eps: Some(eps),
             textured_scene: None,
+            extra_filters: Vec::new(),
         };
         let err = options.validate_for(100, 100).expect_err("refused");
         assert!(err.to_string().contains("--guided-eps"), "{err}");

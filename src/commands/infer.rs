@@ -4,7 +4,9 @@
 //! its arguments.
 
 pub use crate::depth_job::Similarity;
-use crate::depth_job::{DepthJobSpec, OUTPUT_FILES, default_error_threshold, sweep, thread_pool, write_outputs};
+use crate::depth_job::{
+    DepthJobSpec, OUTPUT_FILES, default_error_threshold, record_for_filter, sweep, thread_pool, write_outputs,
+};
 use crate::error::{Error, Result};
 use crate::learned::backend::BackendKind;
 use crate::learned::inference::{Engine, ScoreCost};
@@ -41,6 +43,15 @@ pub struct InferArgs {
     /// Leave pixels with confidence below this out of points.ply.
     #[arg(long, default_value_t = 0.0)]
     pub min_confidence: f32,
+    /// More depth maps from the same sweep, one per cost filter F ("N": N×N box, 0 none; "NgE":
+    /// guided, ε = E), each exactly what `--box-filter N [--guided-eps E]` alone gives and
+    /// written in full to --also-out: a grid over filters costs one sweep.
+    #[arg(long, value_name = "F,..", value_delimiter = ',')]
+    pub also_filters: Vec<CostFilter>,
+    /// Where each --also-filters map goes: "{filter}" is replaced by its filter as written
+    /// ("5", "21g64"); default "OUT-f{filter}" beside --out.
+    #[arg(long, value_name = "PATTERN", requires = "also_filters")]
+    pub also_out: Option<String>,
     #[command(flatten)]
     pub sweep: SweepArgs,
 }
@@ -179,11 +190,38 @@ pub struct SweepArgs {
 }
 
 impl InferArgs {
+    /// The output folder of each --also-filters map, in their order; refused when the pattern
+    /// lacks "{filter}" or a folder is --out.
+    pub fn also_outs(&self) -> Result<Vec<PathBuf>> {
+        let pattern = match &self.also_out {
+            Some(p) => p.clone(),
+            None => format!("{}-f{{filter}}", self.out.display()),
+        };
+        if !self.also_filters.is_empty() && !pattern.contains("{filter}") {
+            return Err(Error::config(format!(
+                "--also-out {pattern}: the pattern must contain {{filter}} (one folder per filter)"
+            )));
+        }
+        let outs: Vec<PathBuf> = self
+            .also_filters
+            .iter()
+            .map(|f| PathBuf::from(pattern.replace("{filter}", &f.to_string())))
+            .collect();
+        if let Some(o) = outs.iter().find(|o| **o == self.out) {
+            return Err(Error::config(format!(
+                "--also-out names {} for a filter, the folder of --out",
+                o.display()
+            )));
+        }
+        Ok(outs)
+    }
+
     /// The typed, validated job these arguments describe.
     pub fn spec(&self) -> Result<DepthJobSpec> {
         let spec = DepthJobSpec {
             error_threshold: self.error_threshold,
             min_confidence: self.min_confidence,
+            also_filters: self.also_filters.clone(),
             ..self.sweep.spec(
                 self.scene.clone(),
                 self.reference.clone(),
@@ -306,15 +344,25 @@ impl SweepArgs {
 
 pub fn run(args: InferArgs) -> anyhow::Result<()> {
     let spec = args.spec()?;
+    let also_outs = args.also_outs()?;
     // The outputs replace --out as a whole at the end; refuse a target that cannot be replaced
     // now, not after the sweep.
     crate::io::output_dir::check_replaceable(&args.out, OUTPUT_FILES, "--out")?;
+    for out in &also_outs {
+        crate::io::output_dir::check_replaceable(out, OUTPUT_FILES, "--also-out")?;
+    }
     let pool = thread_pool(args.sweep.threads)?;
     pool.install(|| -> Result<()> {
         let job = sweep(&spec)?;
         let threshold = spec
             .error_threshold
             .unwrap_or_else(|| default_error_threshold(&job.prep.scene.unit, job.prep.range));
+        // Each folder is one transaction; the main one last.
+        for ((out, filter), result) in also_outs.iter().zip(&spec.also_filters).zip(&job.result.extra) {
+            let record = record_for_filter(&job.record, *filter);
+            write_outputs(out, &job.prep, result, &record, threshold, spec.min_confidence)?;
+            eprintln!("wrote {} (filter {filter})", out.display());
+        }
         write_outputs(
             &args.out,
             &job.prep,

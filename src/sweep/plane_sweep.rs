@@ -13,7 +13,7 @@ use crate::sweep::cost::{PlaneCost, SweepViews};
 use crate::sweep::cost_filter::{CostFilter, TexturedBox, adaptive_box_filter_plane, texture_mask};
 use crate::sweep::depth_planes::DepthPlanes;
 use crate::sweep::texture_switch::{SceneChoice, TexturedScene};
-use crate::sweep::winner::RunningWinner;
+use crate::sweep::winner::{RunningWinner, WinnerMaps};
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 
@@ -31,6 +31,10 @@ pub struct SweepOptions {
     pub guided_eps: Option<f32>,
     /// Beyond the paper: a second filter that textured scenes get ([`TexturedScene`]).
     pub textured_scene: Option<TexturedScene>,
+    /// More depth maps from the same costs: each plane's unfiltered costs are also filtered
+    /// with each of these and folded into a winner of their own ([`SweepResult::extra`]), so
+    /// a grid over filters costs one sweep (`mpsim infer --also-filters`).
+    pub extra_filters: Vec<CostFilter>,
 }
 
 impl Default for SweepOptions {
@@ -41,6 +45,7 @@ impl Default for SweepOptions {
             textured_box: None,
             guided_eps: None,
             textured_scene: None,
+            extra_filters: Vec::new(),
         }
     }
 }
@@ -93,6 +98,13 @@ impl SweepOptions {
             }
             t.validate(self.cost_filter())?;
         }
+        for f in &self.extra_filters {
+            if f.size > width.min(height) {
+                return Err(Error::config(format!(
+                    "--also-filters {f} is larger than the {width}×{height} reference image"
+                )));
+            }
+        }
         Ok(())
     }
 
@@ -119,11 +131,39 @@ pub struct SweepResult {
     pub cost: Vec<f32>,
     /// With a textured-scene filter: what the scene's cost curves chose.
     pub scene_choice: Option<SceneChoice>,
+    /// The depth maps under [`SweepOptions::extra_filters`], in their order: each exactly
+    /// what a sweep with that filter alone gives.
+    pub extra: Vec<SweepResult>,
 }
 
-/// One cost call of a chunk: its first plane, its cost slices and, with a textured-scene
-/// filter, the slices that get that filter.
-type PlaneCall<'a> = (usize, &'a mut [f32], Option<&'a mut [f32]>);
+impl SweepResult {
+    /// The result of a finished winner: plane indices to depths through `planes`.
+    fn from_maps(maps: WinnerMaps, planes: &DepthPlanes, width: usize, height: usize) -> SweepResult {
+        let depth = maps
+            .plane
+            .iter()
+            .map(|&p| {
+                if p.is_finite() {
+                    planes.depth_at(p as f64) as f32
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        SweepResult {
+            depth: DepthMap::from_vec(width, height, depth),
+            confidence: DepthMap::from_vec(width, height, maps.confidence),
+            plane: maps.plane,
+            cost: maps.cost,
+            scene_choice: None,
+            extra: Vec::new(),
+        }
+    }
+}
+
+/// One cost call of a chunk: its first plane, its cost slices and the copies of them that the
+/// side filters (the textured-scene filter, then the extra filters) get.
+type PlaneCall<'a> = (usize, &'a mut [f32], Vec<&'a mut [f32]>);
 
 pub struct PlaneSweep {
     options: SweepOptions,
@@ -178,30 +218,43 @@ impl PlaneSweep {
         };
         let switch = self.options.textured_scene;
         let mut winner = RunningWinner::new(pixels, planes.len());
-        // The textured-scene filter's own winner, over a copy of each unfiltered slice.
-        let mut textured_winner = switch.map(|_| RunningWinner::new(pixels, planes.len()));
+        // The side filters: each gets a copy of every unfiltered slice and a winner of its own.
+        let side_filters: Vec<CostFilter> = switch
+            .map(|t| t.filter)
+            .into_iter()
+            .chain(self.options.extra_filters.iter().copied())
+            .collect();
+        let mut side_winners: Vec<RunningWinner> = side_filters
+            .iter()
+            .map(|_| RunningWinner::new(pixels, planes.len()))
+            .collect();
         let chunk_len = chunk_planes.min(planes.len()) * pixels;
         let mut chunk = vec![0.0f32; chunk_len];
-        let mut textured_chunk = vec![0.0f32; if switch.is_some() { chunk_len } else { 0 }];
+        let mut side_chunks: Vec<Vec<f32>> = side_filters.iter().map(|_| vec![0.0f32; chunk_len]).collect();
         let mut start = 0;
         while start < planes.len() {
             let end = (start + chunk_planes).min(planes.len());
-            let buf = &mut chunk[..(end - start) * pixels];
-            let textured_len = if switch.is_some() { buf.len() } else { 0 };
-            let textured_buf = &mut textured_chunk[..textured_len];
-            let mut textured_calls = textured_buf.chunks_mut(per_call * pixels);
+            let len = (end - start) * pixels;
+            let buf = &mut chunk[..len];
+            let mut side_calls: Vec<_> = side_chunks
+                .iter_mut()
+                .map(|c| c[..len].chunks_mut(per_call * pixels))
+                .collect();
             let calls: Vec<PlaneCall> = buf
                 .chunks_mut(per_call * pixels)
                 .enumerate()
-                .map(|(i, b)| (start + i * per_call, b, textured_calls.next()))
+                .map(|(i, b)| {
+                    let copies = side_calls.iter_mut().filter_map(|c| c.next()).collect();
+                    (start + i * per_call, b, copies)
+                })
                 .collect();
-            let run_call = |(first, out, textured_out): PlaneCall| -> Result<()> {
+            let run_call = |(first, out, copies): PlaneCall| -> Result<()> {
                 let n = out.len() / pixels;
                 prepared.cost_planes(first..first + n, out)?;
-                if let (Some(t), Some(copy)) = (switch, textured_out) {
+                for (filter, copy) in side_filters.iter().zip(copies) {
                     copy.copy_from_slice(out);
                     for slice in copy.chunks_exact_mut(pixels) {
-                        t.filter.apply(slice, &reference.image.data, w, h);
+                        filter.apply(slice, &reference.image.data, w, h);
                     }
                 }
                 if self.options.box_filter > 1 {
@@ -222,17 +275,19 @@ impl PlaneSweep {
                 calls.into_iter().try_for_each(run_call)?;
             }
             winner.fold(buf);
-            if let Some(tw) = textured_winner.as_mut() {
-                tw.fold(textured_buf);
+            for (side, copy) in side_winners.iter_mut().zip(&side_chunks) {
+                side.fold(&copy[..len]);
             }
             bar.inc((end - start) as u64);
             start = end;
         }
         bar.finish_and_clear();
         let mut maps = winner.finish(self.options.subpixel);
+        let mut side_maps = side_winners.into_iter().map(|s| s.finish(self.options.subpixel));
         let mut scene_choice = None;
-        if let (Some(t), Some(tw)) = (switch, textured_winner) {
-            let mut textured_maps = tw.finish(self.options.subpixel);
+        if let Some(t) = switch
+            && let Some(mut textured_maps) = side_maps.next()
+        {
             let choice = t.choose(&textured_maps);
             if choice.textured {
                 // A small filter leaves the unscored border band (the network's window) empty
@@ -242,23 +297,10 @@ impl PlaneSweep {
             }
             scene_choice = Some(choice);
         }
-        let depth = maps
-            .plane
-            .iter()
-            .map(|&p| {
-                if p.is_finite() {
-                    planes.depth_at(p as f64) as f32
-                } else {
-                    0.0
-                }
-            })
-            .collect();
         Ok(SweepResult {
-            depth: DepthMap::from_vec(w, h, depth),
-            confidence: DepthMap::from_vec(w, h, maps.confidence),
-            plane: maps.plane,
-            cost: maps.cost,
             scene_choice,
+            extra: side_maps.map(|m| SweepResult::from_maps(m, planes, w, h)).collect(),
+            ..SweepResult::from_maps(maps, planes, w, h)
         })
     }
 }
