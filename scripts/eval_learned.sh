@@ -1,11 +1,12 @@
 #!/usr/bin/env bash
 # The learned similarity against the BEST classic configuration chosen on the same data, on
 # scenes held out of training, at the same resolution and planes, for 3, 5 and 9 views (9 only
-# where the scene has ≥ 9 views). One sweep per similarity × window × consensus gives every
-# BOXES filter (`mpsim infer --also-filters`: each map exactly its own sweep). The classic grid: SAD/ZNCC × window {5, 9, 15, 32} ×
+# where the scene has ≥ 9 views). The classic grid: SAD/ZNCC × window {5, 9, 15, 32} ×
 # consensus {mean, bestk:2} × box filter {none, 5} (bestk:2 is left out at 3 views, where it is
-# the mean of the same two pairs). Choosing the classic configuration on the evaluation data
-# favours the classic side; the learned side has one fixed model.
+# the mean of the same two pairs). One sweep per similarity × window × consensus gives every
+# BOXES filter (`mpsim infer --also-filters`: each map exactly the one its own sweep gives).
+# Choosing the classic configuration on the evaluation data favours the classic side; the
+# learned side has one fixed model.
 #
 # Metrics (one per scene family, both over all GT-valid pixels; a pixel without an estimate is
 # a miss):
@@ -26,11 +27,17 @@
 #   MODEL      model.bpk for the learned runs (default: none, i.e. mpsim's default model)
 #   DATA       shared data (default ../shared/data)
 #   OUT        output folder (default out/eval_learned; the first argument wins)
-#   PARTS      scene groups to run (default "mb2005 mb2006 hololens sun3d")
+#   PARTS      scene groups to run (default "mb2005 mb2006 hololens sun3d"; "custom": SCENES)
+#   SCENES     your own scenes with GT depth maps, for PARTS "custom": space-separated
+#              DIR:REFS:METRIC entries, REFS comma-separated reference views, METRIC bad2
+#              (100 − "≤2 planes %": 2 px of disparity on a Middlebury-style rig at 256
+#              planes) or rel5 (≤5 % of the GT depth); the layout is detected; a scene's
+#              metric is the mean over its REFS. Views a scene lacks fail their runs (set
+#              VIEWS), e.g. SCENES="/data/kitchen:12,40:rel5 /data/rig:1:bad2" PARTS=custom
 #   PLANES     depth planes (default 256; bad-2 = 100 − "≤2 planes %" holds only at 256)
 #   SCALE      one image scale for every part, overriding the three below
 #   SCALE_MB2005 (default 0.5), SCALE_MB2006 (default 1: the folders are ThirdSize already),
-#   SCALE_VIDEO (default 0.5)
+#   SCALE_VIDEO (default 0.5), SCALE_CUSTOM (default 0.5)
 #   MB2005_SCENES "Art", MB2006_SCENES "Midd2 Rocks1 Wood2"
 #   MB_REFS    Middlebury reference views (default "1"; "1 5": both views with GT, a scene's
 #              metric is then the mean over them, as over a video's frames)
@@ -64,6 +71,8 @@ PLANES=${PLANES:-256}
 SCALE_MB2005=${SCALE:-${SCALE_MB2005:-0.5}}
 SCALE_MB2006=${SCALE:-${SCALE_MB2006:-1}}
 SCALE_VIDEO=${SCALE:-${SCALE_VIDEO:-0.5}}
+SCALE_CUSTOM=${SCALE:-${SCALE_CUSTOM:-0.5}}
+SCENES=${SCENES:-}
 MB2005_SCENES=${MB2005_SCENES:-Art}
 MB2006_SCENES=${MB2006_SCENES:-Midd2 Rocks1 Wood2}
 MB_REFS=${MB_REFS:-1}
@@ -241,7 +250,28 @@ if [ "$TABLE_ONLY" != 1 ]; then
             unit sun3d SUN3D "$DATA/sun3d/fragment-1" video "$f" "$v" "$SCALE_VIDEO" rel5
           done
         done ;;
-      *) echo "unknown part '$part' (parts: mb2005 mb2006 hololens sun3d)" >&2; exit 2 ;;
+      custom)
+        [ -n "$SCENES" ] || { echo "PARTS custom needs SCENES=\"DIR:REFS:METRIC ...\"" >&2; exit 2; }
+        tags=()
+        for e in $SCENES; do
+          IFS=: read -r dir refs metric extra <<<"$e"
+          if [ -z "$refs" ] || [ -n "$extra" ] || { [ "$metric" != bad2 ] && [ "$metric" != rel5 ]; }; then
+            echo "SCENES entry '$e': expected DIR:REFS:METRIC with METRIC bad2 or rel5" >&2
+            exit 2
+          fi
+          [ -d "$dir" ] || { echo "SCENES entry '$e': $dir is not a folder" >&2; exit 2; }
+          tags+=("$(basename "$dir")")
+        done
+        start_part custom "${tags[@]}"
+        for e in $SCENES; do
+          IFS=: read -r dir refs metric <<<"$e"
+          for r in ${refs//,/ }; do
+            for v in $VIEWS; do
+              unit custom "$(basename "$dir")" "$dir" "" "$r" "$v" "$SCALE_CUSTOM" "$metric"
+            done
+          done
+        done ;;
+      *) echo "unknown part '$part' (parts: mb2005 mb2006 hololens sun3d custom)" >&2; exit 2 ;;
     esac
   done
 fi
