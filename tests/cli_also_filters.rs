@@ -162,3 +162,42 @@ fn also_filters_refuses_what_would_differ_or_collide_before_sweeping() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success() && err.contains("the folder of --out"), "{err}");
 }
+
+#[test]
+fn bench_times_one_sweep_with_every_filter_against_one_sweep_per_filter() {
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("bench.json");
+    let o = Command::new(common::mpsim_bin())
+        .args([
+            "bench",
+            "--suite",
+            "filters",
+            "--similarities",
+            "zncc",
+            "--windows",
+            "5",
+        ])
+        .args(["--planes", "8", "--scale", "0.3", "--filters", "0,5,9g64", "--scene"])
+        .arg(art_sample())
+        .arg("--json")
+        .arg(&json)
+        .output()
+        .unwrap();
+    ok(&o);
+    let table = String::from_utf8_lossy(&o.stdout);
+    assert!(table.contains("| zncc-5-mean") && table.contains("| 3 "), "{table}");
+    let rows: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let rows = rows["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 2, "{rows:?}");
+    assert!(
+        rows.iter()
+            .all(|r| r["suite"] == "filters" && r["seconds"].as_f64().is_some_and(|s| s > 0.0))
+    );
+    // A filter that does not parse is refused by name.
+    let o = Command::new(common::mpsim_bin())
+        .args(["bench", "--suite", "filters", "--filters", "5,x"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("cost filter 'x'"), "{err}");
+}

@@ -1,15 +1,19 @@
 //! `mpsim bench`: throughput tables. `classic`: the sweep (SAD, ZNCC at several windows) on a
 //! real scene, in pixel·plane·view evaluations per second. `learned`: training samples/s and
 //! learned-sweep scores/s for the paper and tiny networks, with counted GFLOP/s beside a
-//! matrix-multiply peak measured in the same run (`learned::bench`). `--json FILE` writes every
-//! measured row of both suites (and the learned rows by `torch_bench.py` key) to one file.
+//! matrix-multiply peak measured in the same run (`learned::bench`). `filters`: one sweep with
+//! every `--filters` map (`infer --also-filters`) against one sweep per filter, same costs and
+//! same run. `--json FILE` writes every measured row of the suites (and the learned rows by
+//! `torch_bench.py` key) to one file.
 
 use crate::bench::{Throughput, measure, table};
 use crate::depth_job::{DepthJobSpec, Similarity, build_cost, prepare, thread_pool};
 use crate::error::{Error, Result};
 use crate::learned::backend::BackendKind;
 use crate::learned::bench::{DepthMapBench, LearnedBench, LearnedBenchOptions, run_learned_bench};
+use crate::sweep::cost_filter::CostFilter;
 use crate::sweep::plane_sweep::SweepOptions;
+use crate::table::Table;
 use std::path::PathBuf;
 
 #[derive(clap::Args, Debug, Clone)]
@@ -71,12 +75,22 @@ pub struct BenchArgs {
     /// Backend for the learned benchmark.
     #[arg(long, value_enum, default_value_t = BackendKind::Flex)]
     pub backend: BackendKind,
+    /// Cost filters of the filters suite ("N": N×N box, "NgE": guided; the first
+    /// --similarities and --windows entry is the cost; default: the video grid's 16).
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "0,5,7,9,11,15,21,31,9g64,15g16,15g64,15g256,21g64,21g256,31g16,31g64"
+    )]
+    pub filters: Vec<CostFilter>,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum Suite {
     Classic,
     Learned,
+    /// One sweep with every --filters map against one sweep per filter.
+    Filters,
 }
 
 fn default_scene() -> PathBuf {
@@ -178,6 +192,9 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         let rows = pool.install(|| bench(&args))?;
         json.rows.extend(classic_rows(&rows));
     }
+    if args.suite.contains(&Suite::Filters) {
+        json.rows.extend(pool.install(|| bench_filters(&args))?);
+    }
     if args.suite.contains(&Suite::Learned) {
         let opts = LearnedBenchOptions {
             backend: args.backend,
@@ -218,19 +235,18 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// The classic suite: prints its table and returns the rows.
-fn bench(args: &BenchArgs) -> Result<Vec<Throughput>> {
+/// The job of a classic row: `similarity` with `window` on the benchmark's scene and view.
+fn bench_spec(args: &BenchArgs, similarity: Similarity, window: usize) -> Result<DepthJobSpec> {
     if args.windows.is_empty() || args.similarities.is_empty() {
         return Err(Error::config("--windows and --similarities need at least one value"));
     }
-    let consensus = args.consensus.parse()?;
-    let infer = |similarity: Similarity, window: usize| DepthJobSpec {
+    Ok(DepthJobSpec {
         format: args.format.clone(),
         views: args.views,
         planes: args.planes,
         window: Some(window),
         scale: args.scale,
-        consensus,
+        consensus: args.consensus.parse()?,
         sources: args.sources.clone(),
         tile: 128,
         ..DepthJobSpec::new(
@@ -238,9 +254,101 @@ fn bench(args: &BenchArgs) -> Result<Vec<Throughput>> {
             args.reference.clone(),
             similarity,
         )
+    })
+}
+
+/// The filters suite: the first similarity and window, swept once with every `--filters` map
+/// and once per filter (each the fastest of `--repeats`); prints its table, returns the rows.
+fn bench_filters(args: &BenchArgs) -> Result<Vec<BenchRow>> {
+    let (similarity, window) = match (args.similarities.first(), args.windows.first()) {
+        (Some(s), Some(w)) => (*s, *w),
+        _ => return Err(Error::config("--windows and --similarities need at least one value")),
     };
+    let Some((first, rest)) = args.filters.split_first() else {
+        return Err(Error::config("--filters needs at least one filter"));
+    };
+    let spec = bench_spec(args, similarity, window)?;
+    let prep = prepare(&spec)?;
+    let views = prep.views();
+    let cost = build_cost(&spec, views.sources.len())?;
+    let repeats = args.repeats.unwrap_or(1);
+    let alone = |f: &CostFilter| SweepOptions {
+        box_filter: f.size,
+        guided_eps: f.guided_eps,
+        ..SweepOptions::default()
+    };
+    let together = SweepOptions {
+        extra_filters: rest.to_vec(),
+        ..alone(first)
+    };
+    let one = measure(&views, &prep.planes, cost.as_ref(), &together, repeats)?;
+    let mut each = 0.0;
+    for f in &args.filters {
+        each += measure(&views, &prep.planes, cost.as_ref(), &alone(f), repeats)?.seconds;
+    }
+    let n = args.filters.len();
+    let mut t = Table::new([
+        "similarity",
+        "image",
+        "planes",
+        "filters",
+        "one sweep, every filter (s)",
+        "one sweep per filter (s)",
+        "ratio",
+    ]);
+    t.push([
+        one.cost.clone(),
+        format!("{}×{}", one.width, one.height),
+        one.planes.to_string(),
+        n.to_string(),
+        format!("{:.2}", one.seconds),
+        format!("{each:.2}"),
+        format!("{:.2}×", each / one.seconds),
+    ]);
+    println!(
+        "\nCost filters from one sweep (--also-filters) on {} view {} at scale {} ({} threads)\n",
+        prep.scene.name,
+        views.reference.name,
+        args.scale,
+        rayon::current_num_threads()
+    );
+    print!("{}", t.to_markdown());
+    let row = |measurement: String, seconds: f64| BenchRow {
+        suite: "filters".into(),
+        model: one.cost.clone(),
+        measurement,
+        key: None,
+        throughput: n as f64 / seconds,
+        unit: "depth maps/s".into(),
+        gflops: None,
+        percent_of_peak: None,
+        peak_gflops: None,
+        seconds: Some(seconds),
+    };
+    Ok(vec![
+        row(
+            format!(
+                "one sweep with {n} filters (--also-filters), {}×{}",
+                one.width, one.height
+            ),
+            one.seconds,
+        ),
+        row(
+            format!("{n} sweeps, one per filter, {}×{}", one.width, one.height),
+            each,
+        ),
+    ])
+}
+
+/// The classic suite: prints its table and returns the rows.
+fn bench(args: &BenchArgs) -> Result<Vec<Throughput>> {
+    let infer = |similarity: Similarity, window: usize| bench_spec(args, similarity, window);
     let max_window = args.windows.iter().copied().max().unwrap_or(1);
-    let prep = prepare(&infer(args.similarities[0], max_window))?;
+    let first = *args
+        .similarities
+        .first()
+        .ok_or_else(|| Error::config("--windows and --similarities need at least one value"))?;
+    let prep = prepare(&infer(first, max_window)?)?;
     let views = prep.views();
     let mut rows: Vec<Throughput> = Vec::new();
     for &similarity in &args.similarities {
@@ -248,7 +356,7 @@ fn bench(args: &BenchArgs) -> Result<Vec<Throughput>> {
         let learned = matches!(similarity, Similarity::Learned | Similarity::LearnedStereo);
         let windows = if learned { &args.windows[..1] } else { &args.windows[..] };
         for &window in windows {
-            let cost = build_cost(&infer(similarity, window), views.sources.len())?;
+            let cost = build_cost(&infer(similarity, window)?, views.sources.len())?;
             let row = measure(
                 &views,
                 &prep.planes,
