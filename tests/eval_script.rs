@@ -29,6 +29,12 @@ fn script(out: &Path, envs: &[(&str, &str)]) -> std::process::Output {
 
 #[test]
 fn eval_learned_on_a_scene_of_your_own_prints_one_table() {
+    // The script builds its table with python3 (as the README says); without one there is
+    // nothing to run.
+    if Command::new("python3").arg("--version").output().is_err() {
+        eprintln!("skipped: scripts/eval_learned.sh needs python3, and there is none on PATH");
+        return;
+    }
     let dir = tempfile::tempdir().unwrap();
     let sample = Path::new(env!("CARGO_MANIFEST_DIR")).join("data/sample/Art-third");
     let scenes = format!("{}:1:bad2", sample.display());
