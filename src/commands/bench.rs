@@ -235,11 +235,17 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The first --similarities and --windows entries (the filters suite's cost, the classic
+/// suite's scene preparation); refused when either list is empty.
+fn first_cost(args: &BenchArgs) -> Result<(Similarity, usize)> {
+    match (args.similarities.first(), args.windows.first()) {
+        (Some(s), Some(w)) => Ok((*s, *w)),
+        _ => Err(Error::config("--windows and --similarities need at least one value")),
+    }
+}
+
 /// The job of a classic row: `similarity` with `window` on the benchmark's scene and view.
 fn bench_spec(args: &BenchArgs, similarity: Similarity, window: usize) -> Result<DepthJobSpec> {
-    if args.windows.is_empty() || args.similarities.is_empty() {
-        return Err(Error::config("--windows and --similarities need at least one value"));
-    }
     Ok(DepthJobSpec {
         format: args.format.clone(),
         views: args.views,
@@ -260,10 +266,7 @@ fn bench_spec(args: &BenchArgs, similarity: Similarity, window: usize) -> Result
 /// The filters suite: the first similarity and window, swept once with every `--filters` map
 /// and once per filter (each the fastest of `--repeats`); prints its table, returns the rows.
 fn bench_filters(args: &BenchArgs) -> Result<Vec<BenchRow>> {
-    let (similarity, window) = match (args.similarities.first(), args.windows.first()) {
-        (Some(s), Some(w)) => (*s, *w),
-        _ => return Err(Error::config("--windows and --similarities need at least one value")),
-    };
+    let (similarity, window) = first_cost(args)?;
     let Some((first, rest)) = args.filters.split_first() else {
         return Err(Error::config("--filters needs at least one filter"));
     };
@@ -342,12 +345,9 @@ fn bench_filters(args: &BenchArgs) -> Result<Vec<BenchRow>> {
 
 /// The classic suite: prints its table and returns the rows.
 fn bench(args: &BenchArgs) -> Result<Vec<Throughput>> {
+    let (first, _) = first_cost(args)?;
     let infer = |similarity: Similarity, window: usize| bench_spec(args, similarity, window);
     let max_window = args.windows.iter().copied().max().unwrap_or(1);
-    let first = *args
-        .similarities
-        .first()
-        .ok_or_else(|| Error::config("--windows and --similarities need at least one value"))?;
     let prep = prepare(&infer(first, max_window)?)?;
     let views = prep.views();
     let mut rows: Vec<Throughput> = Vec::new();
