@@ -25,6 +25,7 @@ use crate::sweep::cost::{PlaneCost, SweepViews};
 use crate::sweep::cost_filter::{CostFilter, TexturedBox, filter_reach};
 use crate::sweep::depth_planes::DepthPlanes;
 use crate::sweep::descriptor::DescriptorCost;
+use crate::sweep::multi_scale::MultiScaleCost;
 use crate::sweep::pairwise::{check_window, check_window_fits};
 use crate::sweep::plane_sweep::{PlaneSweep, SweepOptions, SweepResult};
 use crate::sweep::sad::Sad;
@@ -119,6 +120,11 @@ pub struct DepthJobSpec {
     /// `--blend-box M`: the blended ZNCC box-filtered with M on its own, the learned term with
     /// `box_filter`, before the sum (None: the sum gets `box_filter`).
     pub blend_box: Option<usize>,
+    /// `--coarse-weight W`: the cost plus W × the same cost on the views resampled by
+    /// `coarse_scale`, per pixel and plane ([`MultiScaleCost`]).
+    pub coarse_weight: Option<f32>,
+    /// `--coarse-scale S`: the coarse term's resolution relative to the sweep's (default 0.5).
+    pub coarse_scale: f64,
     /// `--view-groups G`: the learned network on G groups of sources, combined by the consensus.
     pub view_groups: Option<usize>,
     /// `--group-consensus`: how the groups combine instead (None: `consensus`, which then
@@ -196,6 +202,8 @@ impl DepthJobSpec {
             blend_zncc: None,
             blend_window: 5,
             blend_box: None,
+            coarse_weight: None,
+            coarse_scale: 0.5,
             view_groups: None,
             group_consensus: None,
             group_decay: None,
@@ -279,6 +287,9 @@ impl DepthJobSpec {
             && !(t.is_finite() && t > 0.0)
         {
             return Err(Error::config(format!("--error-threshold must be > 0, got {t}")));
+        }
+        if let Some(w) = self.coarse_weight {
+            crate::sweep::multi_scale::check_coarse(self.coarse_scale, w)?;
         }
         Ok(())
     }
@@ -430,6 +441,12 @@ pub fn build_cost(spec: &DepthJobSpec, sources: usize) -> Result<Box<dyn PlaneCo
                 Box::new(cost)
             }
         }
+    };
+    // The coarse term is the similarity's own cost, inside a --blend-zncc: the blend's ZNCC is
+    // there for the depth edges, which a coarse copy of it would blur (validation, README).
+    let cost: Box<dyn PlaneCost> = match spec.coarse_weight {
+        Some(w) => Box::new(MultiScaleCost::new(cost, spec.coarse_scale, w)?),
+        None => cost,
     };
     Ok(match spec.blend_zncc {
         None => cost,
@@ -655,6 +672,7 @@ pub fn job_sizes(
         cost,
         resident_bytes,
         side_winners: usize::from(spec.textured_scene.is_some()) + spec.also_filters.len(),
+        coarse_scale: spec.coarse_weight.map(|_| spec.coarse_scale),
     })
 }
 

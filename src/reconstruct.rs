@@ -128,6 +128,7 @@ fn settings(args: &DepthJobSpec) -> serde_json::Value {
         "learned_cost": format!("{:?}", args.learned_cost),
         "blend_zncc": args.blend_zncc.map(|w| (w, args.blend_window)),
         "blend_box": args.blend_box,
+        "coarse": args.coarse_weight.map(|w| (w, args.coarse_scale)),
         "subpixel": args.subpixel,
         "version": env!("CARGO_PKG_VERSION"),
     })

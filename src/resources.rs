@@ -215,6 +215,9 @@ pub struct JobSizes {
     /// `--textured-scene-filter` and `--also-filters`: one more winner-take-all over one more
     /// chunk of slices each.
     pub side_winners: usize,
+    /// `--coarse-scale` of a `--coarse-weight` term (None: none): the cost once more on views
+    /// resampled by it, its every plane held at once.
+    pub coarse_scale: Option<f64>,
 }
 
 impl JobSizes {
@@ -373,6 +376,13 @@ pub fn estimate_memory(s: &JobSizes) -> MemoryEstimate {
             what: "the side filters' winners and cost slices (textured-scene, --also-filters)",
             bytes: s.side_winners as f64 * px * (WINNER_BYTES_PER_PIXEL + chunk_planes * f),
             options: &["--textured-scene-filter", "--also-filters", "--scale"],
+        });
+    }
+    if let Some(c) = s.coarse_scale {
+        sweep.push(Part {
+            what: "the --coarse-weight term's views and its costs of every plane",
+            bytes: px * c * c * (s.views as f64 * VIEW_BYTES_PER_PIXEL + s.planes as f64 * f),
+            options: &["--coarse-scale", "--planes", "--scale"],
         });
     }
     let acc = if s.best_k > 0 { f * s.best_k as f64 } else { 6.0 };
@@ -651,6 +661,17 @@ pub fn format_seconds(s: f64) -> String {
 
 /// Time of the sweep of `s` at the conservative [`rates`] (see the module docs).
 pub fn estimate_time(s: &JobSizes) -> TimeEstimate {
+    let single = estimate_time_one_scale(s);
+    // A --coarse-weight term is the same sweep once more on c² of the pixels.
+    let more = s.coarse_scale.map_or(1.0, |c| 1.0 + c * c);
+    TimeEstimate {
+        seconds: single.seconds * more,
+        evaluations: single.evaluations * more,
+        flops: single.flops.map(|(flops, rate)| (flops * more, rate)),
+    }
+}
+
+fn estimate_time_one_scale(s: &JobSizes) -> TimeEstimate {
     let workers = s.threads.clamp(1, s.cores.max(1)) as f64;
     let evaluations = s.evaluations();
     let at = |rate: f64| evaluations / (rate * workers);
@@ -744,6 +765,7 @@ mod tests {
             cost,
             resident_bytes: 0.0,
             side_winners: 0,
+            coarse_scale: None,
         }
     }
 

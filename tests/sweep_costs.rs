@@ -695,3 +695,29 @@ fn source_weights_weigh_each_pair_in_the_mean() {
         "{err}"
     );
 }
+
+/// `--coarse-weight`: the job scores the cost once more on the views at half size and adds it
+/// (the record's cost names both terms); a coarse scale that is not coarser is refused before
+/// any view is read.
+#[test]
+fn coarse_weight_adds_the_half_size_cost_and_refuses_bad_scales() {
+    let sample = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("data/sample/Art-third");
+    let mut spec = mpsim::depth_job::DepthJobSpec::new(&sample, "1", mpsim::depth_job::Similarity::Zncc);
+    spec.planes = 16;
+    spec.window = Some(5);
+    spec.coarse_weight = Some(1.0);
+    let job = mpsim::depth_job::sweep(&spec).unwrap();
+    let cost = job.record.cost.clone().unwrap_or_default();
+    assert!(cost.contains("+1·0.5×("), "{cost}");
+    let scored = job.result.depth.data.iter().filter(|d| **d > 0.0).count();
+    assert!(
+        scored * 10 > job.result.depth.data.len() * 9,
+        "{scored} pixels with a depth"
+    );
+    for bad in [1.0, 0.0, 2.0] {
+        spec.coarse_scale = bad;
+        spec.scene = "/nonexistent/scene".into();
+        let err = mpsim::depth_job::sweep(&spec).err().expect("refused").to_string();
+        assert!(err.contains("--coarse-scale"), "{bad}: {err}");
+    }
+}

@@ -178,6 +178,15 @@ pub struct SweepArgs {
     /// cost with --box-filter, before the sum (default: the sum gets --box-filter).
     #[arg(long, value_name = "M", requires = "blend_zncc")]
     pub blend_box: Option<usize>,
+    /// Beyond the paper: add W × the similarity's cost on the views resampled by
+    /// --coarse-scale, per pixel and plane, before --box-filter (a --blend-zncc term stays at
+    /// full size): the network then also sees twice as far at 0.5, without retraining. Off in
+    /// every preset: it did not help on the validation frames (README, "A coarser second pass").
+    #[arg(long, value_name = "W")]
+    pub coarse_weight: Option<f32>,
+    /// The coarse term's resolution relative to the sweep's (default 0.5).
+    #[arg(long, value_name = "S", requires = "coarse_weight")]
+    pub coarse_scale: Option<f64>,
     /// What computes the learned scores: host GEMMs (auto on CPU) or burn's own forward.
     #[arg(long, value_enum, default_value_t = Engine::Auto)]
     pub engine: Engine,
@@ -292,6 +301,8 @@ impl SweepArgs {
             blend_zncc: self.blend_zncc,
             blend_window: self.blend_window.unwrap_or(5),
             blend_box: self.blend_box,
+            coarse_weight: self.coarse_weight,
+            coarse_scale: self.coarse_scale.unwrap_or(0.5),
             view_groups: self.view_groups,
             group_decay: self.group_decay,
             group_consensus: self
