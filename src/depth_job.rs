@@ -148,20 +148,27 @@ impl DepthJobSpec {
     /// The sweep's own options for this job (`mpsim infer` and `mpsim reconstruct` alike). With
     /// `--blend-box` the blend box-filters its two terms itself, so the sweep filters nothing.
     pub fn sweep_options(&self) -> SweepOptions {
+        let given = self.given_sweep_options();
+        if self.blend_box.is_none() {
+            return given;
+        }
         SweepOptions {
-            box_filter: if self.blend_box.is_some() { 0 } else { self.box_filter },
+            box_filter: 0,
+            guided_eps: None,
+            textured_scene: None,
+            ..given
+        }
+    }
+
+    /// The sweep options as the flags give them, before `--blend-box` takes the filtering over:
+    /// what [`prepare`] checks against the reference's size (the blend filters with these sizes).
+    fn given_sweep_options(&self) -> SweepOptions {
+        SweepOptions {
+            box_filter: self.box_filter,
             subpixel: self.subpixel,
             textured_box: self.textured_box,
-            guided_eps: if self.blend_box.is_some() {
-                None
-            } else {
-                self.guided_eps
-            },
-            textured_scene: if self.blend_box.is_some() {
-                None
-            } else {
-                self.textured_scene
-            },
+            guided_eps: self.guided_eps,
+            textured_scene: self.textured_scene,
             extra_filters: self.also_filters.clone(),
         }
     }
@@ -589,15 +596,8 @@ pub fn prepare_scene(spec: &DepthJobSpec, full: Scene) -> Result<PreparedSweep> 
     };
     let reference = &scene.views[0].image;
     check_window_fits(spec.window(), reference.width, reference.height)?;
-    SweepOptions {
-        box_filter: spec.box_filter,
-        subpixel: spec.subpixel,
-        textured_box: spec.textured_box,
-        guided_eps: spec.guided_eps,
-        textured_scene: spec.textured_scene,
-        extra_filters: spec.also_filters.clone(),
-    }
-    .validate_for(reference.width, reference.height)?;
+    spec.given_sweep_options()
+        .validate_for(reference.width, reference.height)?;
     Ok(PreparedSweep {
         scene,
         reference: 0,
