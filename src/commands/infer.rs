@@ -181,7 +181,7 @@ pub struct SweepArgs {
     /// Beyond the paper: add W × the similarity's cost on the views resampled by
     /// --coarse-scale, per pixel and plane, before --box-filter (a --blend-zncc term stays at
     /// full size): the network then also sees twice as far at 0.5, without retraining. Off in
-    /// every preset: it did not help on the validation frames (README, "A coarser second pass").
+    /// every preset: it did not help on the validation frames (README, "A coarser second pass …").
     #[arg(long, value_name = "W")]
     pub coarse_weight: Option<f32>,
     /// The coarse term's resolution relative to the sweep's (default 0.5).
