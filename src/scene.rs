@@ -24,6 +24,22 @@ pub struct View {
     pub depth_range: Option<DepthRange>,
 }
 
+impl View {
+    /// The view resampled by `s` (image, colour, camera and GT depth together).
+    pub fn scaled(&self, s: f64) -> View {
+        let image = self.image.scaled(s);
+        View {
+            name: self.name.clone(),
+            path: self.path.clone(),
+            rgb: scale_rgb(&self.rgb, s),
+            camera: self.camera.scaled(s, image.width, image.height),
+            gt_depth: self.gt_depth.as_ref().map(|d| d.scaled(s)),
+            depth_range: self.depth_range,
+            image,
+        }
+    }
+}
+
 #[cfg(test)]
 impl View {
     /// A black w×h view with an identity camera at the origin and no GT: for unit tests of
@@ -149,23 +165,7 @@ impl Scene {
         if (s - 1.0).abs() < 1e-12 {
             return self.clone();
         }
-        let views = self
-            .views
-            .iter()
-            .map(|v| {
-                let image = v.image.scaled(s);
-                let camera = v.camera.scaled(s, image.width, image.height);
-                View {
-                    name: v.name.clone(),
-                    path: v.path.clone(),
-                    rgb: scale_rgb(&v.rgb, s),
-                    camera,
-                    gt_depth: v.gt_depth.as_ref().map(|d| d.scaled(s)),
-                    depth_range: v.depth_range,
-                    image,
-                }
-            })
-            .collect();
+        let views = self.views.iter().map(|v| v.scaled(s)).collect();
         Scene { views, ..self.clone() }
     }
 }

@@ -15,7 +15,6 @@
 //! fine sweep's pixels, and a quarter of its memory if it were held whole.
 
 use crate::error::{Error, Result};
-use crate::gray_image::scale_rgb;
 use crate::scene::View;
 use crate::sweep::cost::{PlaneCost, PreparedCost, SweepViews};
 use crate::sweep::depth_planes::DepthPlanes;
@@ -52,20 +51,6 @@ pub fn check_coarse(scale: f64, weight: f32) -> Result<()> {
         )));
     }
     Ok(())
-}
-
-/// `v` resampled by `s`: image, colour and camera together (as [`crate::scene::Scene::scaled`]).
-fn resampled(v: &View, s: f64) -> View {
-    let image = v.image.scaled(s);
-    View {
-        name: v.name.clone(),
-        path: v.path.clone(),
-        rgb: scale_rgb(&v.rgb, s),
-        camera: v.camera.scaled(s, image.width, image.height),
-        gt_depth: None,
-        depth_range: v.depth_range,
-        image,
-    }
 }
 
 /// Every plane's costs of `cost` on `views`, plane-major ([planes, W·H]).
@@ -123,8 +108,8 @@ impl PlaneCost for MultiScaleCost {
 
     fn prepare<'a>(&'a self, views: &'a SweepViews<'a>, planes: &'a DepthPlanes) -> Result<Box<dyn PreparedCost + 'a>> {
         let fine = self.cost.prepare(views, planes)?;
-        let reference = resampled(views.reference, self.scale);
-        let sources: Vec<View> = views.sources.iter().map(|v| resampled(v, self.scale)).collect();
+        let reference = views.reference.scaled(self.scale);
+        let sources: Vec<View> = views.sources.iter().map(|v| v.scaled(self.scale)).collect();
         let (cw, ch) = (reference.image.width, reference.image.height);
         let coarse_views = SweepViews {
             reference: &reference,
