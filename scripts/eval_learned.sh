@@ -20,7 +20,10 @@
 #   scripts/eval_learned.sh [OUT_DIR]        (default $OUT or out/eval_learned; needs ../shared/data)
 #
 # Prints ONE Markdown table at the end (also $OUT/summary.md, $OUT/summary.csv); the per-run
-# metrics are in $OUT/metrics-<scene>.csv (one CSV per scene: their units differ).
+# metrics are in $OUT/metrics-<scene>.csv (one CSV per scene: their units differ). Its last
+# column pairs the frames: the learned cost's mean lead over the best classic configuration
+# (positive: learned better), a 95 % bootstrap interval over the frames where there are ≥ 3,
+# and the frames it wins, so a scene's verdict can be told from its frame-to-frame noise.
 #
 # Environment:
 #   MPSIM      binary (default target/release/mpsim)
@@ -304,16 +307,33 @@ def metric_of(path, label, metric):
     v = float(r[col])
     return 100.0 - v if metric == "bad2" else v
 
-# (scene, views) → {(kind, config): [metric per frame]}, in the order runs were made.
+# (scene, views) → {(kind, config): {frame: metric}}.
 units, metric_kind, frames = {}, {}, {}
 for tsv in tsvs:
     with open(tsv) as f:
         for line in f:
             scene, metric, ref, views, kind, config, label, path = line.rstrip("\n").split("\t")
             key = (scene, int(views))
-            units.setdefault(key, {}).setdefault((kind, config), []).append(metric_of(path, label, metric))
+            units.setdefault(key, {}).setdefault((kind, config), {})[ref] = metric_of(path, label, metric)
             metric_kind[key] = metric
             frames.setdefault(key, set()).add(ref)
+
+import random
+def paired(metric, learned, classic):
+    """Per frame, learned's lead over the classic configuration (positive: learned better, in
+    the metric's points), as (frames won, mean lead, 95 % bootstrap interval of the mean lead;
+    None below 3 frames). The interval resamples frames (2000 draws, fixed seed), so it says how
+    much the mean could move with other frames of the same scene; it ignores that the classic
+    side was picked as the best of its grid on these very frames, which biases it upward."""
+    refs = sorted(learned)
+    lead = [(learned[r] - classic[r]) * (-1 if metric == "bad2" else 1) for r in refs]
+    won = sum(1 for d in lead if d > 0)
+    mean = sum(lead) / len(lead)
+    if len(lead) < 3:
+        return won, mean, None
+    rng = random.Random(2017)
+    draws = sorted(sum(rng.choice(lead) for _ in lead) / len(lead) for _ in range(2000))
+    return won, mean, (draws[49], draws[1949])
 
 better = lambda metric, a, b: a < b if metric == "bad2" else a > b
 table = []
@@ -322,13 +342,18 @@ for (scene, views), runs in units.items():
     n = len(frames[(scene, views)])
     mean = lambda xs: sum(xs) / len(xs)
     # Only configurations measured on every frame compete.
-    classic = {c: mean(v) for (k, c), v in runs.items() if k == "classic" and len(v) == n}
-    learned = [mean(v) for (k, c), v in runs.items() if k == "learned" and len(v) == n]
+    classic = {c: mean(list(v.values())) for (k, c), v in runs.items() if k == "classic" and len(v) == n}
+    learned_runs = [v for (k, c), v in runs.items() if k == "learned" and len(v) == n]
+    learned = [mean(list(v.values())) for v in learned_runs]
     best = None
     for c, v in classic.items():
         if best is None or better(metric, v, best[1]):
             best = (c, v)
     l = learned[0] if learned else None
+    lead = "n/a"
+    if best is not None and l is not None:
+        won, m, ci = paired(metric, learned_runs[0], runs[("classic", best[0])])
+        lead = f"{m:+.2f}" + (f" [{ci[0]:+.2f}, {ci[1]:+.2f}]" if ci else "") + f", {won}/{n}"
     if best is None and l is None:
         continue
     if best is None or l is None:
@@ -339,15 +364,19 @@ for (scene, views), runs in units.items():
         winner = "learned" if better(metric, l, best[1]) else "classic"
     table.append([scene, str(views), str(n), NAME[metric],
                   best[0] if best else "n/a", f"{best[1]:.2f}" if best else "n/a",
-                  f"{l:.2f}" if l is not None else "n/a", winner])
+                  f"{l:.2f}" if l is not None else "n/a", winner, lead])
 
-head = ["scene", "views", "frames", "metric", "best classic", "classic", "learned", "winner"]
+head = ["scene", "views", "frames", "metric", "best classic", "classic", "learned", "winner",
+        "learned's lead [95 % CI], frames won"]
 w = [max(len(r[i]) for r in table + [head]) for i in range(len(head))]
 fmt = lambda cells: "| " + " | ".join(c.ljust(w[i]) for i, c in enumerate(cells)) + " |"
 md = [fmt(head), "|" + "|".join("-" * (x + 2) for x in w) + "|"] + [fmt(r) for r in table]
 notes = ["", "bad-2: % of GT pixels > 2 px of full-resolution disparity off (lower is better); "
              "≤5 % of depth: % of GT pixels within 5 % of the GT depth (higher is better). "
-             "Several frames: mean over the frames; the best classic configuration is chosen on that mean."]
+             "Several frames: mean over the frames; the best classic configuration is chosen on that mean.",
+         "Lead: learned minus the best classic configuration per frame, in points, positive where learned is better; "
+             "the interval is a 95 % bootstrap over the frames (3 or more), and it ignores that the classic side "
+             "was chosen on these frames."]
 if align:
     notes.append("Scale-aligned (ALIGN=1): each depth map was multiplied by its median GT / predicted depth before measuring.")
 if planes != 256:

@@ -10,7 +10,9 @@ use crate::io::atomic::write_bytes_atomic;
 use crate::io::colmap_array::write_colmap_depth;
 use crate::io::pfm::write_pfm;
 use crate::learned::backend::BackendKind;
-use crate::learned::inference::{Cascade, Engine, LearnedCost, LearnedCostOptions, ScoreCost, rank_group_weights};
+use crate::learned::inference::{
+    Cascade, Engine, LearnedCost, LearnedCostOptions, MirrorAverage, ScoreCost, rank_group_weights,
+};
 use crate::learned::stereo::LearnedStereo;
 use crate::learned::view_groups::LearnedGroups;
 use crate::output::depth_png::{colorize_depth, encode_png};
@@ -25,6 +27,7 @@ use crate::sweep::cost::{PlaneCost, SweepViews};
 use crate::sweep::cost_filter::{CostFilter, TexturedBox, filter_reach};
 use crate::sweep::depth_planes::DepthPlanes;
 use crate::sweep::descriptor::DescriptorCost;
+use crate::sweep::mean_cost::MeanCost;
 use crate::sweep::multi_scale::MultiScaleCost;
 use crate::sweep::pairwise::{check_window, check_window_fits};
 use crate::sweep::plane_sweep::{PlaneSweep, SweepOptions, SweepResult};
@@ -125,6 +128,10 @@ pub struct DepthJobSpec {
     pub coarse_weight: Option<f32>,
     /// `--coarse-scale S`: the coarse term's resolution relative to the sweep's (default 0.5).
     pub coarse_scale: f64,
+    /// `--mirror-average`: the learned cost averaged with its mirrored networks' ([`MeanCost`]).
+    pub mirror_average: Option<MirrorAverage>,
+    /// `--ensemble-model`: more models whose learned costs join the mean ([`MeanCost`]).
+    pub ensemble: Vec<PathBuf>,
     /// `--view-groups G`: the learned network on G groups of sources, combined by the consensus.
     pub view_groups: Option<usize>,
     /// `--group-consensus`: how the groups combine instead (None: `consensus`, which then
@@ -210,6 +217,8 @@ impl DepthJobSpec {
             blend_window: 5,
             blend_box: None,
             coarse_weight: None,
+            mirror_average: None,
+            ensemble: Vec::new(),
             coarse_scale: 0.5,
             view_groups: None,
             group_consensus: None,
@@ -360,6 +369,14 @@ pub fn build_cost(spec: &DepthJobSpec, sources: usize) -> Result<Box<dyn PlaneCo
             spec.similarity.name()
         )));
     }
+    if (spec.mirror_average.is_some() || !spec.ensemble.is_empty())
+        && !matches!(spec.similarity, Similarity::Learned | Similarity::LearnedStereo)
+    {
+        return Err(Error::config(format!(
+            "--mirror-average and --ensemble-model average learned networks; --similarity {} has none",
+            spec.similarity.name()
+        )));
+    }
     if spec.view_groups.is_some() && spec.similarity != Similarity::Learned {
         return Err(Error::config(format!(
             "--view-groups splits the sources of --similarity learned; --similarity {} is not it",
@@ -432,20 +449,48 @@ pub fn build_cost(spec: &DepthJobSpec, sources: usize) -> Result<Box<dyn PlaneCo
                 Some(model) => LearnedCost::load(model, opts)?,
                 None => LearnedCost::load_shipped(opts)?,
             };
-            if spec.similarity == Similarity::LearnedStereo {
-                Box::new(LearnedStereo::new(cost, consensus)?)
-            } else if let Some(groups) = spec.view_groups.or_else(|| auto_view_groups(&cost, sources)) {
-                let group_consensus = spec.group_consensus.unwrap_or(consensus);
-                let decay = spec.group_decay.unwrap_or(match group_consensus {
-                    Consensus::Mean => DEFAULT_GROUP_DECAY,
-                    Consensus::BestK(_) => 1.0,
-                });
-                if decay != 1.0 {
-                    pair_weights = Some(rank_group_weights(sources, groups, decay));
+            let groups = match spec.similarity {
+                Similarity::LearnedStereo => None,
+                _ => spec.view_groups.or_else(|| auto_view_groups(&cost, sources)),
+            };
+            let group_consensus = spec.group_consensus.unwrap_or(consensus);
+            let decay = spec.group_decay.unwrap_or(match group_consensus {
+                Consensus::Mean => DEFAULT_GROUP_DECAY,
+                Consensus::BestK(_) => 1.0,
+            });
+            if let Some(groups) = groups
+                && decay != 1.0
+            {
+                pair_weights = Some(rank_group_weights(sources, groups, decay));
+            }
+            // The network as the job asks for it: on pairs, on groups of sources, or whole.
+            let wrap = |cost: LearnedCost| -> Result<Box<dyn PlaneCost>> {
+                Ok(match (spec.similarity, groups) {
+                    (Similarity::LearnedStereo, _) => Box::new(LearnedStereo::new(cost, consensus)?),
+                    (_, Some(groups)) => Box::new(LearnedGroups::weighted(cost, groups, group_consensus, decay)?),
+                    (_, None) => Box::new(cost),
+                })
+            };
+            let mut networks = vec![cost];
+            for model in &spec.ensemble {
+                let member = LearnedCost::load(model, networks[0].options().clone())?;
+                networks.push(member);
+            }
+            if let Some(mirrors) = spec.mirror_average {
+                let mut mirrored = Vec::new();
+                for net in &networks {
+                    for &(horizontal, vertical) in mirrors.mirrors() {
+                        mirrored.push(net.mirrored(horizontal, vertical)?);
+                    }
                 }
-                Box::new(LearnedGroups::weighted(cost, groups, group_consensus, decay)?)
+                networks.extend(mirrored);
+            }
+            if networks.len() == 1 {
+                wrap(networks.remove(0))?
             } else {
-                Box::new(cost)
+                Box::new(MeanCost::new(
+                    networks.into_iter().map(wrap).collect::<Result<Vec<_>>>()?,
+                )?)
             }
         }
     };
@@ -652,6 +697,8 @@ pub fn job_sizes(
                 pairs,
                 prune: spec.prune,
                 feature_warp: spec.feature_warp,
+                // Every member counted at the first model's size (an ensemble of one architecture).
+                networks: (1 + spec.ensemble.len()) * spec.mirror_average.map_or(1, MirrorAverage::networks),
             }
         }
     };

@@ -129,6 +129,8 @@ fn settings(args: &DepthJobSpec) -> serde_json::Value {
         "blend_zncc": args.blend_zncc.map(|w| (w, args.blend_window)),
         "blend_box": args.blend_box,
         "coarse": args.coarse_weight.map(|w| (w, args.coarse_scale)),
+        "mirror_average": args.mirror_average,
+        "ensemble": args.ensemble.iter().map(|m| m.display().to_string()).collect::<Vec<_>>(),
         "subpixel": args.subpixel,
         "version": env!("CARGO_PKG_VERSION"),
     })

@@ -187,6 +187,9 @@ pub enum CostShape {
         prune: Option<usize>,
         /// `--feature-warp S`: each source's branch once per depth map (S² maps), sampled per plane.
         feature_warp: Option<usize>,
+        /// Networks whose costs are averaged (`--mirror-average`: 2 or 4; else 1): each holds
+        /// its own features and does the whole network's work.
+        networks: usize,
     },
 }
 
@@ -433,8 +436,10 @@ pub fn estimate_memory(s: &JobSizes) -> MemoryEstimate {
             pairs,
             prune,
             feature_warp,
+            networks,
         } => {
             let ppc = planes_per_call.max(1) as f64;
+            let nets = networks.max(1) as f64;
             let groups = if pairs { s.sources() as f64 } else { 1.0 };
             let (xs, ys) = (net.tiles(s.width, tile), net.tiles(s.height, tile));
             // The reference branch per tile, overlap included.
@@ -443,7 +448,8 @@ pub fn estimate_memory(s: &JobSizes) -> MemoryEstimate {
                 .flat_map(|&(_, _, fh)| xs.iter().map(move |&(_, _, fw)| (fw * fh) as f64))
                 .sum::<f64>()
                 * net.channels2 as f64
-                * f;
+                * f
+                * nets;
             let anchors: f64 =
                 xs.iter().map(|t| t.0).sum::<usize>() as f64 * ys.iter().map(|t| t.0).sum::<usize>() as f64;
             let (tw, fw) = (
@@ -488,7 +494,8 @@ pub fn estimate_memory(s: &JobSizes) -> MemoryEstimate {
             });
             sweep.push(Part {
                 what: "cost slices and tile scores of one call",
-                bytes: ppc * (px + groups * anchors) * f,
+                // A mean of networks sums into one more slice of the call.
+                bytes: ppc * (px * if nets > 1.0 { 2.0 } else { 1.0 } + groups * anchors) * f,
                 options: &["--planes-per-call", "--scale"],
             });
             sweep.push(Part {
@@ -498,14 +505,17 @@ pub fn estimate_memory(s: &JobSizes) -> MemoryEstimate {
             });
             sweep.push(Part {
                 what: "model weights",
-                bytes: 3.0 * net.parameters as f64 * f,
+                bytes: 3.0 * net.parameters as f64 * f * nets,
                 options: &[],
             });
             if let Some(sub) = feature_warp {
                 let r = 2 * (net.kernel - 1); // the feature maps' margin, both sides
                 sweep.push(Part {
                     what: "source branch features (--feature-warp)",
-                    bytes: s.sources() as f64 * ((s.width + r) * (s.height + r) * sub * sub * net.channels2) as f64 * f,
+                    bytes: s.sources() as f64
+                        * ((s.width + r) * (s.height + r) * sub * sub * net.channels2) as f64
+                        * f
+                        * nets,
                     options: &["--scale", "--views"],
                 });
             }
@@ -710,9 +720,10 @@ fn estimate_time_one_scale(s: &JobSizes) -> TimeEstimate {
             pairs,
             prune,
             feature_warp,
+            networks,
             ..
         } => {
-            let flops = learned_sweep_flops(&net, tile, s, pairs, feature_warp);
+            let flops = learned_sweep_flops(&net, tile, s, pairs, feature_warp) * networks.max(1) as f64;
             let rate = rates::LEARNED_FLOPS * workers;
             let (share, cascade) = match prune {
                 None => (1.0, 0.0),
@@ -780,6 +791,7 @@ mod tests {
             pairs: false,
             prune,
             feature_warp: None,
+            networks: 1,
         };
         let half = |s: JobSizes| JobSizes {
             width: s.full_width / 2,
@@ -793,6 +805,7 @@ mod tests {
             pairs: true,
             prune: None,
             feature_warp: None,
+            networks: 1,
         };
         let cases = [
             (
@@ -897,6 +910,7 @@ mod tests {
                 pairs: false,
                 prune: Some(k),
                 feature_warp: None,
+                networks: 1,
             },
             ..base
         };
@@ -917,6 +931,7 @@ mod tests {
                 pairs: false,
                 prune: Some(8192),
                 feature_warp: None,
+                networks: 1,
             },
             ..art(463, 370, CostShape::Zncc { window: 9 })
         };
@@ -966,6 +981,7 @@ mod tests {
                 pairs: false,
                 prune,
                 feature_warp: None,
+                networks: 1,
             },
             ..art(463, 370, CostShape::Zncc { window: 9 })
         };

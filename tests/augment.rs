@@ -314,6 +314,8 @@ fn bad_augment_keys_name_the_file_and_the_key() {
             ("noise.toml", "noise_sigma = [-0.1, 0.1]\n", "noise_sigma"),
             ("noisep.toml", "noise_probability = -0.5\n", "noise_probability"),
             ("gain.toml", "gain = [0.0, 1.0]\n", "gain"),
+            ("mirror.toml", "mirror_probability = 2.0\n", "mirror_probability"),
+            ("vmirror.toml", "vertical_mirror_probability = -1\n", "vertical_mirror_probability"),
         ],
     );
     // Every key of the section parses; the default is off.
@@ -470,4 +472,54 @@ fn cross_epipolar_shift_moves_sources_across_the_line_only() {
     });
     let err = Augmenter::new(&bad, 3).unwrap_err();
     assert!(err.contains("cross_epipolar_shift"), "{err}");
+}
+
+/// `mirror_probability` / `vertical_mirror_probability` at 1 mirror every patch of every tuple
+/// the same way (the cut batch, columns or rows reversed, labels kept); at 0.5 some tuples are
+/// mirrored and some not, each tuple all or nothing.
+#[test]
+fn mirror_flips_whole_tuples() {
+    use mpsim::learned::augment::mirror_patch;
+    let scenes = std::slice::from_ref(art());
+    let specs = specs();
+    let plain = cut_batch(scenes, &specs, W);
+    for (h, v) in [(1.0, 0.0), (0.0, 1.0), (1.0, 1.0)] {
+        let config = only(|a| {
+            a.mirror_probability = h;
+            a.vertical_mirror_probability = v;
+        });
+        let aug = Augmenter::new(&config, 5).unwrap();
+        assert!(aug.is_active());
+        let b = cut_training_batch(scenes, &specs, W, &aug, 3);
+        assert_eq!(b.labels, plain.labels);
+        let mut expected = plain.patches.clone();
+        for p in expected.chunks_exact_mut(W * W) {
+            mirror_patch(p, W, h > 0.0, v > 0.0);
+        }
+        assert_eq!(b.patches, expected, "mirror ({h}, {v})");
+    }
+    // Twice the same mirror is the identity; a vertical mirror reverses the rows.
+    let p = patch(1);
+    let mut q = p.clone();
+    mirror_patch(&mut q, W, true, true);
+    assert_eq!(q[0], p[W * W - 1]);
+    mirror_patch(&mut q, W, true, true);
+    assert_eq!(q, p);
+    let mut r = p.clone();
+    mirror_patch(&mut r, W, false, true);
+    assert_eq!(&r[..W], &p[(W - 1) * W..]);
+
+    let config = only(|a| a.mirror_probability = 0.5);
+    let b = cut_training_batch(scenes, &specs, W, &Augmenter::new(&config, 5).unwrap(), 3);
+    let per = 5 * W * W;
+    let mut mirrored = 0;
+    for (got, cut) in b.patches.chunks_exact(per).zip(plain.patches.chunks_exact(per)) {
+        let mut flipped = cut.to_vec();
+        for p in flipped.chunks_exact_mut(W * W) {
+            mirror_patch(p, W, true, false);
+        }
+        assert!(got == cut || got == flipped.as_slice(), "a tuple is mirrored whole or not at all");
+        mirrored += usize::from(got != cut);
+    }
+    assert!((1..16).contains(&mirrored), "{mirrored} of 16 tuples mirrored");
 }

@@ -52,6 +52,9 @@ fn eval_learned_on_a_scene_of_your_own_prints_one_table() {
         row.contains("| 3 ") && row.contains("bad-2 %") && row.contains("zncc-w5-mean-box"),
         "{row}"
     );
+    // The per-frame lead over the best classic configuration: one frame, so no interval.
+    let lead = row.trim_end_matches('|').rsplit('|').next().unwrap_or("").trim();
+    assert!(lead.ends_with("/1") && !lead.contains('['), "{row}");
     assert!(
         stderr.contains("(3 filters)"),
         "one sweep for the three filters: {stderr}"

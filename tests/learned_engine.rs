@@ -635,3 +635,55 @@ fn winograd_head_equals_im2col_on_real_tiles() {
         "cascade, {scored} scores: largest difference {worst_direct:.2e} to im2col, {worst_exact:.2e} to the exact sweep"
     );
 }
+
+/// `--ensemble-model` and `--mirror-average` through `build_cost` on real Art tiles: the mean of
+/// a model with itself is that model's cost; the mean with the mirrored network is exactly the
+/// mean of the two networks' costs (the mirrored one computed as the tiny model's mirror); a
+/// classic similarity refuses both.
+#[test]
+fn ensembles_average_their_networks_costs() {
+    use mpsim::depth_job::{DepthJobSpec, Similarity, build_cost};
+    let scene = art();
+    let v = views(&scene);
+    let n = 8;
+    let dp = DepthPlanes::new(scene.depth_range.unwrap(), 256).unwrap();
+    let (w, h) = (v.reference.image.width, v.reference.image.height);
+    let cost_of = |spec: &DepthJobSpec| {
+        let mut out = vec![0f32; n * w * h];
+        build_cost(spec, 4)
+            .unwrap()
+            .cost_planes(&v, &dp, 100..100 + n, &mut out)
+            .unwrap();
+        out
+    };
+    let mut spec = DepthJobSpec::new("unused", "1", Similarity::Learned);
+    spec.model = Some(tiny());
+    let plain = cost_of(&spec);
+    spec.ensemble = vec![tiny()];
+    let twice = cost_of(&spec);
+    assert_same("tiny ensembled with itself", &plain, &twice);
+
+    spec.ensemble.clear();
+    spec.mirror_average = Some(mpsim::learned::inference::MirrorAverage::Lr);
+    assert!(build_cost(&spec, 4).unwrap().name().starts_with("mean("));
+    let averaged = cost_of(&spec);
+    let mirror = LearnedCost::load(&tiny(), LearnedCostOptions::default())
+        .unwrap()
+        .mirrored(true, false)
+        .unwrap();
+    let mut m = vec![0f32; n * w * h];
+    mirror.cost_planes(&v, &dp, 100..100 + n, &mut m).unwrap();
+    let expected: Vec<f32> = plain.iter().zip(&m).map(|(a, b)| (a + b) * 0.5).collect();
+    assert_same("mean of the network and its mirror", &averaged, &expected);
+    assert!(
+        averaged.iter().zip(&plain).any(|(a, b)| (a - b).abs() > 1e-3),
+        "the mirror changed nothing"
+    );
+
+    spec.similarity = Similarity::Zncc;
+    let err = build_cost(&spec, 4)
+        .err()
+        .expect("zncc has no network to mirror")
+        .to_string();
+    assert!(err.contains("--mirror-average"), "{err}");
+}

@@ -9,7 +9,7 @@ use crate::depth_job::{
 };
 use crate::error::{Error, Result};
 use crate::learned::backend::BackendKind;
-use crate::learned::inference::{Engine, ScoreCost};
+use crate::learned::inference::{Engine, MirrorAverage, ScoreCost};
 use crate::readers::Format;
 use crate::scene::DepthRange;
 use crate::sweep::cost_filter::{CostFilter, TexturedBox};
@@ -120,6 +120,11 @@ pub struct SweepArgs {
     /// README).
     #[arg(long)]
     pub model: Option<PathBuf>,
+    /// Beyond the paper: average the learned cost with these models' costs on the same views
+    /// (repeat the flag for several; each a model.bpk or run folder, wrapped like --model: view
+    /// groups, pairs). An ensemble costs each model's whole work.
+    #[arg(long, value_name = "FILE")]
+    pub ensemble_model: Vec<PathBuf>,
     /// Backend that runs the learned network (wgpu needs the `wgpu` cargo feature).
     #[arg(long, value_enum, default_value_t = BackendKind::Flex)]
     pub backend: BackendKind,
@@ -187,6 +192,12 @@ pub struct SweepArgs {
     /// The coarse term's resolution relative to the sweep's (default 0.5).
     #[arg(long, value_name = "S", requires = "coarse_weight")]
     pub coarse_scale: Option<f64>,
+    /// Beyond the paper: average the learned cost with the same network's with every kernel
+    /// mirrored, i.e. its score of the mirror images of the patches (a test-time augmentation):
+    /// lr adds the left-right mirror (2× the network's work), all the left-right, up-down and
+    /// both-ways mirrors (4×). No image or camera is flipped.
+    #[arg(long, value_enum, value_name = "MIRRORS")]
+    pub mirror_average: Option<MirrorAverage>,
     /// What computes the learned scores: host GEMMs (auto on CPU) or burn's own forward.
     #[arg(long, value_enum, default_value_t = Engine::Auto)]
     pub engine: Engine,
@@ -303,6 +314,8 @@ impl SweepArgs {
             blend_box: self.blend_box,
             coarse_weight: self.coarse_weight,
             coarse_scale: self.coarse_scale.unwrap_or(0.5),
+            mirror_average: self.mirror_average,
+            ensemble: self.ensemble_model.clone(),
             view_groups: self.view_groups,
             group_decay: self.group_decay,
             group_consensus: self

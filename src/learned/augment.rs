@@ -2,7 +2,7 @@
 //! gain, offset and noise, drawn independently for every patch (view) of every tuple, and one
 //! geometric op, a source patch cut slightly off its epipolar line
 //! ([`Augmenter::cross_epipolar_shift`], applied by the cutter since it changes where pixels
-//! are read). Only the trainer's batches go through it
+//! are read), and one more on whole tuples, a mirror ([`Augmenter::mirror_tuple`]). Only the trainer's batches go through it
 //! ([`crate::learned::data::cut_training_batch`]); validation and inference never do.
 //!
 //! Where each op acts. Patches are cut from views normalised to zero mean and unit variance
@@ -118,6 +118,22 @@ impl<'a> Augmenter<'a> {
         ChaCha8Rng::seed_from_u64(tuple_seed(self.seed ^ SHIFT_SALT, step, position as u64))
     }
 
+    /// Mirrors the whole tuple at `position` of `step`'s batch in place, left-right and/or
+    /// up-down as its draws say (`patches`: [n, W, W] row-major, every patch the same way).
+    /// Its own RNG stream, so adding the keys at probability 0 changes no other draw.
+    pub fn mirror_tuple(&self, step: u64, position: usize, patches: &mut [f32], window: usize) {
+        if !self.config.mirrors_tuples() {
+            return;
+        }
+        const MIRROR_SALT: u64 = 0x0F11_9ED0_7A9B_E5A1;
+        let mut rng = ChaCha8Rng::seed_from_u64(tuple_seed(self.seed ^ MIRROR_SALT, step, position as u64));
+        let horizontal = fires(&mut rng, self.config.mirror_probability);
+        let vertical = fires(&mut rng, self.config.vertical_mirror_probability);
+        for patch in patches.chunks_exact_mut(window * window) {
+            mirror_patch(patch, window, horizontal, vertical);
+        }
+    }
+
     /// Whether source patches can be cut off their epipolar line.
     pub fn shifts_sources(&self) -> bool {
         self.config.shifts_sources()
@@ -196,6 +212,22 @@ pub fn augment_patch(
     if fires(rng, config.noise_probability) {
         let sigma = uniform(rng, config.noise_sigma);
         add_noise(patch, sigma, rng);
+    }
+}
+
+/// A W×W row-major patch mirrored in place: its columns reversed (`horizontal`), its rows
+/// (`vertical`).
+pub fn mirror_patch(patch: &mut [f32], window: usize, horizontal: bool, vertical: bool) {
+    if horizontal {
+        for row in patch.chunks_exact_mut(window) {
+            row.reverse();
+        }
+    }
+    if vertical {
+        for y in 0..window / 2 {
+            let (top, bottom) = patch.split_at_mut((window - 1 - y) * window);
+            top[y * window..(y + 1) * window].swap_with_slice(&mut bottom[..window]);
+        }
     }
 }
 

@@ -372,6 +372,14 @@ pub struct AugmentSection {
     /// pass a warp-error filter and are aligned. A move *along* the line is a depth change and
     /// stays the label's business, so the hard negatives keep their meaning.
     pub cross_epipolar_shift: [f64; 2],
+    /// Probability that a whole tuple is mirrored left-right: every patch of it, the same way
+    /// (geometric, applied after the patches are cut). A mirrored scene is another valid scene
+    /// seen by mirrored cameras, so the label stands. Why: the network's scores then barely
+    /// depend on which way a texture runs, and `mpsim infer --mirror-average` (the mean with
+    /// the mirrored network) averages two in-distribution scores instead of one and a guess.
+    pub mirror_probability: f64,
+    /// Probability that a whole tuple is mirrored up-down (drawn apart from the left-right one).
+    pub vertical_mirror_probability: f64,
 }
 
 impl Default for AugmentSection {
@@ -390,6 +398,8 @@ impl Default for AugmentSection {
             blur_sigma: [0.3, 1.0],
             cross_epipolar_shift_probability: 0.0,
             cross_epipolar_shift: [0.25, 1.0],
+            mirror_probability: 0.0,
+            vertical_mirror_probability: 0.0,
         }
     }
 }
@@ -405,9 +415,16 @@ impl AugmentSection {
                 self.noise_probability,
                 self.blur_probability,
                 self.cross_epipolar_shift_probability,
+                self.mirror_probability,
+                self.vertical_mirror_probability,
             ]
             .iter()
             .any(|p| *p > 0.0)
+    }
+
+    /// Whether some tuple can be mirrored.
+    pub fn mirrors_tuples(&self) -> bool {
+        self.enabled && (self.mirror_probability > 0.0 || self.vertical_mirror_probability > 0.0)
     }
 
     /// Whether some source patch can be cut off its epipolar line.
@@ -430,6 +447,14 @@ impl AugmentSection {
                 8.0,
             ),
         ];
+        for (key, p) in [
+            ("mirror_probability", self.mirror_probability),
+            ("vertical_mirror_probability", self.vertical_mirror_probability),
+        ] {
+            if !(0.0..=1.0).contains(&p) {
+                return Err(format!("[augment] {key} = {p} must be in [0, 1]"));
+            }
+        }
         for (name, p, [lo, hi], min, max) in checks {
             let key = name.trim_end_matches("_sigma");
             if !(0.0..=1.0).contains(&p) {

@@ -387,6 +387,8 @@ fn cut(
                     .map(|v| &source.levels[v as usize])
                     .collect();
                 augmenter.augment_tuple(step, position / group, out, window, &levels);
+                // A ranking group's tuples are one pixel at several depths: mirrored alike.
+                augmenter.mirror_tuple(step, position / group, out, window);
             }
         });
     PatchBatch {

@@ -284,6 +284,31 @@ impl LearnedCostOptions {
     }
 }
 
+/// `--mirror-average`: which mirrored copies of the network ([`MultiPatchNet::mirrored`]) join
+/// the learned cost's mean, a test-time augmentation (beyond the paper).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, clap::ValueEnum)]
+pub enum MirrorAverage {
+    /// The network and its left-right mirror: 2× the network's work.
+    Lr,
+    /// The network and its left-right, up-down and both-ways mirrors: 4× the work.
+    All,
+}
+
+impl MirrorAverage {
+    /// The (horizontal, vertical) mirrors besides the network itself.
+    pub fn mirrors(self) -> &'static [(bool, bool)] {
+        match self {
+            MirrorAverage::Lr => &[(true, false)],
+            MirrorAverage::All => &[(true, false), (false, true), (true, true)],
+        }
+    }
+
+    /// How many networks the mean runs (the time factor of the learned term).
+    pub fn networks(self) -> usize {
+        1 + self.mirrors().len()
+    }
+}
+
 /// The learned multi-view similarity as a [`PlaneCost`].
 pub struct LearnedCost {
     model: MultiPatchNet,
@@ -330,6 +355,18 @@ impl LearnedCost {
         let device = opts.backend.device()?;
         let (model, config) = crate::learned::shipped::load_shipped(&device)?;
         Self::new(model, config, opts, device)
+    }
+
+    /// The same cost on the network with every kernel mirrored ([`MultiPatchNet::mirrored`]):
+    /// it scores the mirror images of the patches, so its mean with this one is a test-time
+    /// augmentation (`--mirror-average`).
+    pub fn mirrored(&self, horizontal: bool, vertical: bool) -> Result<Self> {
+        Self::new(
+            self.model.mirrored(horizontal, vertical),
+            self.config.clone(),
+            self.opts.clone(),
+            self.device.clone(),
+        )
     }
 
     pub fn config(&self) -> &MultiPatchNetConfig {

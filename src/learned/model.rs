@@ -439,6 +439,45 @@ impl MultiPatchNet {
         Ok(net)
     }
 
+    /// This network with every convolution kernel mirrored: left-right with `horizontal`,
+    /// up-down with `vertical` (biases kept). Convolution commutes with mirroring the input
+    /// when the kernels are mirrored too, and tanh, ReLU and the view fusion act per pixel, so
+    /// on a dense network (`pool = false`) the mirrored network scores a tuple exactly as this
+    /// one scores the mirror images of its patches, score map mirrored back. The mean of the
+    /// two is a test-time augmentation that needs no image or camera flipped
+    /// (`--mirror-average`). With the paper's max-pooling the 2×2 grid shifts under a mirror
+    /// for even sizes, so there it is only approximately that (still a network of its own).
+    pub fn mirrored(&self, horizontal: bool, vertical: bool) -> MultiPatchNet {
+        let axes: Vec<usize> = [(vertical, 2), (horizontal, 3)]
+            .into_iter()
+            .filter_map(|(on, axis)| on.then_some(axis))
+            .collect();
+        let mirror = |conv: &Conv2d| -> Conv2d {
+            let mut conv = conv.clone();
+            if !axes.is_empty() {
+                let w = conv.weight.val(); // [O, I, k, k]
+                let device = w.device();
+                let flipped = match axes.as_slice() {
+                    [a] => w.flip([*a]),
+                    _ => w.flip([2, 3]),
+                }; // [O, I, k, k]
+                // Through the data: on an autodiff device the parameter must be a fresh leaf.
+                conv.weight = Param::from_tensor(Tensor::from_data(flipped.into_data(), &device));
+            }
+            conv
+        };
+        MultiPatchNet {
+            conv1: mirror(&self.conv1),
+            conv2: mirror(&self.conv2),
+            pool: self.pool.clone(),
+            head1: mirror(&self.head1),
+            head2: mirror(&self.head2),
+            head3: mirror(&self.head3),
+            fusion: self.fusion,
+            views: self.views,
+        }
+    }
+
     pub fn fusion(&self) -> Fusion {
         self.fusion
     }
@@ -606,6 +645,39 @@ mod tests {
         assert_eq!(out.dims(), [2, 2, 1, 1]);
         let out = net.forward(Tensor::zeros([1, 3, 128, 128], &device));
         assert_eq!(out.dims(), [1, 2, 25, 25]);
+    }
+
+    #[test]
+    fn mirrored_dense_net_scores_the_mirrored_patches() {
+        let device = Device::flex();
+        device.seed(4);
+        let cfg = tiny()
+            .with_fusion(Fusion::MeanVar)
+            .with_head_kernel(3)
+            .with_branch(BranchConfig::new().with_channels1(4).with_channels2(8).with_pool(false));
+        let net = cfg.init(&device);
+        let normal = burn::tensor::Distribution::Normal(0.0, 1.0);
+        let patches = Tensor::<4>::random([2, 5, 19, 19], normal, &device); // [B, n, 19, 19]
+        let values = |t: Tensor<4>| t.into_data().try_to_vec::<f32>().unwrap();
+        for (h, v, axes) in [(true, false, vec![3]), (false, true, vec![2]), (true, true, vec![2, 3])] {
+            let flip = |t: Tensor<4>| match axes.as_slice() {
+                [a] => t.flip([*a]),
+                _ => t.flip([2, 3]),
+            };
+            // [B, 2, 9, 9]: the mirrored net on the patches = the net on their mirror images, mirrored back.
+            let mirrored = values(net.mirrored(h, v).forward(patches.clone()));
+            let reference = values(flip(net.forward(flip(patches.clone()))));
+            assert_eq!(mirrored.len(), 2 * 2 * 9 * 9);
+            let worst = mirrored
+                .iter()
+                .zip(&reference)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0f32, f32::max);
+            assert!(worst < 1e-4, "mirror ({h}, {v}): off by {worst}");
+            // And it is another network: its scores of the unmirrored patches differ.
+            let plain = values(net.forward(patches.clone()));
+            assert!(mirrored.iter().zip(&plain).any(|(a, b)| (a - b).abs() > 1e-3));
+        }
     }
 
     #[test]

@@ -6,6 +6,7 @@
 //!   ([`sad::Sad`], [`zncc::Zncc`], [`sift::Sift`], the learned [`descriptor::DescriptorCost`]) and a
 //!   [`consensus::Consensus`] (mean, best-K).
 //! - [`blend::BlendedCost`]: a weighted sum of two costs (the learned cost + W × ZNCC).
+//! - [`mean_cost::MeanCost`]: the mean of several costs (an ensemble, e.g. a mirrored network).
 //! - [`multi_scale::MultiScaleCost`]: a cost plus the same cost on the views at a coarser scale.
 //! - [`texture_switch::TexturedScene`]: a textured scene gets a smaller cost filter.
 //! - [`prune::PlaneCandidates`]: each pixel's K best planes under a cheap cost, for cascades.
@@ -19,6 +20,7 @@ pub mod cost_filter;
 pub mod depth_planes;
 pub mod descriptor;
 pub mod homography;
+pub mod mean_cost;
 pub mod multi_scale;
 pub mod pairwise;
 pub mod plane_sweep;
