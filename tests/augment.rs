@@ -315,7 +315,11 @@ fn bad_augment_keys_name_the_file_and_the_key() {
             ("noisep.toml", "noise_probability = -0.5\n", "noise_probability"),
             ("gain.toml", "gain = [0.0, 1.0]\n", "gain"),
             ("mirror.toml", "mirror_probability = 2.0\n", "mirror_probability"),
-            ("vmirror.toml", "vertical_mirror_probability = -1\n", "vertical_mirror_probability"),
+            (
+                "vmirror.toml",
+                "vertical_mirror_probability = -1\n",
+                "vertical_mirror_probability",
+            ),
         ],
     );
     // Every key of the section parses; the default is off.
@@ -518,7 +522,10 @@ fn mirror_flips_whole_tuples() {
         for p in flipped.chunks_exact_mut(W * W) {
             mirror_patch(p, W, true, false);
         }
-        assert!(got == cut || got == flipped.as_slice(), "a tuple is mirrored whole or not at all");
+        assert!(
+            got == cut || got == flipped.as_slice(),
+            "a tuple is mirrored whole or not at all"
+        );
         mirrored += usize::from(got != cut);
     }
     assert!((1..16).contains(&mirrored), "{mirrored} of 16 tuples mirrored");
