@@ -187,8 +187,8 @@ pub enum CostShape {
         prune: Option<usize>,
         /// `--feature-warp S`: each source's branch once per depth map (S² maps), sampled per plane.
         feature_warp: Option<usize>,
-        /// Networks whose costs are averaged (`--mirror-average`: 2 or 4; else 1): each holds
-        /// its own features and does the whole network's work.
+        /// Networks whose costs are averaged (`--ensemble-model` members × `--mirror-average`'s
+        /// 2 or 4; else 1): each holds its own features and does the whole network's work.
         networks: usize,
     },
 }

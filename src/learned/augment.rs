@@ -2,8 +2,9 @@
 //! gain, offset and noise, drawn independently for every patch (view) of every tuple, and one
 //! geometric op, a source patch cut slightly off its epipolar line
 //! ([`Augmenter::cross_epipolar_shift`], applied by the cutter since it changes where pixels
-//! are read), and one more on whole tuples, a mirror ([`Augmenter::mirror_tuple`]). Only the trainer's batches go through it
-//! ([`crate::learned::data::cut_training_batch`]); validation and inference never do.
+//! are read), and one more on whole tuples, a mirror ([`Augmenter::mirror_tuple`]). Only the
+//! trainer's batches go through it ([`crate::learned::data::cut_training_batch`]); validation
+//! and inference never do.
 //!
 //! Where each op acts. Patches are cut from views normalised to zero mean and unit variance
 //! ([`crate::learned::data::NormalizedImage`]). A gain or offset of a *whole* view is undone

@@ -447,19 +447,17 @@ impl AugmentSection {
                 8.0,
             ),
         ];
-        for (key, p) in [
-            ("mirror_probability", self.mirror_probability),
-            ("vertical_mirror_probability", self.vertical_mirror_probability),
-        ] {
-            if !(0.0..=1.0).contains(&p) {
-                return Err(format!("[augment] {key} = {p} must be in [0, 1]"));
+        let probability = |key: &str, p: f64| {
+            if (0.0..=1.0).contains(&p) {
+                Ok(())
+            } else {
+                Err(format!("[augment] {key} = {p} must be in [0, 1]"))
             }
-        }
+        };
+        probability("mirror_probability", self.mirror_probability)?;
+        probability("vertical_mirror_probability", self.vertical_mirror_probability)?;
         for (name, p, [lo, hi], min, max) in checks {
-            let key = name.trim_end_matches("_sigma");
-            if !(0.0..=1.0).contains(&p) {
-                return Err(format!("[augment] {key}_probability = {p} must be in [0, 1]"));
-            }
+            probability(&format!("{}_probability", name.trim_end_matches("_sigma")), p)?;
             if !(lo.is_finite() && hi.is_finite() && min <= lo && lo <= hi && hi <= max) {
                 return Err(format!(
                     "[augment] {name} = [{lo}, {hi}] must be a range [min, max] within [{min}, {max}]"

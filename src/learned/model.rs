@@ -448,22 +448,18 @@ impl MultiPatchNet {
     /// (`--mirror-average`). With the paper's max-pooling the 2×2 grid shifts under a mirror
     /// for even sizes, so there it is only approximately that (still a network of its own).
     pub fn mirrored(&self, horizontal: bool, vertical: bool) -> MultiPatchNet {
-        let axes: Vec<usize> = [(vertical, 2), (horizontal, 3)]
-            .into_iter()
-            .filter_map(|(on, axis)| on.then_some(axis))
-            .collect();
         let mirror = |conv: &Conv2d| -> Conv2d {
             let mut conv = conv.clone();
-            if !axes.is_empty() {
-                let w = conv.weight.val(); // [O, I, k, k]
-                let device = w.device();
-                let flipped = match axes.as_slice() {
-                    [a] => w.flip([*a]),
-                    _ => w.flip([2, 3]),
-                }; // [O, I, k, k]
-                // Through the data: on an autodiff device the parameter must be a fresh leaf.
-                conv.weight = Param::from_tensor(Tensor::from_data(flipped.into_data(), &device));
+            let mut w = conv.weight.val(); // [O, I, k, k]
+            let device = w.device();
+            if horizontal {
+                w = w.flip([3]);
             }
+            if vertical {
+                w = w.flip([2]);
+            }
+            // Through the data: on an autodiff device the parameter must be a fresh leaf.
+            conv.weight = Param::from_tensor(Tensor::from_data(w.into_data(), &device));
             conv
         };
         MultiPatchNet {
