@@ -164,7 +164,7 @@ fn draw_panel<DB: DrawingBackend>(
             .map_err(|e| err(&e))?;
         chart
             .draw_series([Text::new(
-                format!("learning rate → {lr:.0e} "),
+                format!("learning rate → {} ", short_rate(lr)),
                 (x, p.y.1 - 0.02 * (p.y.1 - p.y.0)),
                 (FONT_NAME, 13)
                     .into_font()
@@ -339,6 +339,20 @@ pub fn write_curves_labelled(
     crate::io::atomic::write_bytes_atomic(path, &buf)
 }
 
+/// A learning rate in scientific notation with at most 4 significant digits, trailing zeros
+/// dropped: the schedule's products (1e-3 · 0.3² = 8.999999999999999e-5 in f64) read as the
+/// rates they stand for ("9e-5", "2.7e-5"), and parse back within 5e-5 relative.
+fn short_rate(lr: f64) -> String {
+    let s = format!("{lr:.3e}");
+    match s.split_once('e') {
+        Some((mantissa, exponent)) if mantissa.contains('.') => {
+            let mantissa = mantissa.trim_end_matches('0').trim_end_matches('.');
+            format!("{mantissa}e{exponent}")
+        }
+        _ => s,
+    }
+}
+
 /// The CSV log (`log.csv`): one row per logging window; empty cells where a value does not
 /// exist (validation not run in that window; no training before step 0).
 pub fn write_log_csv(path: &Path, rows: &[LogRow]) -> Result<()> {
@@ -352,9 +366,9 @@ pub fn write_log_csv(path: &Path, rows: &[LogRow]) -> Result<()> {
     };
     for r in rows {
         s.push_str(&format!(
-            "{},{:e},{},{},{},{},{}\n",
+            "{},{},{},{},{},{},{}\n",
             r.step,
-            r.learning_rate,
+            short_rate(r.learning_rate),
             opt(r.train_loss),
             opt(r.train_accuracy),
             opt(r.val_loss),
@@ -508,6 +522,15 @@ pub fn replot(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn learning_rates_print_as_the_schedule_means_them() {
+        assert_eq!(short_rate(1e-3 * 0.3 * 0.3), "9e-5");
+        assert_eq!(short_rate(1e-3 * 0.3 * 0.3 * 0.3), "2.7e-5");
+        assert_eq!(short_rate(1e-3), "1e-3");
+        assert_eq!(short_rate(0.000125), "1.25e-4");
+        assert_eq!(short_rate(0.0), "0e0");
+    }
 
     #[test]
     fn tick_labels_are_short() {
