@@ -341,7 +341,7 @@ pub fn write_curves_labelled(
 
 /// A learning rate in scientific notation with at most 4 significant digits, trailing zeros
 /// dropped: the schedule's products (1e-3 · 0.3² = 8.999999999999999e-5 in f64) read as the
-/// rates they stand for ("9e-5", "2.7e-5"), and parse back within 5e-5 relative.
+/// rates they stand for ("9e-5", "2.7e-5"), and parse back within 5e-4 relative.
 fn short_rate(lr: f64) -> String {
     let s = format!("{lr:.3e}");
     match s.split_once('e') {
