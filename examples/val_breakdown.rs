@@ -14,6 +14,9 @@ use std::path::Path;
 
 fn main() -> anyhow::Result<()> {
     let a: Vec<String> = std::env::args().collect();
+    if a.len() < 3 {
+        anyhow::bail!("usage: val_breakdown CONFIG MODEL.bpk [INDEX_DIR [train]]");
+    }
     let cfg = TrainingConfig::load(Path::new(&a[1]))?;
     let device = Device::flex();
     let (model, net) = mpsim::learned::checkpoint::load_model(Path::new(&a[2]), &device)?;
