@@ -53,6 +53,8 @@
 #              layout (README, "Presets": video for the posed-video frames, stills for
 #              Middlebury), or with MODEL set the paper's bare sweep ("--preset auto" gives
 #              a model of your own the presets)
+#   SWEEP_ARGS extra infer arguments of every sweep, classic and learned alike, e.g.
+#              "--align-sources" (drifting video poses; README, "Sources aligned to each other")
 #   LEARNED_SIMILARITY  learned (default) or learned-stereo (the network on pairs + --consensus)
 #   LEARNED_TAG  names the learned runs "learned-TAG" (default "learned"), so several learned
 #              settings can share one $OUT and its classic runs (REUSE=1): the table of each
@@ -112,7 +114,7 @@ sweep() { # scene_dir format ref views scale run log [infer args...]: false (cou
   local fmt_args=()
   [ -n "$fmt" ] && fmt_args=(--format "$fmt")
   if ! "$MPSIM" infer --scene "$dir" "${fmt_args[@]}" --ref "$ref" --views "$views" --scale "$scale" \
-    --planes "$PLANES" --out "$run" "$@" >"$log" 2>&1; then
+    --planes "$PLANES" --out "$run" ${SWEEP_ARGS:-} "$@" >"$log" 2>&1; then
     echo "FAILED: $(basename "$run") (see $log)" >&2
     failed=$((failed + 1))
     return 1

@@ -149,6 +149,9 @@ pub struct DepthJobSpec {
     pub error_threshold: Option<f64>,
     /// points.ply leaves out pixels below this confidence.
     pub min_confidence: f32,
+    /// `--align-sources`: each source's baseline rescaled so that its photo-consistent depth
+    /// agrees with the other sources' ([`crate::source_scale`]), for video whose poses drift.
+    pub align_sources: bool,
 }
 
 impl DepthJobSpec {
@@ -227,6 +230,7 @@ impl DepthJobSpec {
             preset: None,
             error_threshold: None,
             min_confidence: 0.0,
+            align_sources: false,
         }
     }
 
@@ -253,6 +257,9 @@ impl DepthJobSpec {
         flags.push(format!("--consensus {}", self.consensus));
         if let Some(s) = self.feature_warp {
             flags.push(format!("--feature-warp {s}"));
+        }
+        if self.align_sources {
+            flags.push("--align-sources".into());
         }
         flags.join(" ")
     }
@@ -567,6 +574,8 @@ pub struct PreparedSweep {
     pub sources: Vec<usize>,
     pub range: DepthRange,
     pub planes: DepthPlanes,
+    /// What `--align-sources` found and applied (None: not asked for, or fewer than 2 sources).
+    pub source_scales: Option<crate::source_scale::SourceScales>,
 }
 
 impl PreparedSweep {
@@ -643,13 +652,49 @@ pub fn prepare_scene(spec: &DepthJobSpec, full: Scene) -> Result<PreparedSweep> 
     check_window_fits(spec.window(), reference.width, reference.height)?;
     spec.given_sweep_options()
         .validate_for(reference.width, reference.height)?;
+    let mut scene = scene;
+    let source_scales = if spec.align_sources && n > 2 {
+        Some(align_sources(&mut scene, &planes)?)
+    } else {
+        None
+    };
     Ok(PreparedSweep {
         scene,
         reference: 0,
         sources: (1..n).collect(),
         range,
         planes,
+        source_scales,
     })
+}
+
+/// `--align-sources` on a prepared scene (view 0 the reference, the rest its sources): each
+/// source's factor against the others, printed, and its centre moved ([`crate::source_scale`]).
+fn align_sources(scene: &mut Scene, planes: &DepthPlanes) -> Result<crate::source_scale::SourceScales> {
+    use crate::source_scale::{SourceScaleOptions, apply_source_scales, estimate_source_scales};
+    let t = Instant::now();
+    let sources: Vec<usize> = (1..scene.views.len()).collect();
+    let scales = estimate_source_scales(scene, 0, &sources, planes, &SourceScaleOptions::default())?;
+    let (reference, sources) = scene.views.split_at_mut(1);
+    let report: Vec<String> = sources
+        .iter()
+        .zip(scales.factors.iter().zip(scales.pixels.iter().zip(&scales.applied)))
+        .map(|(v, (f, (p, a)))| {
+            if *a {
+                format!("{} ×{f:.3} ({p} px)", v.name)
+            } else {
+                format!("{} ×{f:.3} kept ({p} px)", v.name)
+            }
+        })
+        .collect();
+    let mut sources: Vec<&mut crate::scene::View> = sources.iter_mut().collect();
+    apply_source_scales(&reference[0].camera, &mut sources, &scales);
+    eprintln!(
+        "align sources: depth scale of each source against the sources' median: {} ({:.2} s; baselines divided by it beyond ±3 %)",
+        report.join(", "),
+        t.elapsed().as_secs_f64()
+    );
+    Ok(scales)
 }
 
 /// The sizes [`crate::resources`] estimates from: the reference as loaded (`full`), the scene's
@@ -898,6 +943,10 @@ pub fn sweep(spec: &DepthJobSpec) -> Result<DepthJob> {
         unit: Some(prep.scene.unit.clone()),
         reference: Some(serde_json::Value::String(views.reference.name.clone())),
         sources: Some(source_names),
+        source_scales: prep
+            .source_scales
+            .as_ref()
+            .map(|s| (0..s.factors.len()).map(|k| s.moved_by(k)).collect()),
         scale: Some(spec.scale),
         planes: Some(prep.planes.len()),
         depth_min: Some(prep.range.min),

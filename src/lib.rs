@@ -23,6 +23,7 @@ pub mod reconstruct;
 pub mod resources;
 pub mod scene;
 pub mod scene_check;
+pub mod source_scale;
 pub mod sweep;
 pub mod sweep_preset;
 pub mod synth;

@@ -125,6 +125,7 @@ fn settings(args: &DepthJobSpec) -> serde_json::Value {
         "model": args.model.as_ref().map(|m| m.display().to_string()),
         "prune": args.prune,
         "feature_warp": args.feature_warp,
+        "align_sources": args.align_sources,
         "learned_cost": format!("{:?}", args.learned_cost),
         "blend_zncc": args.blend_zncc.map(|w| (w, args.blend_window)),
         "blend_box": args.blend_box,

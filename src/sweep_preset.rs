@@ -12,6 +12,7 @@
 //! | blend | `--blend-zncc`, `--blend-window`, `--blend-box` |
 //! | consensus | `--consensus` |
 //! | warp | `--feature-warp` |
+//! | poses | `--align-sources` |
 //!
 //! The settings were chosen for the shipped model (README, Results): `stills` on the Middlebury
 //! validation views, `video` on the SUN3D and HoloLens validation frames.
@@ -36,7 +37,8 @@ pub enum SweepPreset {
     /// ε 16, the 5×5 box for textured scenes, + 8 × ZNCC 5×5, best-2 of the pairs.
     Stills,
     /// Posed video (chosen on SUN3D and HoloLens): the guided filter 31×31 ε 256, the 5×5 box
-    /// for textured scenes, + 16 × ZNCC 5×5, the mean of the pairs.
+    /// for textured scenes, + 16 × ZNCC 5×5, the mean of the pairs, the sources' baselines
+    /// aligned to each other.
     Video,
 }
 
@@ -48,6 +50,7 @@ pub struct GivenGroups {
     pub blend: bool,
     pub consensus: bool,
     pub warp: bool,
+    pub poses: bool,
 }
 
 /// The options of one preset, by group.
@@ -62,6 +65,8 @@ pub struct PresetSetting {
     /// cannot be computed).
     pub best_k: Option<usize>,
     pub feature_warp: Option<usize>,
+    /// `--align-sources`: the sources' baselines rescaled to agree ([`crate::source_scale`]).
+    pub align_sources: bool,
 }
 
 /// The textured-scene switch both presets use: the 5×5 box where ≥ 79 % of the pixels' winners
@@ -101,6 +106,7 @@ impl SweepPreset {
             blend: Some((weight, 5)),
             best_k: None,
             feature_warp: Some(1),
+            align_sources: false,
         };
         match self {
             SweepPreset::Paper => PresetSetting {
@@ -109,12 +115,16 @@ impl SweepPreset {
                 blend: None,
                 best_k: None,
                 feature_warp: None,
+                align_sources: false,
             },
             SweepPreset::Auto | SweepPreset::Stills => PresetSetting {
                 best_k: Some(2),
                 ..learned(15, 16.0, 8.0)
             },
-            SweepPreset::Video => learned(31, 256.0, 16.0),
+            SweepPreset::Video => PresetSetting {
+                align_sources: true,
+                ..learned(31, 256.0, 16.0)
+            },
         }
     }
 
@@ -150,6 +160,9 @@ impl SweepPreset {
         let host = spec.backend != BackendKind::Wgpu && spec.engine != Engine::Burn;
         if !given.warp && host {
             spec.feature_warp = s.feature_warp;
+        }
+        if !given.poses {
+            spec.align_sources = s.align_sources;
         }
     }
 }

@@ -114,8 +114,18 @@ fn posed_video_gets_the_video_preset_and_other_models_or_similarities_none() {
     assert_eq!(s.preset, Some(SweepPreset::Video));
     assert_eq!(
         s.learned_options(),
-        "--learned-cost margin --box-filter 31 --guided-eps 256 --textured-scene-filter 5 --blend-zncc 16 --blend-window 5 --consensus mean --feature-warp 1"
+        "--learned-cost margin --box-filter 31 --guided-eps 256 --textured-scene-filter 5 --blend-zncc 16 --blend-window 5 --consensus mean --feature-warp 1 --align-sources"
     );
+    // The poses group: `--align-sources false` keeps the video preset's other groups.
+    let s = spec(
+        &sun3d,
+        "000959",
+        &["--similarity", "learned", "--align-sources", "false"],
+    )
+    .unwrap();
+    assert!(!s.align_sources && s.box_filter == 31, "{}", s.learned_options());
+    let s = spec(&sun3d, "000959", &["--similarity", "zncc", "--align-sources"]).unwrap();
+    assert!(s.align_sources, "any similarity may align its sources");
     // --format names the layout instead of detecting it.
     let s = spec(
         &sun3d,

@@ -207,6 +207,14 @@ pub struct SweepArgs {
     /// Worker threads (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,
+    /// Beyond the paper, for posed video whose poses drift: one ZNCC 15×15 sweep with all
+    /// sources gives a depth map; each source's factor is the scale of that map that warps it
+    /// onto the reference best, and each baseline further than ±3 % from the sources' median is
+    /// divided by its factor before the sweep, so the sources agree (any similarity; 2 sources
+    /// or more; about one ZNCC sweep's time). On in the video preset; `--align-sources false`
+    /// turns it off. README, "Sources aligned to each other".
+    #[arg(long, value_name = "BOOL", num_args = 0..=1, default_missing_value = "true")]
+    pub align_sources: Option<bool>,
 }
 
 impl InferArgs {
@@ -323,6 +331,7 @@ impl SweepArgs {
                 .as_deref()
                 .map(|c| c.parse().map_err(|e| Error::config(format!("--group-consensus: {e}"))))
                 .transpose()?,
+            align_sources: self.align_sources.unwrap_or(false),
             ..DepthJobSpec::new(scene, reference, self.similarity)
         };
         self.apply_preset(&mut spec)?;
@@ -360,6 +369,7 @@ impl SweepArgs {
             blend: self.blend_zncc.is_some() || self.blend_box.is_some(),
             consensus: self.consensus.is_some(),
             warp: self.feature_warp.is_some(),
+            poses: self.align_sources.is_some(),
         };
         preset.apply(spec, given);
         Ok(())

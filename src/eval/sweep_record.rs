@@ -26,6 +26,10 @@ pub struct SweepRecord {
     pub reference: Option<serde_json::Value>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub sources: Option<Vec<String>>,
+    /// `--align-sources`: the factor each source's baseline was divided by, in `sources`' order
+    /// (1: kept).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub source_scales: Option<Vec<f64>>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub scale: Option<f64>,
     #[serde(skip_serializing_if = "Option::is_none")]
