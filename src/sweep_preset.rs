@@ -36,9 +36,9 @@ pub enum SweepPreset {
     /// Photographs of a rig or a walk-around (chosen on Middlebury): the guided filter 15×15
     /// ε 16, the 5×5 box for textured scenes, + 8 × ZNCC 5×5, best-2 of the pairs.
     Stills,
-    /// Posed video (chosen on SUN3D and HoloLens): the guided filter 31×31 ε 256, the 5×5 box
-    /// for textured scenes, + 16 × ZNCC 5×5, the mean of the pairs, the sources' baselines
-    /// aligned to each other.
+    /// Posed video (chosen on SUN3D and HoloLens): the guided filter 31×31 ε 4096, the 5×5 box
+    /// for textured scenes, + 8 × ZNCC 5×5, the mean of the pairs, the sources' baselines
+    /// aligned to each other (filter and blend re-chosen with the alignment on).
     Video,
 }
 
@@ -123,7 +123,7 @@ impl SweepPreset {
             },
             SweepPreset::Video => PresetSetting {
                 align_sources: true,
-                ..learned(31, 256.0, 16.0)
+                ..learned(31, 4096.0, 8.0)
             },
         }
     }

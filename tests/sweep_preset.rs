@@ -81,7 +81,7 @@ fn the_shipped_model_starts_from_the_layouts_preset_and_a_given_flag_replaces_it
     assert_eq!(s.preset, Some(SweepPreset::Video));
     assert_eq!(
         (s.box_filter, s.guided_eps, s.blend_zncc),
-        (31, Some(256.0), Some(16.0))
+        (31, Some(4096.0), Some(8.0))
     );
     assert_eq!(s.consensus, Consensus::Mean);
     let s = art(&["--similarity", "learned", "--preset", "paper"]);
@@ -114,7 +114,7 @@ fn posed_video_gets_the_video_preset_and_other_models_or_similarities_none() {
     assert_eq!(s.preset, Some(SweepPreset::Video));
     assert_eq!(
         s.learned_options(),
-        "--learned-cost margin --box-filter 31 --guided-eps 256 --textured-scene-filter 5 --blend-zncc 16 --blend-window 5 --consensus mean --feature-warp 1 --align-sources"
+        "--learned-cost margin --box-filter 31 --guided-eps 4096 --textured-scene-filter 5 --blend-zncc 8 --blend-window 5 --consensus mean --feature-warp 1 --align-sources"
     );
     // The poses group: `--align-sources false` keeps the video preset's other groups.
     let s = spec(
