@@ -35,6 +35,7 @@ use crate::sweep::consensus::{Consensus, PairwiseConsensus};
 use crate::sweep::cost::SweepViews;
 use crate::sweep::depth_planes::DepthPlanes;
 use crate::sweep::plane_sweep::{PlaneSweep, SweepOptions};
+use crate::sweep::subpixel::parabola_offset_f64;
 use crate::sweep::zncc::Zncc;
 use nalgebra::Point3;
 
@@ -170,15 +171,8 @@ pub fn estimate_source_scales(
             log_factors.push(None);
             continue;
         }
-        // The parabola of `sweep::subpixel::parabola_offset`, in f64: the errors are f64 means
-        // and the measured maps (README) came from this precision.
-        let (a, b, c) = (error(best - 1), error(best), error(best + 1));
-        let curvature = a - 2.0 * b + c;
-        let offset = if curvature > 0.0 {
-            0.5 * (a - c) / curvature
-        } else {
-            0.0
-        };
+        // In f64: the errors are f64 means and the measured maps (README) came from this precision.
+        let offset = parabola_offset_f64(error(best - 1), error(best), error(best + 1));
         log_factors.push(Some(((best as i32 - steps) as f64 + offset) * step));
     }
     let mut known: Vec<f64> = log_factors.iter().flatten().copied().collect();

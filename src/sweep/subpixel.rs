@@ -6,12 +6,17 @@
 /// or 0 when the neighbours do not bracket a minimum (non-finite, or not convex).
 #[inline]
 pub fn parabola_offset(before: f32, best: f32, after: f32) -> f32 {
-    let (a, b, c) = (before as f64, best as f64, after as f64);
+    parabola_offset_f64(before as f64, best as f64, after as f64) as f32
+}
+
+/// [`parabola_offset`] on f64 values, for errors that are f64 means (`source_scale`'s fits).
+#[inline]
+pub fn parabola_offset_f64(a: f64, b: f64, c: f64) -> f64 {
     let curvature = a - 2.0 * b + c;
     if !(a.is_finite() && b.is_finite() && c.is_finite()) || curvature <= 0.0 {
         return 0.0;
     }
-    (0.5 * (a - c) / curvature).clamp(-0.5, 0.5) as f32
+    (0.5 * (a - c) / curvature).clamp(-0.5, 0.5)
 }
 
 #[cfg(test)]
