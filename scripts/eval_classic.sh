@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The classic-cost evaluation matrix of the README: SAD and ZNCC, mean and best-2 consensus,
+# The classic-cost evaluation matrix of docs/results.md: SAD and ZNCC, mean and best-2 consensus,
 # with and without a 5×5 box filter, on every shared scene with ground truth. Each run is
 # `mpsim infer` + `mpsim eval --append`, so the CSV grows one row per depth map.
 #

@@ -54,7 +54,7 @@
 #              Middlebury), or with MODEL set the paper's bare sweep ("--preset auto" gives
 #              a model of your own the presets)
 #   SWEEP_ARGS extra infer arguments of every sweep, classic and learned alike, e.g.
-#              "--align-sources" (drifting video poses; README, "Sources aligned to each other")
+#              "--align-sources" (drifting video poses; docs/results.md, "Sources aligned to each other")
 #   LEARNED_SIMILARITY  learned (default) or learned-stereo (the network on pairs + --consensus)
 #   LEARNED_TAG  names the learned runs "learned-TAG" (default "learned"), so several learned
 #              settings can share one $OUT and its classic runs (REUSE=1): the table of each

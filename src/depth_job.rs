@@ -502,7 +502,7 @@ pub fn build_cost(spec: &DepthJobSpec, sources: usize) -> Result<Box<dyn PlaneCo
         }
     };
     // The coarse term is the similarity's own cost, inside a --blend-zncc: the blend's ZNCC is
-    // there for the depth edges, which a coarse copy of it would blur (validation, README).
+    // there for the depth edges, which a coarse copy of it would blur (validation, docs/results.md).
     let cost: Box<dyn PlaneCost> = match spec.coarse_weight {
         Some(w) => Box::new(MultiScaleCost::new(cost, spec.coarse_scale, w)?),
         None => cost,

@@ -4,10 +4,10 @@
 //! On a drifting video the sources of one reference disagree about the scene's depth: each
 //! (reference, source) pair is photo-consistent at its own depth scale. On SUN3D fragment-1
 //! `mpsim check-gt` finds, for the sweep's own sources, factors like 1.08, 0.93, 1.25 and 0.93
-//! for one reference (README, "How far SUN3D's GT can be trusted"). A multi-view cost then has
+//! for one reference (docs/results.md, "How far SUN3D's GT can be trusted"). A multi-view cost then has
 //! no plane where all sources match. The pairwise mean of ZNCC still finds a blurred minimum
 //! between them; the learned network, which fuses the sources' features before it scores, loses
-//! more (README, "Sources aligned to each other").
+//! more (docs/results.md, "Sources aligned to each other").
 //!
 //! The fix here needs no ground truth. One ZNCC sweep with every source (15×15, guided filter
 //! 21×21 ε 256, the sweep's own planes) gives the reference a depth map D at the sources'
@@ -59,7 +59,7 @@ pub struct SourceScaleOptions {
 
 impl Default for SourceScaleOptions {
     /// Window and filter: the classic configuration that the SUN3D validation frames
-    /// (000955–000963) rank first (README, "Sources aligned to each other").
+    /// (000955–000963) rank first (docs/results.md, "Sources aligned to each other").
     fn default() -> Self {
         SourceScaleOptions {
             window: 15,
@@ -171,7 +171,7 @@ pub fn estimate_source_scales(
             log_factors.push(None);
             continue;
         }
-        // In f64: the errors are f64 means and the measured maps (README) came from this precision.
+        // In f64: the errors are f64 means and the measured maps (docs/results.md) came from this precision.
         let offset = parabola_offset_f64(error(best - 1), error(best), error(best + 1));
         log_factors.push(Some(((best as i32 - steps) as f64 + offset) * step));
     }

@@ -14,7 +14,7 @@
 //! | warp | `--feature-warp` |
 //! | poses | `--align-sources` |
 //!
-//! The settings were chosen for the shipped model (README, Results): `stills` on the Middlebury
+//! The settings were chosen for the shipped model (docs/results.md): `stills` on the Middlebury
 //! validation views, `video` on the SUN3D and HoloLens validation frames.
 
 use crate::depth_job::{DepthJobSpec, Similarity};
@@ -70,7 +70,7 @@ pub struct PresetSetting {
 }
 
 /// The textured-scene switch both presets use: the 5×5 box where ≥ 79 % of the pixels' winners
-/// are distinctive (README, "The scene picks its filter").
+/// are distinctive (docs/results.md, "The scene picks its filter").
 const TEXTURED_SCENE: TexturedScene = TexturedScene {
     filter: CostFilter {
         size: 5,

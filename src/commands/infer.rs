@@ -106,7 +106,7 @@ pub struct SweepArgs {
     /// Beyond the paper: a second cost filter F for textured scenes, "N" (N×N box) or "NgE"
     /// (guided, ε = E). The sweep finds the winners under both; the depth map is F's when F's
     /// winners are distinctive on at least --textured-scene-share % of the pixels, else the
-    /// --box-filter filter's (README, "The scene picks its filter").
+    /// --box-filter filter's (docs/results.md, "The scene picks its filter").
     #[arg(long, value_name = "F", requires = "box_filter")]
     pub textured_scene_filter: Option<CostFilter>,
     /// Share (%) of distinctive pixels from which a scene counts as textured.
@@ -173,7 +173,7 @@ pub struct SweepArgs {
     pub learned_cost: Option<ScoreCost>,
     /// Beyond the paper: add W × a small-window ZNCC (with --consensus) to the learned cost,
     /// per pixel and plane, before --box-filter: ZNCC keeps depth edges the network's 11×11
-    /// support blurs (see the README for the weight chosen on validation scenes).
+    /// support blurs (see docs/results.md for the weight chosen on validation scenes).
     #[arg(long, value_name = "W")]
     pub blend_zncc: Option<f32>,
     /// The window of --blend-zncc's ZNCC (default 5).
@@ -186,7 +186,7 @@ pub struct SweepArgs {
     /// Beyond the paper: add W × the similarity's cost on the views resampled by
     /// --coarse-scale, per pixel and plane, before --box-filter (a --blend-zncc term stays at
     /// full size): the network then also sees twice as far at 0.5, without retraining. Off in
-    /// every preset: it did not help on the validation frames (README, "A coarser second pass …").
+    /// every preset: it did not help on the validation frames (docs/results.md, "A coarser second pass …").
     #[arg(long, value_name = "W")]
     pub coarse_weight: Option<f32>,
     /// The coarse term's resolution relative to the sweep's (default 0.5).
@@ -212,7 +212,7 @@ pub struct SweepArgs {
     /// onto the reference best, and each baseline further than ±3 % from the sources' median is
     /// divided by its factor before the sweep, so the sources agree (any similarity; 2 sources
     /// or more; about one ZNCC sweep's time). On in the video preset; `--align-sources false`
-    /// turns it off. README, "Sources aligned to each other".
+    /// turns it off. docs/results.md, "Sources aligned to each other".
     #[arg(long, value_name = "BOOL", num_args = 0..=1, default_missing_value = "true")]
     pub align_sources: Option<bool>,
 }

@@ -4,7 +4,7 @@
 //! Why: the two costs fail in different places. ZNCC with a small window keeps depth edges
 //! sharp on Middlebury, where the learned network's 11×11 support blurs them, while the
 //! network separates the near-miss planes a plain ZNCC 9×9 confuses; on the held-out scenes
-//! the sum beats the learned cost alone everywhere (README, Results). The sum is taken per
+//! the sum beats the learned cost alone everywhere (docs/results.md). The sum is taken per
 //! pixel and plane before the sweep's box filter and winner search, so a plane the cascade did
 //! not score (`+∞` in the primary) stays unscored. The secondary is computed on every plane
 //! and pixel, scored or not, i.e. one ZNCC depth map's work: +11–13 % on the `--prune 16`

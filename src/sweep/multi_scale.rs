@@ -7,7 +7,7 @@
 //! image sees twice as far without retraining, while the fine term keeps the detail. The sum
 //! is taken per pixel and plane before the sweep's cost filter, like [`crate::sweep::blend`];
 //! `mpsim infer` puts it inside a `--blend-zncc` blend (only the similarity's own cost gets a
-//! coarse copy). Measured on the validation frames it did not help (README, "A coarser second
+//! coarse copy). Measured on the validation frames it did not help (docs/results.md, "A coarser second
 //! pass"), so no preset uses it.
 //!
 //! The coarse volume (planes × W/2 × H/2 costs) is scored whole in [`PlaneCost::prepare`],
