@@ -2,8 +2,11 @@
 //! reference through the GT depth and compare grey values. A correct calibration gives a much
 //! lower error than no warp at all (the shared data README quotes 3–12 vs 25–50 grey levels).
 
+use crate::camera::Camera;
 use crate::depth_map::DepthMap;
-use crate::scene::Scene;
+use crate::gray_image::GrayImage;
+use crate::scene::{Scene, View};
+use nalgebra::{Point3, Rotation3, Vector3};
 
 #[derive(Clone, Copy, Debug)]
 pub struct WarpAgreement {
@@ -29,6 +32,13 @@ pub fn gt_warp_agreement(
     let r = &scene.views[reference];
     let s = &scene.views[src];
     let gt = depth.or(r.gt_depth.as_ref())?;
+    warp_agreement(r, &s.image, &s.camera, gt)
+}
+
+/// [`gt_warp_agreement`] of a source `image` seen through `camera` (its own, or a corrected
+/// one: [`gt_pose_fit`] tries poses this way) onto `r` through `depth`.
+pub fn warp_agreement(r: &View, image: &GrayImage, camera: &Camera, depth: &DepthMap) -> Option<WarpAgreement> {
+    let gt = depth;
     let (mut warped, mut ident, mut n) = (0.0f64, 0.0f64, 0usize);
     let mut pairs: Vec<(f32, f32)> = Vec::new();
     for y in 0..gt.height {
@@ -38,15 +48,15 @@ pub fn gt_warp_agreement(
                 continue;
             }
             let p = r.camera.unproject(x as f64, y as f64, z as f64);
-            let (px, zs) = s.camera.project(&p);
-            if zs <= 0.0 || x >= s.image.width || y >= s.image.height {
+            let (px, zs) = camera.project(&p);
+            if zs <= 0.0 || x >= image.width || y >= image.height {
                 continue;
             }
-            if let Some(v) = s.image.sample(px.x, px.y) {
+            if let Some(v) = image.sample(px.x, px.y) {
                 let i = r.image.get(x, y);
                 warped += (i - v).abs() as f64;
                 pairs.push((i, v));
-                ident += (i - s.image.get(x, y)).abs() as f64;
+                ident += (i - image.get(x, y)).abs() as f64;
                 n += 1;
             }
         }
@@ -135,6 +145,80 @@ pub fn lowest_error(errors: &[(f64, f64)]) -> (f64, f64) {
     errors
         .iter()
         .fold((1.0, at_one), |best, &(f, e)| if e < best.1 { (f, e) } else { best })
+}
+
+/// A source's pose corrected to fit the reference's GT depth ([`gt_pose_fit`]).
+#[derive(Clone, Copy, Debug)]
+pub struct PoseFit {
+    /// The GT depth scale of the fit, as [`DepthScaleFit::scale`] (equivalently, the source's
+    /// baseline divided by it).
+    pub scale: f64,
+    /// The turn of the source camera (axis × angle in its own axes, radians: x right, y down,
+    /// z the optical axis; R′ = exp(turn)·R).
+    pub turn: Vector3<f64>,
+    /// Warp error (gain-compensated grey levels) at the fit.
+    pub error: f64,
+}
+
+/// `camera` with its centre moved along its baseline to `reference_centre` by 1 / `scale` and
+/// turned by `turn` (R′ = exp(turn)·R): seeing the GT depth × `scale` through the original pose
+/// is seeing the GT depth through this one.
+pub fn corrected_camera(camera: &Camera, reference_centre: &Point3<f64>, scale: f64, turn: &Vector3<f64>) -> Camera {
+    let mut out = camera.clone();
+    let moved: Point3<f64> = reference_centre + (camera.center() - reference_centre) / scale;
+    out.r = Rotation3::from_scaled_axis(*turn).into_inner() * camera.r;
+    out.t = -(out.r * moved.coords);
+    out
+}
+
+/// The GT depth scale and the small turn of source `src` that warp it onto `reference` best:
+/// coordinate descent on the gain-compensated warp error over the three turns and the scale,
+/// from [`gt_depth_scale_fit`]'s factor, in steps from 0.23° down to 0.03° (the scale's steps
+/// 5× as large in ln). Why: a drifting track's poses are off in orientation as well as in
+/// baseline length. On SUN3D fragment-1 most sources want a roll of 0.2–0.75° about the optical
+/// axis, common to a reference's sources, and tilts of up to 1.5°, and the warp error then drops
+/// by 14–72 % below the best scale alone (docs/results.md, "Sources picked by their fit, turned
+/// as well as scaled …"). `None` as for [`gt_depth_scale_fit`].
+pub fn gt_pose_fit(scene: &Scene, reference: usize, src: usize) -> Option<PoseFit> {
+    let start = gt_depth_scale_fit(scene, reference, src)?;
+    let r = &scene.views[reference];
+    let s = &scene.views[src];
+    let gt = r.gt_depth.as_ref()?;
+    let c_ref = r.camera.center();
+    let error = |ln_scale: f64, turn: &Vector3<f64>| {
+        let camera = corrected_camera(&s.camera, &c_ref, ln_scale.exp(), turn);
+        warp_agreement(r, &s.image, &camera, gt).map_or(f64::INFINITY, |a| a.mae_warped_gain_compensated)
+    };
+    let (mut f, mut w) = (start.scale.ln(), Vector3::zeros());
+    let mut best = start.error;
+    for step in [0.004, 0.002, 0.001, 0.0005] {
+        // At most 50 rounds per step (11° of turn at the largest): a bound, not a tolerance.
+        for _ in 0..50 {
+            let mut improved = false;
+            for axis in 0..4 {
+                for sign in [-1.0, 1.0] {
+                    let (mut f2, mut w2) = (f, w);
+                    if axis == 3 {
+                        f2 += sign * step * 5.0;
+                    } else {
+                        w2[axis] += sign * step;
+                    }
+                    let e = error(f2, &w2);
+                    if e < best - 1e-4 {
+                        (best, f, w, improved) = (e, f2, w2, true);
+                    }
+                }
+            }
+            if !improved {
+                break;
+            }
+        }
+    }
+    Some(PoseFit {
+        scale: f.exp(),
+        turn: w,
+        error: best,
+    })
 }
 
 /// Settings of [`epipolar_agreement`].

@@ -6,7 +6,8 @@ mod common;
 
 use common::{mpsim_bin, shared_data};
 use mpsim::readers::load_scene;
-use mpsim::scene_check::gt_depth_scale_fit;
+use mpsim::scene_check::{gt_depth_scale_fit, gt_pose_fit};
+use nalgebra::Vector3;
 use std::process::Command;
 
 fn check_gt(args: &[&str]) -> std::process::Output {
@@ -97,4 +98,59 @@ fn bad_input_is_refused_with_the_reason() {
     let out = check_gt(&["--scene", data.join("dtu").to_str().unwrap()]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("no view has GT depth"));
+}
+
+#[test]
+fn a_turned_source_is_fitted_back_and_a_true_rig_is_not_turned() {
+    let mut rocks = load_scene(&shared_data().join("middlebury2006/Rocks1"), Some("middlebury2006"))
+        .unwrap()
+        .scaled(0.5);
+    let (r, s) = (rocks.view_index("1").unwrap(), rocks.view_index("3").unwrap());
+    let exact = gt_pose_fit(&rocks, r, s).unwrap();
+    assert!(
+        exact.turn.norm().to_degrees() < 0.05,
+        "the rig's cameras agree: {exact:?}"
+    );
+    assert!((exact.scale - 1.0).abs() < 0.01, "{exact:?}");
+    // View 3 tilted by 0.3° about its x axis and rolled by 0.5° about its optical axis, its
+    // centre kept: the kind of drift SUN3D's poses show.
+    let turn = Vector3::new(0.3f64.to_radians(), 0.0, 0.5f64.to_radians());
+    let cam = &mut rocks.views[s].camera;
+    let centre = cam.center();
+    cam.r = nalgebra::Rotation3::from_scaled_axis(turn).into_inner() * cam.r;
+    cam.t = -(cam.r * centre.coords);
+    let scale_only = gt_depth_scale_fit(&rocks, r, s).unwrap();
+    let fit = gt_pose_fit(&rocks, r, s).unwrap();
+    assert!(
+        (fit.turn + turn).norm().to_degrees() < 0.06,
+        "turned back within 0.06°: {fit:?}"
+    );
+    assert!((fit.scale - 1.0).abs() < 0.01, "{fit:?}");
+    assert!(
+        fit.error < 0.5 * scale_only.error,
+        "{fit:?} against the scale alone {scale_only:?}"
+    );
+}
+
+#[test]
+fn cli_turns_adds_the_fitted_turn() {
+    let scene = shared_data().join("middlebury2006/Rocks1");
+    let out = check_gt(&[
+        "--scene",
+        scene.to_str().unwrap(),
+        "--format",
+        "middlebury2006",
+        "--ref",
+        "1",
+        "--scale",
+        "0.5",
+        "--turns",
+    ]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(stdout.contains("| turn x / y / z (°)"), "{stdout}");
+    assert!(
+        stdout.contains("0 of 4 pairs fit better by more than 10 % after a turn"),
+        "{stdout}"
+    );
 }

@@ -7,7 +7,7 @@
 
 use crate::error::Error;
 use crate::readers::load_scene;
-use crate::scene_check::gt_depth_scale_fit;
+use crate::scene_check::{gt_depth_scale_fit, gt_pose_fit};
 use crate::table::Table;
 use crate::view_selection::{ViewSelectionOptions, select_sources, sources_by_name};
 use std::path::PathBuf;
@@ -32,6 +32,11 @@ pub struct CheckGtArgs {
     /// Image scale of the check (0.5: half resolution, faster).
     #[arg(long, default_value_t = 1.0)]
     pub scale: f64,
+    /// Also fit each source's orientation with its scale (three small turns, by coordinate
+    /// descent on the warp error): the turn and the warp error after it, per pair. About a
+    /// second per pair at half resolution.
+    #[arg(long)]
+    pub turns: bool,
     /// Also write the table as CSV (or JSON, by the extension).
     #[arg(long, value_name = "FILE")]
     pub out: Option<PathBuf>,
@@ -76,7 +81,7 @@ pub fn run(args: CheckGtArgs) -> anyhow::Result<()> {
         scaled = full.scaled(args.scale);
         &scaled
     };
-    let mut table = Table::new([
+    let mut columns = vec![
         "reference",
         "source",
         "baseline",
@@ -84,7 +89,12 @@ pub fn run(args: CheckGtArgs) -> anyhow::Result<()> {
         "warp at GT",
         "best depth scale",
         "warp at best",
-    ]);
+    ];
+    if args.turns {
+        columns.extend(["turned: scale", "turn x / y / z (°)", "warp turned"]);
+    }
+    let mut table = Table::new(columns);
+    let mut turned = Vec::new();
     let mut off = Vec::new();
     for &r in &references {
         let sources = if args.sources.is_empty() {
@@ -97,13 +107,19 @@ pub fn run(args: CheckGtArgs) -> anyhow::Result<()> {
             let (name, src) = (&scene.views[r].name, &scene.views[s].name);
             let baseline = (scene.views[s].camera.center() - centre).norm();
             let Some(fit) = gt_depth_scale_fit(scene, r, s) else {
-                table.push([name.as_str(), src.as_str(), "", "", "no overlap", "", ""].map(String::from));
+                let mut row: Vec<String> = [name.as_str(), src.as_str(), "", "", "no overlap", "", ""]
+                    .map(String::from)
+                    .into();
+                if args.turns {
+                    row.extend([String::new(), String::new(), String::new()]);
+                }
+                table.push(row);
                 continue;
             };
             if (fit.scale - 1.0).abs() > 0.05 {
                 off.push(format!("{name}←{src} ({:.3})", fit.scale));
             }
-            table.push([
+            let mut row = vec![
                 name.clone(),
                 src.clone(),
                 format!("{baseline:.4} {}", scene.unit),
@@ -111,7 +127,24 @@ pub fn run(args: CheckGtArgs) -> anyhow::Result<()> {
                 format!("{:.2}", fit.at_gt.mae_warped_gain_compensated),
                 format!("{:.3}", fit.scale),
                 format!("{:.2}", fit.error),
-            ]);
+            ];
+            if args.turns {
+                match gt_pose_fit(scene, r, s) {
+                    Some(pose) => {
+                        let d = pose.turn.map(f64::to_degrees);
+                        if pose.turn.norm().to_degrees() > 0.1 && pose.error < 0.9 * fit.error {
+                            turned.push(format!("{name}←{src} ({:.2}°)", pose.turn.norm().to_degrees()));
+                        }
+                        row.extend([
+                            format!("{:.3}", pose.scale),
+                            format!("{:.2} / {:.2} / {:.2}", d.x, d.y, d.z),
+                            format!("{:.2}", pose.error),
+                        ]);
+                    }
+                    None => row.extend([String::new(), String::new(), String::new()]),
+                }
+            }
+            table.push(row);
         }
     }
     print!("{}", table.to_markdown());
@@ -128,6 +161,17 @@ pub fn run(args: CheckGtArgs) -> anyhow::Result<()> {
             off.len(),
             table.rows.len(),
             off.join(", ")
+        );
+    }
+    if args.turns {
+        println!(
+            "Turned: the scale and the turn of the source camera (about its x, y and optical z axis) that warp it \
+             best, fitted together from the best scale. {} of {} pairs fit better by more than 10 % after a turn \
+             of more than 0.1°{}{}",
+            turned.len(),
+            table.rows.len(),
+            if turned.is_empty() { "." } else { ": " },
+            turned.join(", ")
         );
     }
     if let Some(path) = &args.out {
