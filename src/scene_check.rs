@@ -36,9 +36,8 @@ pub fn gt_warp_agreement(
 }
 
 /// [`gt_warp_agreement`] of a source `image` seen through `camera` (its own, or a corrected
-/// one: [`gt_pose_fit`] tries poses this way) onto `r` through `depth`.
-pub fn warp_agreement(r: &View, image: &GrayImage, camera: &Camera, depth: &DepthMap) -> Option<WarpAgreement> {
-    let gt = depth;
+/// one: [`gt_pose_fit`] tries poses this way) onto `r` through the depth map `gt`.
+pub fn warp_agreement(r: &View, image: &GrayImage, camera: &Camera, gt: &DepthMap) -> Option<WarpAgreement> {
     let (mut warped, mut ident, mut n) = (0.0f64, 0.0f64, 0usize);
     let mut pairs: Vec<(f32, f32)> = Vec::new();
     for y in 0..gt.height {
@@ -167,6 +166,7 @@ pub fn corrected_camera(camera: &Camera, reference_centre: &Point3<f64>, scale: 
     let mut out = camera.clone();
     let moved: Point3<f64> = reference_centre + (camera.center() - reference_centre) / scale;
     out.r = Rotation3::from_scaled_axis(*turn).into_inner() * camera.r;
+    // x_cam = R·X + t, so the centre C = −Rᵀ·t and t = −R·C.
     out.t = -(out.r * moved.coords);
     out
 }

@@ -37,7 +37,6 @@ use crate::sweep::depth_planes::DepthPlanes;
 use crate::sweep::plane_sweep::{PlaneSweep, SweepOptions};
 use crate::sweep::subpixel::parabola_offset_f64;
 use crate::sweep::zncc::Zncc;
-use nalgebra::Point3;
 
 /// How the consensus sweep runs and which corrections are made.
 #[derive(Clone, Debug)]
@@ -199,17 +198,14 @@ pub fn apply_source_scales(reference: &Camera, sources: &mut [&mut View], scales
         if factor == 1.0 {
             continue;
         }
-        let c = view.camera.center();
-        let moved: Point3<f64> = c_ref + (c - c_ref) / factor;
-        // x_cam = R·X + t, so the centre C = −Rᵀ·t and t = −R·C.
-        view.camera.t = -(view.camera.r * moved.coords);
+        view.camera = crate::scene_check::corrected_camera(&view.camera, &c_ref, factor, &nalgebra::Vector3::zeros());
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use nalgebra::{Matrix3, Vector3};
+    use nalgebra::{Matrix3, Point3, Vector3};
 
     #[test]
     fn a_source_moves_along_its_baseline_by_the_inverse_factor() {
