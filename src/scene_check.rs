@@ -173,14 +173,13 @@ pub fn corrected_camera(camera: &Camera, reference_centre: &Point3<f64>, scale: 
 
 /// The GT depth scale and the small turn of source `src` that warp it onto `reference` best:
 /// coordinate descent on the gain-compensated warp error over the three turns and the scale,
-/// from [`gt_depth_scale_fit`]'s factor, in steps from 0.23° down to 0.03° (the scale's steps
+/// from `start`, [`gt_depth_scale_fit`]'s fit of the same pair, in steps from 0.23° down to 0.03° (the scale's steps
 /// 5× as large in ln). Why: a drifting track's poses are off in orientation as well as in
 /// baseline length. On SUN3D fragment-1 most sources want a roll of 0.2–0.75° about the optical
 /// axis, common to a reference's sources, and tilts of up to 1.5°, and the warp error then drops
 /// by 14–72 % below the best scale alone (docs/results.md, "Sources picked by their fit, turned
-/// as well as scaled …"). `None` as for [`gt_depth_scale_fit`].
-pub fn gt_pose_fit(scene: &Scene, reference: usize, src: usize) -> Option<PoseFit> {
-    let start = gt_depth_scale_fit(scene, reference, src)?;
+/// as well as scaled …"). `None` when the reference has no GT depth.
+pub fn gt_pose_fit(scene: &Scene, reference: usize, src: usize, start: &DepthScaleFit) -> Option<PoseFit> {
     let r = &scene.views[reference];
     let s = &scene.views[src];
     let gt = r.gt_depth.as_ref()?;

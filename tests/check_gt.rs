@@ -106,7 +106,7 @@ fn a_turned_source_is_fitted_back_and_a_true_rig_is_not_turned() {
         .unwrap()
         .scaled(0.5);
     let (r, s) = (rocks.view_index("1").unwrap(), rocks.view_index("3").unwrap());
-    let exact = gt_pose_fit(&rocks, r, s).unwrap();
+    let exact = gt_pose_fit(&rocks, r, s, &gt_depth_scale_fit(&rocks, r, s).unwrap()).unwrap();
     assert!(
         exact.turn.norm().to_degrees() < 0.05,
         "the rig's cameras agree: {exact:?}"
@@ -120,7 +120,7 @@ fn a_turned_source_is_fitted_back_and_a_true_rig_is_not_turned() {
     cam.r = nalgebra::Rotation3::from_scaled_axis(turn).into_inner() * cam.r;
     cam.t = -(cam.r * centre.coords);
     let scale_only = gt_depth_scale_fit(&rocks, r, s).unwrap();
-    let fit = gt_pose_fit(&rocks, r, s).unwrap();
+    let fit = gt_pose_fit(&rocks, r, s, &scale_only).unwrap();
     assert!(
         (fit.turn + turn).norm().to_degrees() < 0.06,
         "turned back within 0.06°: {fit:?}"

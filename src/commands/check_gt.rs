@@ -129,7 +129,7 @@ pub fn run(args: CheckGtArgs) -> anyhow::Result<()> {
                 format!("{:.2}", fit.error),
             ];
             if args.turns {
-                match gt_pose_fit(scene, r, s) {
+                match gt_pose_fit(scene, r, s, &fit) {
                     Some(pose) => {
                         let d = pose.turn.map(f64::to_degrees);
                         if pose.turn.norm().to_degrees() > 0.1 && pose.error < 0.9 * fit.error {
