@@ -59,6 +59,34 @@ pub struct IndexedScene {
     pub name: String,
     /// View names in reader order (`SampleSpec::reference`/`sources` index this list).
     pub views: Vec<String>,
+    /// The sources whose baselines `fit_source_scales` fitted: a sample of `reference` cuts
+    /// `source` through [`SourceScale::camera`], not through the scene's camera.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub source_scales: Vec<SourceScale>,
+}
+
+/// One source's baseline factor for one reference (`fit_source_scales`), view indices in reader
+/// order.
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq)]
+pub struct SourceScale {
+    pub reference: u16,
+    pub source: u16,
+    /// The GT depth scale that warps the source best; its baseline is divided by it.
+    pub scale: f64,
+}
+
+impl SourceScale {
+    /// The source's camera as training cuts it for this reference: its centre moved along the
+    /// baseline by 1 / `scale`, no turn.
+    pub fn camera(&self, scene: &Scene) -> Camera {
+        let reference_centre = scene.views[self.reference as usize].camera.center();
+        crate::scene_check::corrected_camera(
+            &scene.views[self.source as usize].camera,
+            &reference_centre,
+            self.scale,
+            &nalgebra::Vector3::zeros(),
+        )
+    }
 }
 
 impl IndexMetadata {
@@ -86,6 +114,10 @@ pub struct ReferenceSummary {
     pub sources: Vec<String>,
     /// Factor the GT depth was multiplied by (`fit_depth_scale`; 1 otherwise).
     pub depth_scale: f64,
+    /// Per source (in `sources`' order), the factor its baseline was divided by
+    /// (`fit_source_scales`; empty otherwise).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub source_scales: Vec<f64>,
     /// GT points in the reference's frustum (with margin).
     pub in_frustum: usize,
     /// Points the hull saw (after `max_hull_points`).
@@ -152,7 +184,13 @@ impl PrepSummary {
                         split.split.clone(),
                         scene.name.clone(),
                         r.name.clone(),
-                        r.sources.join(","),
+                        if r.source_scales.is_empty() {
+                            r.sources.join(",")
+                        } else {
+                            // fit_source_scales: each source with its baseline factor.
+                            let named = r.sources.iter().zip(&r.source_scales);
+                            named.map(|(s, f)| format!("{s}×{f:.3}")).collect::<Vec<_>>().join(",")
+                        },
                         format!("{:.3}", r.depth_scale),
                         scene.cloud_points.to_string(),
                         r.in_frustum.to_string(),
@@ -372,18 +410,51 @@ fn prepare_split(
         let references = reference_indices(&scene, entry)?;
         scenes.push((scene, references));
     }
+    // `fit_source_scales` entries fit their sources first: the metadata, written before any
+    // record, carries the factors the trainer cuts with.
+    let fits: Vec<Option<Vec<SourceFit>>> = scenes
+        .iter()
+        .zip(entries)
+        .map(|((scene, references), entry)| {
+            entry.fit_source_scales.then(|| {
+                progress.set_message(format!("{split}: {}: fitting source baselines", scene.name));
+                references
+                    .par_iter()
+                    .map(|&r| fitted_sources(scene, r, data.views - 1, max_warp_error(data)).map_err(|e| e.to_string()))
+                    .collect()
+            })
+        })
+        .collect();
     let metadata = IndexMetadata {
         version: METADATA_VERSION,
         split: split.into(),
         scenes: entries
             .iter()
             .zip(&scenes)
-            .map(|(e, (s, _))| IndexedScene {
+            .zip(&fits)
+            .map(|((e, (s, references)), fits)| IndexedScene {
                 path: e.path.clone(),
                 format: s.format.clone(),
                 scale: e.scale,
                 name: s.name.clone(),
                 views: s.views.iter().map(|v| v.name.clone()).collect(),
+                source_scales: fits
+                    .iter()
+                    .flatten()
+                    .zip(references)
+                    .filter_map(|(fit, &r)| fit.as_ref().ok().map(|f| (f, r)))
+                    .flat_map(|(f, r)| {
+                        f.sources
+                            .iter()
+                            .zip(&f.scales)
+                            .filter(|(_, k)| **k != 1.0)
+                            .map(move |(&src, &scale)| SourceScale {
+                                reference: r as u16,
+                                source: src as u16,
+                                scale,
+                            })
+                    })
+                    .collect(),
             })
             .collect(),
         data: data_json(data)?,
@@ -406,11 +477,17 @@ fn prepare_split(
         // finishes: memory stays bounded for scenes with hundreds of references (video).
         let chunk = 2 * rayon::current_num_threads().max(1);
         let mut refs = Vec::new();
-        for batch in references.chunks(chunk) {
+        for (b, batch) in references.chunks(chunk).enumerate() {
             let results: Vec<Result<(ReferenceSummary, Vec<data_prep::sample::SampleSpec>)>> = batch
                 .par_iter()
-                .map(|&r| {
-                    let out = sample_one_reference(scene, scene_index as u16, r, &cloud, data, entry.fit_depth_scale);
+                .enumerate()
+                .map(|(i, &r)| {
+                    let choice = match &fits[scene_index] {
+                        Some(fits) => SourceChoice::Fitted(&fits[b * chunk + i]),
+                        None if entry.fit_depth_scale => SourceChoice::FitDepthScale,
+                        None => SourceChoice::AsSelected,
+                    };
+                    let out = sample_one_reference(scene, scene_index as u16, r, &cloud, data, choice);
                     progress.inc(1);
                     out
                 })
@@ -633,6 +710,103 @@ pub fn scale_consistent_sources(
     ))
 }
 
+/// A reference's sources, each with the factor its baseline is divided by so that it agrees
+/// with the reference's GT depth (`fit_source_scales`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct FittedSources {
+    pub sources: Vec<usize>,
+    /// In `sources`' order; 1 where the pose already agrees.
+    pub scales: Vec<f64>,
+}
+
+/// [`fitted_sources`]'s answer for one reference, the error as its message (a reference that
+/// fails is skipped, not fatal).
+type SourceFit = std::result::Result<FittedSources, String>;
+
+/// The first `count` of the view selection's candidates that agree with the reference's GT
+/// depth (gain-compensated warp error ≤ `max_error`) at their own best GT depth scale: each
+/// candidate's factor is the best of [`crate::scene_check::depth_scales`] refined by a parabola
+/// through its neighbours in ln-factor, and a candidate whose best factor is an end of the
+/// scan (0.80 or 1.25: the true one may lie beyond) does not count.
+///
+/// Why per source: on SUN3D a reference's sources disagree with each other, not only with the
+/// sensor (000960's four want 1.08, 0.93, 1.25 and 0.93; docs/results.md, "Sources aligned to
+/// each other"), so one factor per reference (`fit_depth_scale`) still cuts most positives
+/// where some source does not match. Inference aligns its sources to each other
+/// (`--align-sources`); this makes the training tuples agree the same way, with the GT.
+pub fn fitted_sources(scene: &Scene, reference: usize, count: usize, max_error: f64) -> Result<FittedSources> {
+    if scene.views[reference].gt_depth.is_none() {
+        return Err(Error::invalid(
+            &scene.root,
+            format!(
+                "reference view '{}': fit_source_scales needs its GT depth map",
+                scene.views[reference].name
+            ),
+        ));
+    }
+    let mut out = FittedSources {
+        sources: Vec::with_capacity(count),
+        scales: Vec::with_capacity(count),
+    };
+    let mut rejected = Vec::new();
+    for c in candidate_sources(scene, reference, &ViewSelectionOptions::default())? {
+        if out.sources.len() == count {
+            break;
+        }
+        let Some((_, errors)) = crate::scene_check::gt_depth_scale_errors(scene, reference, c) else {
+            rejected.push(format!("{} (no overlap)", scene.views[c].name));
+            continue;
+        };
+        let (scale, error) = crate::scene_check::lowest_error(&errors);
+        let best = errors.iter().position(|&(f, _)| f == scale).unwrap_or(0);
+        if error > max_error || best == 0 || best + 1 == errors.len() {
+            rejected.push(format!("{} ({error:.1} at ×{scale:.3})", scene.views[c].name));
+            continue;
+        }
+        // The factors are uniform in ln: the parabola's offset is in steps of that.
+        let offset = crate::sweep::subpixel::parabola_offset_f64(errors[best - 1].1, error, errors[best + 1].1);
+        let ln_step = (errors[best + 1].0 / scale).ln();
+        out.sources.push(c);
+        out.scales.push(if scale == 1.0 && offset == 0.0 {
+            1.0
+        } else {
+            (scale.ln() + offset * ln_step).exp()
+        });
+    }
+    if out.sources.len() < count {
+        return Err(Error::invalid(
+            &scene.root,
+            format!(
+                "reference view '{}': only {} of its candidate sources agree with its GT depth at their own scale within max_source_warp_error = {max_error} grey levels, {count} needed (rejected, best error at its factor: {})",
+                scene.views[reference].name,
+                out.sources.len(),
+                rejected.join(", ")
+            ),
+        ));
+    }
+    Ok(out)
+}
+
+/// `data.max_source_warp_error`, 255 (no check) where it is 0.
+fn max_warp_error(data: &DataConfig) -> f64 {
+    if data.max_source_warp_error > 0.0 {
+        data.max_source_warp_error
+    } else {
+        255.0
+    }
+}
+
+/// How one reference's sources are chosen (the scene entry's options).
+#[derive(Clone, Copy)]
+enum SourceChoice<'a> {
+    /// `fit_source_scales`: fitted beforehand ([`fitted_sources`]).
+    Fitted(&'a SourceFit),
+    /// `fit_depth_scale` ([`scale_consistent_sources`]).
+    FitDepthScale,
+    /// The view selection, checked against the GT where `max_source_warp_error` is set.
+    AsSelected,
+}
+
 /// Salt of the hull-subsample RNG, so it is independent of the sampling RNG of the same seed.
 const HULL_SEED_SALT: u64 = 0x4850_525F_5355_4253; // "HPR_SUBS"
 
@@ -642,13 +816,13 @@ fn sample_one_reference(
     reference: usize,
     cloud: &[Point3<f64>],
     data: &DataConfig,
-    fit_depth_scale: bool,
+    choice: SourceChoice<'_>,
 ) -> Result<(ReferenceSummary, Vec<data_prep::sample::SampleSpec>)> {
     let start = Instant::now();
     let view = &scene.views[reference];
     let ctx =
         |e: data_prep::error::PrepError| Error::invalid(&scene.root, format!("reference view '{}': {e}", view.name));
-    let skipped = |e: Error| {
+    let skipped = |e: String| {
         // Too few consistent sources: this reference gives no samples (a drifting stretch of
         // a video), the others still do.
         eprintln!("prep: skipping a reference: {e}");
@@ -656,6 +830,7 @@ fn sample_one_reference(
             name: view.name.clone(),
             sources: Vec::new(),
             depth_scale: 1.0,
+            source_scales: Vec::new(),
             in_frustum: 0,
             hull_input: 0,
             visible: 0,
@@ -666,27 +841,27 @@ fn sample_one_reference(
         };
         (summary, Vec::new())
     };
-    let (sources, depth_scale) = match &view.gt_depth {
-        Some(_) if fit_depth_scale => {
-            let max_error = if data.max_source_warp_error > 0.0 {
-                data.max_source_warp_error
-            } else {
-                255.0
-            };
-            match scale_consistent_sources(scene, reference, data.views - 1, max_error) {
-                Ok(s) => (s.sources, s.depth_scale),
-                Err(e) => return Ok(skipped(e)),
+    let (sources, depth_scale, source_scales) = match (&view.gt_depth, choice) {
+        (_, SourceChoice::Fitted(fit)) => match fit {
+            Ok(f) => (f.sources.clone(), 1.0, f.scales.clone()),
+            Err(e) => return Ok(skipped(e.clone())),
+        },
+        (Some(_), SourceChoice::FitDepthScale) => {
+            match scale_consistent_sources(scene, reference, data.views - 1, max_warp_error(data)) {
+                Ok(s) => (s.sources, s.depth_scale, Vec::new()),
+                Err(e) => return Ok(skipped(e.to_string())),
             }
         }
-        Some(_) if data.max_source_warp_error > 0.0 => {
+        (Some(_), _) if data.max_source_warp_error > 0.0 => {
             match gt_consistent_sources(scene, reference, data.views - 1, data.max_source_warp_error) {
-                Ok(s) => (s, 1.0),
-                Err(e) => return Ok(skipped(e)),
+                Ok(s) => (s, 1.0, Vec::new()),
+                Err(e) => return Ok(skipped(e.to_string())),
             }
         }
         _ => (
             select_sources(scene, reference, data.views - 1, &ViewSelectionOptions::default())?,
             1.0,
+            Vec::new(),
         ),
     };
     let range = view.depth_range.or(scene.depth_range).ok_or_else(|| {
@@ -721,7 +896,22 @@ fn sample_one_reference(
             .collect();
         depth_rejected = before - visible.len();
     }
-    let source_cams: Vec<PinholeCamera> = sources.iter().map(|&s| pinhole(&scene.views[s].camera)).collect();
+    // A fitted source is sampled through the camera training cuts it with (its negatives' parallax too).
+    let source_cams: Vec<PinholeCamera> = sources
+        .iter()
+        .enumerate()
+        .map(|(k, &s)| match source_scales.get(k) {
+            Some(&scale) if scale != 1.0 => pinhole(
+                &SourceScale {
+                    reference: reference as u16,
+                    source: s as u16,
+                    scale,
+                }
+                .camera(scene),
+            ),
+            _ => pinhole(&scene.views[s].camera),
+        })
+        .collect();
     let input = ReferenceInput {
         scene: scene_index,
         reference: reference as u16,
@@ -749,6 +939,7 @@ fn sample_one_reference(
         name: view.name.clone(),
         sources: sources.iter().map(|&s| scene.views[s].name.clone()).collect(),
         depth_scale,
+        source_scales,
         in_frustum: visibility.in_frustum,
         hull_input: visibility.hull_input,
         visible: visibility.visible.len(),

@@ -551,6 +551,14 @@ pub struct SceneEntry {
     /// disagree (SUN3D). Off by default: calibrated GT (Middlebury, DTU) is used as it is.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub fit_depth_scale: bool,
+    /// Fit each source's baseline to the reference's GT depth on its own
+    /// (`prep::fitted_sources`): prep records one factor per (reference, source) in the index,
+    /// and training cuts that source through its camera moved along the baseline by 1 / factor
+    /// (`scene_check::corrected_camera`), so every source of a positive matches at the GT depth.
+    /// For a video whose sources disagree with each other as well as with the depth sensor
+    /// (SUN3D). Off by default; not with `fit_depth_scale`.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub fit_source_scales: bool,
 }
 
 impl SceneEntry {
@@ -633,6 +641,7 @@ impl SynthEntry {
                 cloud: None,
                 weight: self.weight,
                 fit_depth_scale: false,
+                fit_source_scales: false,
             })
             .collect()
     }
@@ -978,6 +987,12 @@ impl DataConfig {
                     "scene {}: weight {} must be > 0 and give ≥ 1 pair per reference (× samples_per_reference)",
                     s.path.display(),
                     s.weight
+                ));
+            }
+            if s.fit_depth_scale && s.fit_source_scales {
+                return Err(format!(
+                    "scene {}: fit_depth_scale and fit_source_scales exclude each other (one fits a factor per reference, the other one per source)",
+                    s.path.display()
                 ));
             }
         }

@@ -11,12 +11,15 @@
 //! Training batches ([`cut_training_batch`]) then go through [`crate::learned::augment`] (off by
 //! default); validation and inference see the patches exactly as cut.
 
+use crate::camera::Camera;
 use crate::gray_image::GrayImage;
 use crate::learned::augment::{Augmenter, ViewLevels};
+use crate::prep::SourceScale;
 use crate::scene::{Scene, View};
 use crate::sweep::homography::{PlaneHomography, apply};
 use data_prep::sample::SampleSpec;
 use rayon::prelude::*;
+use std::collections::HashMap;
 
 /// Default ε of [`NormalizedImage::local`], in grey levels (0–255): about the sensor noise of
 /// the 8-bit images we hold, so texture below it is not blown up.
@@ -152,6 +155,9 @@ pub struct PatchSource {
     pub normalized: Vec<NormalizedImage>,
     /// Each view's grey levels, for the training augmentation's gamma.
     pub levels: Vec<ViewLevels>,
+    /// Cameras that stand in for a source's when a sample of one reference cuts it, by
+    /// (reference, source): the index's `fit_source_scales` factors ([`Self::with_source_scales`]).
+    pub source_cameras: HashMap<(u16, u16), Camera>,
 }
 
 impl PatchSource {
@@ -176,7 +182,25 @@ impl PatchSource {
             scene,
             normalized,
             levels,
+            source_cameras: HashMap::new(),
         }
+    }
+
+    /// The scene with the index's fitted source baselines: a sample of `reference` then cuts
+    /// `source` through [`SourceScale::camera`], as prep sampled it.
+    pub fn with_source_scales(mut self, scales: &[SourceScale]) -> Self {
+        self.source_cameras = scales
+            .iter()
+            .map(|s| ((s.reference, s.source), s.camera(&self.scene)))
+            .collect();
+        self
+    }
+
+    /// The camera source view `source` is cut through for a sample of `reference`.
+    pub fn source_camera(&self, reference: u16, source: u16) -> &Camera {
+        self.source_cameras
+            .get(&(reference, source))
+            .unwrap_or(&self.scene.views[source as usize].camera)
     }
 }
 
@@ -224,7 +248,7 @@ fn cut_tuple_shifted(
     let ww = window * window;
     warp_window(&source.normalized[r], None, x0, y0, window, window, &mut out[..ww]);
     for (k, &s) in spec.sources().iter().enumerate() {
-        let plane = PlaneHomography::new(&views[r].camera, &views[s as usize].camera);
+        let plane = PlaneHomography::new(&views[r].camera, source.source_camera(spec.reference, s));
         let mut h = plane.at_depth(spec.depth as f64);
         let length = shift();
         if length != 0.0 {
@@ -329,7 +353,7 @@ pub fn ranking_group(source: &PatchSource, spec: &SampleSpec, offsets: &[f64], o
         .sources()
         .iter()
         .map(|&s| {
-            let plane = PlaneHomography::new(&views[r].camera, &views[s as usize].camera);
+            let plane = PlaneHomography::new(&views[r].camera, source.source_camera(spec.reference, s));
             let (u0, v0) = apply(&plane.at_depth(z), x, y);
             let (u1, v1) = apply(&plane.at_depth(1.0 / (rho + step)), x, y);
             (u1 - u0).hypot(v1 - v0) / step

@@ -99,8 +99,9 @@ impl SampleSet {
             .scenes
             .iter()
             .map(|s| {
-                crate::readers::load_scene(&s.path, Some(&s.format))
-                    .map(|sc| PatchSource::with_normalization(sc.scaled(s.scale), norm))
+                crate::readers::load_scene(&s.path, Some(&s.format)).map(|sc| {
+                    PatchSource::with_normalization(sc.scaled(s.scale), norm).with_source_scales(&s.source_scales)
+                })
             })
             .collect::<Result<Vec<_>>>()?;
         Ok(SampleSet {
