@@ -32,6 +32,7 @@ use crate::sweep::multi_scale::MultiScaleCost;
 use crate::sweep::pairwise::{check_window, check_window_fits};
 use crate::sweep::plane_sweep::{PlaneSweep, SweepOptions, SweepResult};
 use crate::sweep::sad::Sad;
+use crate::sweep::sgm::Sgm;
 use crate::sweep::sift::Sift;
 use crate::sweep::texture_switch::TexturedScene;
 use crate::sweep::zncc::Zncc;
@@ -101,6 +102,8 @@ pub struct DepthJobSpec {
     /// `--textured-scene-filter F --textured-scene-share S`: F instead of the cost filter
     /// when the scene's cost curves are distinctive on S % of the pixels.
     pub textured_scene: Option<TexturedScene>,
+    /// `--sgm P1,P2[,T]`: semi-global matching over the filtered volume before the winner.
+    pub sgm: Option<Sgm>,
     pub subpixel: bool,
     /// Learned model (None: the shipped one).
     pub model: Option<PathBuf>,
@@ -180,6 +183,7 @@ impl DepthJobSpec {
             guided_eps: self.guided_eps,
             textured_scene: self.textured_scene,
             extra_filters: self.also_filters.clone(),
+            sgm: self.sgm,
         }
     }
 
@@ -207,6 +211,7 @@ impl DepthJobSpec {
             textured_box: None,
             guided_eps: None,
             textured_scene: None,
+            sgm: None,
             subpixel: true,
             model: None,
             backend: BackendKind::Flex,
@@ -246,6 +251,9 @@ impl DepthJobSpec {
         }
         if let Some(t) = self.textured_scene {
             flags.push(format!("--textured-scene-filter {}", t.filter));
+        }
+        if let Some(s) = self.sgm {
+            flags.push(format!("--sgm {s}"));
         }
         if let Some(w) = self.blend_zncc {
             flags.push(format!(
@@ -960,6 +968,7 @@ pub fn sweep(spec: &DepthJobSpec) -> Result<DepthJob> {
         textured_box: spec.textured_box.map(|t| (t.size, t.min_std)),
         guided_eps: spec.guided_eps,
         textured_scene: spec.textured_scene.map(|t| (t.filter.to_string(), t.min_share)),
+        sgm: spec.sgm.map(|s| s.to_string()),
         distinct_share: result.scene_choice.map(|c| c.share),
         filter_used: result.scene_choice.map(|c| {
             if c.textured {

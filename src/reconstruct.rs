@@ -120,6 +120,7 @@ fn settings(args: &DepthJobSpec) -> serde_json::Value {
         "textured_box": args.textured_box.map(|t| (t.size, t.min_std)),
         "guided_eps": args.guided_eps,
         "textured_scene": args.textured_scene.map(|t| (t.filter.to_string(), t.min_share)),
+        "sgm": args.sgm.map(|s| s.to_string()),
         "view_groups": args.view_groups,
         "depth_range": args.depth_range.map(|r| [r.min, r.max]),
         "model": args.model.as_ref().map(|m| m.display().to_string()),

@@ -305,6 +305,7 @@ fn textured_box_takes_each_pixels_box_from_the_texture_mask() {
             guided_eps: None,
             textured_scene: None,
             extra_filters: Vec::new(),
+            sgm: None,
         })
         .quiet()
         .run(&views, &planes, &cost)
@@ -342,6 +343,7 @@ fn textured_box_takes_each_pixels_box_from_the_texture_mask() {
             guided_eps: None,
             textured_scene: None,
             extra_filters: Vec::new(),
+            sgm: None,
         };
         let err = options.validate_for(100, 100).expect_err("refused");
         assert!(err.to_string().contains("--textured-box"), "{err}");
@@ -421,6 +423,7 @@ fn blend_box_filters_each_term_on_its_own() {
             guided_eps: None,
             textured_scene: None,
             extra_filters: Vec::new(),
+            sgm: None,
         })
         .quiet()
         .run(&views, &planes, cost)
@@ -519,6 +522,7 @@ fn guided_filter_beats_the_box_on_a_real_scene() {
             guided_eps,
             textured_scene: None,
             extra_filters: Vec::new(),
+            sgm: None,
         })
         .quiet()
         .run(&views, &planes, &cost)
@@ -549,10 +553,51 @@ fn guided_filter_beats_the_box_on_a_real_scene() {
             guided_eps: Some(eps),
             textured_scene: None,
             extra_filters: Vec::new(),
+            sgm: None,
         };
         let err = options.validate_for(100, 100).expect_err("refused");
         assert!(err.to_string().contains("--guided-eps"), "{err}");
     }
+}
+
+/// `--sgm`: semi-global matching over the filtered volume carries evidence along whole
+/// scanlines. On Lampshade2 view 1 (ThirdSize, 4 sources, 256 planes, ZNCC 5×5 best-2, 5×5
+/// box), it lowers bad-2 by more than a point; a volume too large for memory is refused by name.
+#[test]
+fn sgm_beats_the_plain_winner_on_a_real_scene() {
+    use mpsim::eval::gt_check::gt_summary;
+    use mpsim::sweep::sgm::Sgm;
+    let scene = mpsim::readers::load_scene(
+        &common::shared_data().join("middlebury2006/Lampshade2"),
+        Some("middlebury2006"),
+    )
+    .unwrap();
+    let r = scene.view_index("1").unwrap();
+    let views = common::rig_views(&scene, "1", &["0", "2", "3", "4"]);
+    let planes = DepthPlanes::new(scene.depth_range.unwrap(), 256).unwrap();
+    let cost = PairwiseConsensus::new(Zncc::new(5).unwrap(), Consensus::BestK(2));
+    let bad2 = |sgm: Option<Sgm>| {
+        let res = PlaneSweep::new(SweepOptions {
+            box_filter: 5,
+            sgm,
+            ..SweepOptions::default()
+        })
+        .quiet()
+        .run(&views, &planes, &cost)
+        .unwrap();
+        gt_summary(&res.depth, scene.views[r].gt_depth.as_ref().unwrap(), &planes).bad2
+    };
+    let (plain, sgm) = (bad2(None), bad2(Some("0.3,3".parse().unwrap())));
+    eprintln!(
+        "Lampshade2 v1, ZNCC 5×5 best-2, 5×5 box: plain {:.2} %, SGM 0.3,3 {:.2} %",
+        100.0 * plain,
+        100.0 * sgm
+    );
+    assert!(sgm < plain - 0.01, "SGM {sgm} vs plain {plain}");
+    let err = mpsim::sweep::plane_sweep::check_sgm_memory(1 << 30, 8192, 17)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("--sgm") && err.contains("GiB"), "{err}");
 }
 
 /// `--textured-scene-filter`: the scene picks its cost filter from its own cost curves. On a

@@ -112,6 +112,13 @@ pub struct SweepArgs {
     /// Share (%) of distinctive pixels from which a scene counts as textured.
     #[arg(long, value_name = "S", default_value_t = 79.0, requires = "textured_scene_filter")]
     pub textured_scene_share: f32,
+    /// Beyond the paper: semi-global matching (Hirschmüller 2008) over the filtered cost volume
+    /// before the winner, 8 paths: a ±1-plane step costs P1, a larger jump P2, both in units of
+    /// the volume's contrast (the median over pixels of mean − min of the cost curve), so one
+    /// setting suits any similarity; with T > 0, P2 across a grey-level step ΔI is
+    /// max(P1, P2 / (1 + ΔI / T)). Holds the volume (planes × W×H floats per depth map).
+    #[arg(long, value_name = "P1,P2[,T]")]
+    pub sgm: Option<crate::sweep::sgm::Sgm>,
     /// Depth range to sweep, in the scene's unit (default: the scene's own range).
     #[arg(long, num_args = 2, value_names = ["MIN", "MAX"], allow_negative_numbers = true)]
     pub depth_range: Option<Vec<f64>>,
@@ -308,6 +315,7 @@ impl SweepArgs {
                 filter,
                 min_share: self.textured_scene_share,
             }),
+            sgm: self.sgm,
             subpixel: !self.no_subpixel,
             model: self.model.clone(),
             backend: self.backend,

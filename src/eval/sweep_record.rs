@@ -62,6 +62,9 @@ pub struct SweepRecord {
     /// `--textured-scene-filter F --textured-scene-share S` as [F, S].
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub textured_scene: Option<(String, f32)>,
+    /// `--sgm P1,P2[,T]`: semi-global matching over the filtered volume.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sgm: Option<String>,
     /// The share (%) of distinctive pixels under the textured-scene filter.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub distinct_share: Option<f32>,

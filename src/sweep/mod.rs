@@ -9,6 +9,7 @@
 //! - [`mean_cost::MeanCost`]: the mean of several costs (an ensemble, e.g. a mirrored network).
 //! - [`multi_scale::MultiScaleCost`]: a cost plus the same cost on the views at a coarser scale.
 //! - [`texture_switch::TexturedScene`]: a textured scene gets a smaller cost filter.
+//! - [`sgm::Sgm`]: semi-global matching over the filtered cost volume before the winner.
 //! - [`prune::PlaneCandidates`]: each pixel's K best planes under a cheap cost, for cascades.
 //! - [`warp`] samples a source through the plane homography; [`window_sums`] gives box sums
 //!   whose cost does not grow with the window; [`winner`] streams the winner-take-all.
@@ -26,6 +27,7 @@ pub mod pairwise;
 pub mod plane_sweep;
 pub mod prune;
 pub mod sad;
+pub mod sgm;
 pub mod sift;
 pub mod simd;
 pub mod subpixel;

@@ -12,6 +12,7 @@ use crate::error::{Error, Result};
 use crate::sweep::cost::{PlaneCost, SweepViews};
 use crate::sweep::cost_filter::{CostFilter, TexturedBox, adaptive_box_filter_plane, texture_mask};
 use crate::sweep::depth_planes::DepthPlanes;
+use crate::sweep::sgm::Sgm;
 use crate::sweep::texture_switch::{SceneChoice, TexturedScene};
 use crate::sweep::winner::{RunningWinner, WinnerMaps};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -35,6 +36,9 @@ pub struct SweepOptions {
     /// with each of these and folded into a winner of their own ([`SweepResult::extra`]), so
     /// a grid over filters costs one sweep (`mpsim infer --also-filters`).
     pub extra_filters: Vec<CostFilter>,
+    /// Beyond the paper: semi-global matching over each filtered volume before the winner
+    /// ([`Sgm`]); the sweep then holds the volume (planes × W×H floats per winner).
+    pub sgm: Option<Sgm>,
 }
 
 impl Default for SweepOptions {
@@ -46,6 +50,7 @@ impl Default for SweepOptions {
             guided_eps: None,
             textured_scene: None,
             extra_filters: Vec::new(),
+            sgm: None,
         }
     }
 }
@@ -228,6 +233,20 @@ impl PlaneSweep {
             .iter()
             .map(|_| RunningWinner::new(pixels, planes.len()))
             .collect();
+        // With SGM every winner's filtered volume is kept whole and folded once aggregated.
+        let keep = |on: bool| {
+            if on {
+                Vec::with_capacity(planes.len() * pixels)
+            } else {
+                Vec::new()
+            }
+        };
+        let sgm = self.options.sgm;
+        if sgm.is_some() {
+            check_sgm_memory(pixels, planes.len(), 1 + side_filters.len())?;
+        }
+        let mut volume = keep(sgm.is_some());
+        let mut side_volumes: Vec<Vec<f32>> = side_filters.iter().map(|_| keep(sgm.is_some())).collect();
         let chunk_len = chunk_planes.min(planes.len()) * pixels;
         let mut chunk = vec![0.0f32; chunk_len];
         let mut side_chunks: Vec<Vec<f32>> = side_filters.iter().map(|_| vec![0.0f32; chunk_len]).collect();
@@ -274,14 +293,29 @@ impl PlaneSweep {
             } else {
                 calls.into_iter().try_for_each(run_call)?;
             }
-            winner.fold(buf);
-            for (side, copy) in side_winners.iter_mut().zip(&side_chunks) {
-                side.fold(&copy[..len]);
+            if sgm.is_some() {
+                volume.extend_from_slice(buf);
+                for (kept, copy) in side_volumes.iter_mut().zip(&side_chunks) {
+                    kept.extend_from_slice(&copy[..len]);
+                }
+            } else {
+                winner.fold(buf);
+                for (side, copy) in side_winners.iter_mut().zip(&side_chunks) {
+                    side.fold(&copy[..len]);
+                }
             }
             bar.inc((end - start) as u64);
             start = end;
         }
         bar.finish_and_clear();
+        if let Some(sgm) = sgm {
+            let guide = &reference.image.data;
+            winner.fold(&sgm.aggregate(&volume, guide, w, h));
+            drop(volume);
+            for (side, kept) in side_winners.iter_mut().zip(side_volumes) {
+                side.fold(&sgm.aggregate(&kept, guide, w, h));
+            }
+        }
         let mut maps = winner.finish(self.options.subpixel);
         let mut side_maps = side_winners.into_iter().map(|s| s.finish(self.options.subpixel));
         let mut scene_choice = None;
@@ -303,4 +337,23 @@ impl PlaneSweep {
             ..SweepResult::from_maps(maps, planes, w, h)
         })
     }
+}
+
+/// Refuses an `--sgm` sweep whose volumes (one per winner: the sweep's own, a textured-scene
+/// filter's and each `--also-filters` one) and aggregation buffers would not fit in memory.
+pub fn check_sgm_memory(pixels: usize, planes: usize, winners: usize) -> Result<()> {
+    let workers = rayon::current_num_threads();
+    let need = (pixels as u64) * (planes as u64) * 4 * winners as u64
+        + crate::sweep::sgm::working_bytes(pixels, planes, workers);
+    if let Some(total) = crate::limits::total_memory_bytes()
+        && need > total / 4 * 3
+    {
+        let gib = |b: u64| b as f64 / (1u64 << 30) as f64;
+        return Err(Error::config(format!(
+            "--sgm keeps the cost volume: {planes} planes × {pixels} pixels × {winners} depth map(s) needs {:.1} GiB, more than 3/4 of this machine's {:.1} GiB; use fewer --planes, a smaller --scale or fewer --also-filters",
+            gib(need),
+            gib(total)
+        )));
+    }
+    Ok(())
 }
