@@ -13,6 +13,7 @@
 //! | consensus | `--consensus` |
 //! | warp | `--feature-warp` |
 //! | poses | `--align-sources` |
+//! | aggregation | `--sgm` |
 //!
 //! The settings were chosen for the shipped model (docs/results.md): `stills` on the Middlebury
 //! validation views, `video` on the SUN3D and HoloLens validation frames.
@@ -23,6 +24,7 @@ use crate::learned::inference::{Engine, ScoreCost};
 use crate::readers::Format;
 use crate::sweep::consensus::Consensus;
 use crate::sweep::cost_filter::CostFilter;
+use crate::sweep::sgm::Sgm;
 use crate::sweep::texture_switch::TexturedScene;
 
 /// `--preset`: which validated setting the learned sweep starts from.
@@ -36,9 +38,9 @@ pub enum SweepPreset {
     /// Photographs of a rig or a walk-around (chosen on Middlebury): the guided filter 15×15
     /// ε 16, the 5×5 box for textured scenes, + 8 × ZNCC 5×5, best-2 of the pairs.
     Stills,
-    /// Posed video (chosen on SUN3D and HoloLens): the guided filter 31×31 ε 4096, the 5×5 box
-    /// for textured scenes, + 8 × ZNCC 5×5, the mean of the pairs, the sources' baselines
-    /// aligned to each other (filter and blend re-chosen with the alignment on).
+    /// Posed video (chosen on SUN3D and HoloLens): the guided filter 15×15 ε 64, semi-global
+    /// matching with P1 = 1, P2 = 10, + 8 × ZNCC 5×5, the mean of the pairs, the sources'
+    /// baselines aligned to each other (filter and SGM chosen together with the alignment on).
     Video,
 }
 
@@ -51,6 +53,7 @@ pub struct GivenGroups {
     pub consensus: bool,
     pub warp: bool,
     pub poses: bool,
+    pub aggregation: bool,
 }
 
 /// The options of one preset, by group.
@@ -67,6 +70,8 @@ pub struct PresetSetting {
     pub feature_warp: Option<usize>,
     /// `--align-sources`: the sources' baselines rescaled to agree ([`crate::source_scale`]).
     pub align_sources: bool,
+    /// `--sgm`: semi-global matching over the filtered volume ([`Sgm`]).
+    pub sgm: Option<Sgm>,
 }
 
 /// The textured-scene switch both presets use: the 5×5 box where ≥ 79 % of the pixels' winners
@@ -107,6 +112,7 @@ impl SweepPreset {
             best_k: None,
             feature_warp: Some(1),
             align_sources: false,
+            sgm: None,
         };
         match self {
             SweepPreset::Paper => PresetSetting {
@@ -116,14 +122,23 @@ impl SweepPreset {
                 best_k: None,
                 feature_warp: None,
                 align_sources: false,
+                sgm: None,
             },
             SweepPreset::Auto | SweepPreset::Stills => PresetSetting {
                 best_k: Some(2),
                 ..learned(15, 16.0, 8.0)
             },
+            // docs/results.md, "Semi-global matching": the filter and P1, P2 chosen together on
+            // the validation frames by the sum of the SUN3D and HoloLens means.
             SweepPreset::Video => PresetSetting {
                 align_sources: true,
-                ..learned(31, 4096.0, 8.0)
+                filter: (15, Some(64.0), None),
+                sgm: Some(Sgm {
+                    p1: 1.0,
+                    p2: 10.0,
+                    edge: 0.0,
+                }),
+                ..learned(15, 64.0, 8.0)
             },
         }
     }
@@ -163,6 +178,9 @@ impl SweepPreset {
         }
         if !given.poses {
             spec.align_sources = s.align_sources;
+        }
+        if !given.aggregation {
+            spec.sgm = s.sgm;
         }
     }
 }

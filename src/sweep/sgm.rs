@@ -64,12 +64,27 @@ impl FromStr for Sgm {
     }
 }
 
+/// `--sgm`'s value: a setting, or `off` (no SGM, e.g. to turn off a preset's).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SgmFlag(pub Option<Sgm>);
+
+impl FromStr for SgmFlag {
+    type Err = Error;
+
+    fn from_str(s: &str) -> Result<Self> {
+        if s.eq_ignore_ascii_case("off") {
+            return Ok(SgmFlag(None));
+        }
+        s.parse().map(|sgm| SgmFlag(Some(sgm)))
+    }
+}
+
 impl std::fmt::Display for Sgm {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        use crate::limits::format_number as n;
-        write!(f, "{},{}", n(self.p1 as f64), n(self.p2 as f64))?;
+        // f32's Display is the shortest text that reads back the same (0.3, not 0.30000001…).
+        write!(f, "{},{}", self.p1, self.p2)?;
         if self.edge > 0.0 {
-            write!(f, ",{}", n(self.edge as f64))?;
+            write!(f, ",{}", self.edge)?;
         }
         Ok(())
     }
@@ -263,9 +278,13 @@ mod tests {
         assert_eq!(s.to_string(), "0.5,4");
         let s: Sgm = "0.5,4,8".parse().unwrap();
         assert_eq!(s.to_string(), "0.5,4,8");
+        assert_eq!("0.3,3".parse::<Sgm>().unwrap().to_string(), "0.3,3");
         for bad in ["", "1", "2,1", "1,2,3,4", "a,b", "-1,2", "1,inf"] {
             assert!(bad.parse::<Sgm>().is_err(), "{bad}");
         }
+        assert_eq!("off".parse::<SgmFlag>().unwrap(), SgmFlag(None));
+        assert_eq!("1,10".parse::<SgmFlag>().unwrap().0.unwrap().to_string(), "1,10");
+        assert!("of".parse::<SgmFlag>().is_err());
     }
 
     /// The aggregation against the recursion written out naively, per path, on random costs
