@@ -13,7 +13,6 @@
 //! | consensus | `--consensus` |
 //! | warp | `--feature-warp` |
 //! | poses | `--align-sources` |
-//! | aggregation | `--sgm` |
 //!
 //! The settings were chosen for the shipped model (docs/results.md): `stills` on the Middlebury
 //! validation views, `video` on the SUN3D and HoloLens validation frames.
@@ -24,7 +23,6 @@ use crate::learned::inference::{Engine, ScoreCost};
 use crate::readers::Format;
 use crate::sweep::consensus::Consensus;
 use crate::sweep::cost_filter::CostFilter;
-use crate::sweep::sgm::Sgm;
 use crate::sweep::texture_switch::TexturedScene;
 
 /// `--preset`: which validated setting the learned sweep starts from.
@@ -38,9 +36,11 @@ pub enum SweepPreset {
     /// Photographs of a rig or a walk-around (chosen on Middlebury): the guided filter 15×15
     /// ε 16, the 5×5 box for textured scenes, + 8 × ZNCC 5×5, best-2 of the pairs.
     Stills,
-    /// Posed video (chosen on SUN3D and HoloLens): the guided filter 15×15 ε 64, semi-global
-    /// matching with P1 = 1, P2 = 10, + 8 × ZNCC 5×5, the mean of the pairs, the sources'
-    /// baselines aligned to each other (filter and SGM chosen together with the alignment on).
+    /// Posed video (chosen on SUN3D and HoloLens): the guided filter 31×31 ε 4096, the 5×5 box
+    /// for textured scenes, + 8 × ZNCC 5×5, the mean of the pairs, the sources' baselines
+    /// aligned to each other (filter and blend re-chosen with the alignment on). No SGM: it won
+    /// on the validation frames and lost on the held-out ones (docs/results.md, "Semi-global
+    /// matching").
     Video,
 }
 
@@ -53,7 +53,6 @@ pub struct GivenGroups {
     pub consensus: bool,
     pub warp: bool,
     pub poses: bool,
-    pub aggregation: bool,
 }
 
 /// The options of one preset, by group.
@@ -70,8 +69,6 @@ pub struct PresetSetting {
     pub feature_warp: Option<usize>,
     /// `--align-sources`: the sources' baselines rescaled to agree ([`crate::source_scale`]).
     pub align_sources: bool,
-    /// `--sgm`: semi-global matching over the filtered volume ([`Sgm`]).
-    pub sgm: Option<Sgm>,
 }
 
 /// The textured-scene switch both presets use: the 5×5 box where ≥ 79 % of the pixels' winners
@@ -112,7 +109,6 @@ impl SweepPreset {
             best_k: None,
             feature_warp: Some(1),
             align_sources: false,
-            sgm: None,
         };
         match self {
             SweepPreset::Paper => PresetSetting {
@@ -122,23 +118,14 @@ impl SweepPreset {
                 best_k: None,
                 feature_warp: None,
                 align_sources: false,
-                sgm: None,
             },
             SweepPreset::Auto | SweepPreset::Stills => PresetSetting {
                 best_k: Some(2),
                 ..learned(15, 16.0, 8.0)
             },
-            // docs/results.md, "Semi-global matching": the filter and P1, P2 chosen together on
-            // the validation frames by the sum of the SUN3D and HoloLens means.
             SweepPreset::Video => PresetSetting {
                 align_sources: true,
-                filter: (15, Some(64.0), None),
-                sgm: Some(Sgm {
-                    p1: 1.0,
-                    p2: 10.0,
-                    edge: 0.0,
-                }),
-                ..learned(15, 64.0, 8.0)
+                ..learned(31, 4096.0, 8.0)
             },
         }
     }
@@ -178,9 +165,6 @@ impl SweepPreset {
         }
         if !given.poses {
             spec.align_sources = s.align_sources;
-        }
-        if !given.aggregation {
-            spec.sgm = s.sgm;
         }
     }
 }

@@ -80,8 +80,8 @@ fn the_shipped_model_starts_from_the_layouts_preset_and_a_given_flag_replaces_it
     let s = art(&["--similarity", "learned", "--preset", "video"]);
     assert_eq!(s.preset, Some(SweepPreset::Video));
     assert_eq!(
-        (s.box_filter, s.guided_eps, s.blend_zncc, s.sgm.map(|g| g.to_string())),
-        (15, Some(64.0), Some(8.0), Some("1,10".into()))
+        (s.box_filter, s.guided_eps, s.blend_zncc, s.sgm),
+        (31, Some(4096.0), Some(8.0), None)
     );
     assert_eq!(s.consensus, Consensus::Mean);
     let s = art(&["--similarity", "learned", "--preset", "paper"]);
@@ -114,13 +114,12 @@ fn posed_video_gets_the_video_preset_and_other_models_or_similarities_none() {
     assert_eq!(s.preset, Some(SweepPreset::Video));
     assert_eq!(
         s.learned_options(),
-        "--learned-cost margin --box-filter 15 --guided-eps 64 --sgm 1,10 --blend-zncc 8 --blend-window 5 --consensus mean --feature-warp 1 --align-sources"
+        "--learned-cost margin --box-filter 31 --guided-eps 4096 --textured-scene-filter 5 --blend-zncc 8 --blend-window 5 --consensus mean --feature-warp 1 --align-sources"
     );
-    // The aggregation group: `--sgm off` keeps the other groups; a setting replaces the preset's.
-    let s = spec(&sun3d, "000959", &["--similarity", "learned", "--sgm", "off"]).unwrap();
-    assert!(s.sgm.is_none() && s.box_filter == 15, "{}", s.learned_options());
+    // `--sgm` is no preset's: given, it keeps every group of the preset.
     let s = spec(&sun3d, "000959", &["--similarity", "learned", "--sgm", "0.3,3"]).unwrap();
     assert_eq!(s.sgm.map(|g| g.to_string()).as_deref(), Some("0.3,3"));
+    assert_eq!(s.box_filter, 31, "{}", s.learned_options());
     // The poses group: `--align-sources false` keeps the video preset's other groups.
     let s = spec(
         &sun3d,
@@ -128,7 +127,7 @@ fn posed_video_gets_the_video_preset_and_other_models_or_similarities_none() {
         &["--similarity", "learned", "--align-sources", "false"],
     )
     .unwrap();
-    assert!(!s.align_sources && s.box_filter == 15, "{}", s.learned_options());
+    assert!(!s.align_sources && s.box_filter == 31, "{}", s.learned_options());
     let s = spec(&sun3d, "000959", &["--similarity", "zncc", "--align-sources"]).unwrap();
     assert!(s.align_sources, "any similarity may align its sources");
     // --format names the layout instead of detecting it.

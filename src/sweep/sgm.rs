@@ -64,21 +64,6 @@ impl FromStr for Sgm {
     }
 }
 
-/// `--sgm`'s value: a setting, or `off` (no SGM, e.g. to turn off a preset's).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct SgmFlag(pub Option<Sgm>);
-
-impl FromStr for SgmFlag {
-    type Err = Error;
-
-    fn from_str(s: &str) -> Result<Self> {
-        if s.eq_ignore_ascii_case("off") {
-            return Ok(SgmFlag(None));
-        }
-        s.parse().map(|sgm| SgmFlag(Some(sgm)))
-    }
-}
-
 impl std::fmt::Display for Sgm {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         // f32's Display is the shortest text that reads back the same (0.3, not 0.30000001…).
@@ -282,9 +267,6 @@ mod tests {
         for bad in ["", "1", "2,1", "1,2,3,4", "a,b", "-1,2", "1,inf"] {
             assert!(bad.parse::<Sgm>().is_err(), "{bad}");
         }
-        assert_eq!("off".parse::<SgmFlag>().unwrap(), SgmFlag(None));
-        assert_eq!("1,10".parse::<SgmFlag>().unwrap().0.unwrap().to_string(), "1,10");
-        assert!("of".parse::<SgmFlag>().is_err());
     }
 
     /// The aggregation against the recursion written out naively, per path, on random costs
