@@ -498,12 +498,9 @@ fn blend_box_filters_each_term_on_its_own() {
     assert!(err.contains("--blend-box") && err.contains("--textured-box"), "{err}");
 }
 
-/// `--guided-eps`: the guided filter over the box's window aggregates without carrying costs
-/// across grey-level edges. On a real Middlebury 2006 scene (Lampshade2 view 1, ThirdSize, 4
-/// sources, 256 planes, ZNCC 5×5 best-2) it beats the box of the same size by more than a point
-/// of bad-2 (measured: 19.29 → 17.11 %), and options it cannot run are refused.
-#[test]
-fn guided_filter_beats_the_box_on_a_real_scene() {
+/// bad-2 of Middlebury 2006 Lampshade2 view 1 (ThirdSize, sources 0, 2, 3, 4, 256 planes,
+/// ZNCC 5×5 best-2) swept with `options`: the real scene the filter tests measure on.
+fn lampshade2_bad2(options: SweepOptions) -> f64 {
     use mpsim::eval::gt_check::gt_summary;
     let scene = mpsim::readers::load_scene(
         &common::shared_data().join("middlebury2006/Lampshade2"),
@@ -514,8 +511,18 @@ fn guided_filter_beats_the_box_on_a_real_scene() {
     let views = common::rig_views(&scene, "1", &["0", "2", "3", "4"]);
     let planes = DepthPlanes::new(scene.depth_range.unwrap(), 256).unwrap();
     let cost = PairwiseConsensus::new(Zncc::new(5).unwrap(), Consensus::BestK(2));
+    let res = PlaneSweep::new(options).quiet().run(&views, &planes, &cost).unwrap();
+    gt_summary(&res.depth, scene.views[r].gt_depth.as_ref().unwrap(), &planes).bad2
+}
+
+/// `--guided-eps`: the guided filter over the box's window aggregates without carrying costs
+/// across grey-level edges. On a real Middlebury 2006 scene (Lampshade2 view 1, ThirdSize, 4
+/// sources, 256 planes, ZNCC 5×5 best-2) it beats the box of the same size by more than a point
+/// of bad-2 (measured: 19.29 → 17.11 %), and options it cannot run are refused.
+#[test]
+fn guided_filter_beats_the_box_on_a_real_scene() {
     let bad2 = |guided_eps: Option<f32>| {
-        let res = PlaneSweep::new(SweepOptions {
+        lampshade2_bad2(SweepOptions {
             box_filter: 9,
             subpixel: true,
             textured_box: None,
@@ -524,10 +531,6 @@ fn guided_filter_beats_the_box_on_a_real_scene() {
             extra_filters: Vec::new(),
             sgm: None,
         })
-        .quiet()
-        .run(&views, &planes, &cost)
-        .unwrap();
-        gt_summary(&res.depth, scene.views[r].gt_depth.as_ref().unwrap(), &planes).bad2
     };
     let (boxed, guided) = (bad2(None), bad2(Some(64.0)));
     eprintln!(
@@ -565,27 +568,13 @@ fn guided_filter_beats_the_box_on_a_real_scene() {
 /// box), it lowers bad-2 by more than a point; a volume too large for memory is refused by name.
 #[test]
 fn sgm_beats_the_plain_winner_on_a_real_scene() {
-    use mpsim::eval::gt_check::gt_summary;
     use mpsim::sweep::sgm::Sgm;
-    let scene = mpsim::readers::load_scene(
-        &common::shared_data().join("middlebury2006/Lampshade2"),
-        Some("middlebury2006"),
-    )
-    .unwrap();
-    let r = scene.view_index("1").unwrap();
-    let views = common::rig_views(&scene, "1", &["0", "2", "3", "4"]);
-    let planes = DepthPlanes::new(scene.depth_range.unwrap(), 256).unwrap();
-    let cost = PairwiseConsensus::new(Zncc::new(5).unwrap(), Consensus::BestK(2));
     let bad2 = |sgm: Option<Sgm>| {
-        let res = PlaneSweep::new(SweepOptions {
+        lampshade2_bad2(SweepOptions {
             box_filter: 5,
             sgm,
             ..SweepOptions::default()
         })
-        .quiet()
-        .run(&views, &planes, &cost)
-        .unwrap();
-        gt_summary(&res.depth, scene.views[r].gt_depth.as_ref().unwrap(), &planes).bad2
     };
     let (plain, sgm) = (bad2(None), bad2(Some("0.3,3".parse().unwrap())));
     eprintln!(
