@@ -767,11 +767,8 @@ pub fn fitted_sources(scene: &Scene, reference: usize, count: usize, max_error: 
         let offset = crate::sweep::subpixel::parabola_offset_f64(errors[best - 1].1, error, errors[best + 1].1);
         let ln_step = (errors[best + 1].0 / scale).ln();
         out.sources.push(c);
-        out.scales.push(if scale == 1.0 && offset == 0.0 {
-            1.0
-        } else {
-            (scale.ln() + offset * ln_step).exp()
-        });
+        // Exactly 1 where the best factor is 1 and the parabola is centred on it (exp(0) = 1).
+        out.scales.push((scale.ln() + offset * ln_step).exp());
     }
     if out.sources.len() < count {
         return Err(Error::invalid(
