@@ -104,6 +104,9 @@ pub struct DepthJobSpec {
     pub textured_scene: Option<TexturedScene>,
     /// `--sgm P1,P2[,T]`: semi-global matching over the filtered volume before the winner.
     pub sgm: Option<Sgm>,
+    /// Whether `sgm` is a preset's, not given: a sweep whose volumes would not fit in memory
+    /// then runs without SGM (and says so) instead of failing.
+    pub sgm_from_preset: bool,
     pub subpixel: bool,
     /// Learned model (None: the shipped one).
     pub model: Option<PathBuf>,
@@ -212,6 +215,7 @@ impl DepthJobSpec {
             guided_eps: None,
             textured_scene: None,
             sgm: None,
+            sgm_from_preset: false,
             subpixel: true,
             model: None,
             backend: BackendKind::Flex,
@@ -255,6 +259,7 @@ impl DepthJobSpec {
         if let Some(s) = self.sgm {
             flags.push(format!("--sgm {s}"));
         }
+
         if let Some(w) = self.blend_zncc {
             flags.push(format!(
                 "--blend-zncc {} --blend-window {}",
@@ -772,6 +777,7 @@ pub fn job_sizes(
         cost,
         resident_bytes,
         side_winners: usize::from(spec.textured_scene.is_some()) + spec.also_filters.len(),
+        sgm_volumes: spec.sweep_options().sgm_volumes(),
         coarse_scale: spec.coarse_weight.map(|_| spec.coarse_scale),
     })
 }
@@ -881,14 +887,39 @@ pub fn check_reconstruction(spec: &DepthJobSpec, scene: &Scene, views: &[&str], 
     Ok(total)
 }
 
+/// Why a preset's SGM would not fit in memory for a `pixels` × `planes` sweep (`None`: it fits,
+/// or the SGM is the user's, whose sweep then fails by name as any too large job does).
+fn preset_sgm_refused(spec: &DepthJobSpec, pixels: usize, planes: usize) -> Option<String> {
+    let volumes = spec.sweep_options().sgm_volumes();
+    if !spec.sgm_from_preset || volumes == 0 {
+        return None;
+    }
+    crate::sweep::plane_sweep::check_sgm_memory(pixels, planes, volumes)
+        .err()
+        .map(|e| e.to_string())
+}
+
 /// One depth map: prepares the views, builds the cost, sweeps (printing the workload, the time
 /// and, with GT, bad-1/2/4) and fills the record `sweep.json` holds; writes nothing.
 pub fn sweep(spec: &DepthJobSpec) -> Result<DepthJob> {
     let prep = prepare(spec)?;
-    let cost = build_cost(spec, prep.sources.len())?;
-    let options = spec.sweep_options();
     let views = prep.views();
     let (w, h) = (views.reference.image.width, views.reference.image.height);
+    let without_sgm;
+    let spec = match preset_sgm_refused(spec, w * h, prep.planes.len()) {
+        Some(why) => {
+            eprintln!("preset: {why}. Sweeping without the preset's SGM instead (`--sgm off` leaves it out up front).");
+            without_sgm = DepthJobSpec {
+                sgm: None,
+                sgm_from_preset: false,
+                ..spec.clone()
+            };
+            &without_sgm
+        }
+        None => spec,
+    };
+    let cost = build_cost(spec, prep.sources.len())?;
+    let options = spec.sweep_options();
     let source_names: Vec<String> = views.sources.iter().map(|v| v.name.clone()).collect();
     // The workload up front (planes are limited to MAX_PLANES), so a long sweep says so.
     let workload = (w * h) as f64 * prep.planes.len() as f64 * views.sources.len() as f64;
@@ -969,6 +1000,7 @@ pub fn sweep(spec: &DepthJobSpec) -> Result<DepthJob> {
         guided_eps: spec.guided_eps,
         textured_scene: spec.textured_scene.map(|t| (t.filter.to_string(), t.min_share)),
         sgm: spec.sgm.map(|s| s.to_string()),
+
         distinct_share: result.scene_choice.map(|c| c.share),
         filter_used: result.scene_choice.map(|c| {
             if c.textured {
@@ -1120,6 +1152,29 @@ mod tests {
         let mut v = vec!["mpsim", "--scene", "/s", "--ref", "a", "--out", "/o", "--window", "3"];
         v.extend_from_slice(extra);
         Wrap::parse_from(v).args.spec().unwrap()
+    }
+
+    /// A preset's SGM that would not fit in memory is dropped with the reason; the user's is not
+    /// (its sweep fails by name instead), and a volume that fits keeps it.
+    #[test]
+    fn a_presets_sgm_too_large_for_memory_is_left_out_and_the_users_is_not() {
+        let sgm = Some("0.3,3,16".parse().unwrap());
+        let preset = DepthJobSpec {
+            sgm,
+            sgm_from_preset: true,
+            ..DepthJobSpec::new("/s", "a", Similarity::Learned)
+        };
+        let why = preset_sgm_refused(&preset, 1 << 30, 8192).expect("1 G pixels × 8192 planes do not fit");
+        assert!(why.contains("--sgm") && why.contains("GiB"), "{why}");
+        assert!(
+            preset_sgm_refused(&preset, 100 * 100, 64).is_none(),
+            "a small volume fits"
+        );
+        let given = DepthJobSpec {
+            sgm_from_preset: false,
+            ..preset
+        };
+        assert!(preset_sgm_refused(&given, 1 << 30, 8192).is_none());
     }
 
     /// Two 16×12 views 1 unit apart, without a depth range (like Strecha's fountain).

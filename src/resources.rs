@@ -218,6 +218,9 @@ pub struct JobSizes {
     /// `--textured-scene-filter` and `--also-filters`: one more winner-take-all over one more
     /// chunk of slices each.
     pub side_winners: usize,
+    /// `--sgm`: the whole cost volumes the sweep keeps (one per winner; 0 without SGM), and the
+    /// aggregation's buffers beside them.
+    pub sgm_volumes: usize,
     /// `--coarse-scale` of a `--coarse-weight` term (None: none): the cost once more on views
     /// resampled by it, its every plane held at once.
     pub coarse_scale: Option<f64>,
@@ -379,6 +382,15 @@ pub fn estimate_memory(s: &JobSizes) -> MemoryEstimate {
             what: "the side filters' winners and cost slices (textured-scene, --also-filters)",
             bytes: s.side_winners as f64 * px * (WINNER_BYTES_PER_PIXEL + chunk_planes * f),
             options: &["--textured-scene-filter", "--also-filters", "--scale"],
+        });
+    }
+    if s.sgm_volumes > 0 {
+        let volume = px * s.planes as f64 * f;
+        let working = crate::sweep::sgm::working_bytes(px as usize, s.planes, s.threads) as f64;
+        sweep.push(Part {
+            what: "--sgm: the kept cost volumes and the aggregation's buffers",
+            bytes: s.sgm_volumes as f64 * volume + working,
+            options: &["--sgm", "--planes", "--scale", "--threads"],
         });
     }
     if let Some(c) = s.coarse_scale {
@@ -776,6 +788,7 @@ mod tests {
             cost,
             resident_bytes: 0.0,
             side_winners: 0,
+            sgm_volumes: 0,
             coarse_scale: None,
         }
     }
@@ -901,6 +914,10 @@ mod tests {
             ..base
         };
         assert!(m(&sift) > m(&base) + 463.0 * 370.0 * 513.0);
+        // --sgm: two kept volumes, and on the 2 threads a copy, the output and 2 × 2 buffers.
+        let sgm = JobSizes { sgm_volumes: 2, ..base };
+        let volume = 463.0 * 370.0 * base.planes as f64 * 4.0;
+        assert!((m(&sgm) - m(&base) - (2.0 + 2.0 + 2.0 * base.threads as f64) * volume).abs() < 1.0);
         // The cascade's candidate lists: 8 bytes per pixel and K.
         let pruned = |k| JobSizes {
             cost: CostShape::Learned {

@@ -13,6 +13,7 @@
 //! | consensus | `--consensus` |
 //! | warp | `--feature-warp` |
 //! | poses | `--align-sources` |
+//! | aggregation | `--sgm` |
 //!
 //! The settings were chosen for the shipped model (docs/results.md): `stills` on the Middlebury
 //! validation views, `video` on the SUN3D and HoloLens validation frames.
@@ -23,6 +24,7 @@ use crate::learned::inference::{Engine, ScoreCost};
 use crate::readers::Format;
 use crate::sweep::consensus::Consensus;
 use crate::sweep::cost_filter::CostFilter;
+use crate::sweep::sgm::Sgm;
 use crate::sweep::texture_switch::TexturedScene;
 
 /// `--preset`: which validated setting the learned sweep starts from.
@@ -34,7 +36,8 @@ pub enum SweepPreset {
     /// image warped per plane.
     Paper,
     /// Photographs of a rig or a walk-around (chosen on Middlebury): the guided filter 15×15
-    /// ε 16, the 5×5 box for textured scenes, + 8 × ZNCC 5×5, best-2 of the pairs.
+    /// ε 16, the 5×5 box for textured scenes, semi-global matching with P1 = 0.3, P2 = 3 and
+    /// the intensity-adaptive P2 at T = 16, + 8 × ZNCC 5×5, best-2 of the pairs.
     Stills,
     /// Posed video (chosen on SUN3D and HoloLens): the guided filter 31×31 ε 4096, the 5×5 box
     /// for textured scenes, + 8 × ZNCC 5×5, the mean of the pairs, the sources' baselines
@@ -53,6 +56,7 @@ pub struct GivenGroups {
     pub consensus: bool,
     pub warp: bool,
     pub poses: bool,
+    pub aggregation: bool,
 }
 
 /// The options of one preset, by group.
@@ -69,6 +73,8 @@ pub struct PresetSetting {
     pub feature_warp: Option<usize>,
     /// `--align-sources`: the sources' baselines rescaled to agree ([`crate::source_scale`]).
     pub align_sources: bool,
+    /// `--sgm`: semi-global matching over the filtered volumes ([`Sgm`]).
+    pub sgm: Option<Sgm>,
 }
 
 /// The textured-scene switch both presets use: the 5×5 box where ≥ 79 % of the pixels' winners
@@ -109,6 +115,7 @@ impl SweepPreset {
             best_k: None,
             feature_warp: Some(1),
             align_sources: false,
+            sgm: None,
         };
         match self {
             SweepPreset::Paper => PresetSetting {
@@ -118,9 +125,17 @@ impl SweepPreset {
                 best_k: None,
                 feature_warp: None,
                 align_sources: false,
+                sgm: None,
             },
+            // docs/results.md, "SGM in the stills preset": the lowest bad-2 sum over the ten
+            // Middlebury validation maps, 95.37 against 117.98 without SGM.
             SweepPreset::Auto | SweepPreset::Stills => PresetSetting {
                 best_k: Some(2),
+                sgm: Some(Sgm {
+                    p1: 0.3,
+                    p2: 3.0,
+                    edge: 16.0,
+                }),
                 ..learned(15, 16.0, 8.0)
             },
             SweepPreset::Video => PresetSetting {
@@ -165,6 +180,10 @@ impl SweepPreset {
         }
         if !given.poses {
             spec.align_sources = s.align_sources;
+        }
+        if !given.aggregation {
+            spec.sgm = s.sgm;
+            spec.sgm_from_preset = s.sgm.is_some();
         }
     }
 }

@@ -46,9 +46,11 @@ fn the_shipped_model_starts_from_the_layouts_preset_and_a_given_flag_replaces_it
     assert_eq!((s.blend_zncc, s.blend_window), (Some(8.0), 5));
     assert_eq!(s.consensus, Consensus::BestK(2));
     assert_eq!(s.feature_warp, Some(1));
+    assert_eq!(s.sgm.map(|g| g.to_string()).as_deref(), Some("0.3,3,16"));
+    assert!(s.sgm_from_preset);
     assert_eq!(
         s.learned_options(),
-        "--learned-cost margin --box-filter 15 --guided-eps 16 --textured-scene-filter 5 --blend-zncc 8 --blend-window 5 --consensus bestk:2 --feature-warp 1"
+        "--learned-cost margin --box-filter 15 --guided-eps 16 --textured-scene-filter 5 --sgm 0.3,3,16 --blend-zncc 8 --blend-window 5 --consensus bestk:2 --feature-warp 1"
     );
 
     // A filter flag replaces the whole filter group: a plain 9×9 box, no guided ε, no switch.
@@ -64,6 +66,16 @@ fn the_shipped_model_starts_from_the_layouts_preset_and_a_given_flag_replaces_it
     assert_eq!((s.consensus, s.feature_warp), (Consensus::Mean, Some(1)));
     let s = art(&["--similarity", "learned", "--feature-warp", "2"]);
     assert_eq!((s.feature_warp, s.consensus), (Some(2), Consensus::BestK(2)));
+    // The aggregation group: `--sgm off` keeps the other groups; a setting replaces the preset's.
+    let s = art(&["--similarity", "learned", "--sgm", "off"]);
+    assert!(
+        s.sgm.is_none() && !s.sgm_from_preset && s.box_filter == 15,
+        "{}",
+        s.learned_options()
+    );
+    let s = art(&["--similarity", "learned", "--sgm", "1,10"]);
+    assert_eq!(s.sgm.map(|g| g.to_string()).as_deref(), Some("1,10"));
+    assert!(!s.sgm_from_preset && s.textured_scene.is_some());
 
     // Two sources: best-2 would be their mean, so the preset leaves the mean.
     let s = art(&["--similarity", "learned", "--views", "3"]);
@@ -116,7 +128,8 @@ fn posed_video_gets_the_video_preset_and_other_models_or_similarities_none() {
         s.learned_options(),
         "--learned-cost margin --box-filter 31 --guided-eps 4096 --textured-scene-filter 5 --blend-zncc 8 --blend-window 5 --consensus mean --feature-warp 1 --align-sources"
     );
-    // `--sgm` is no preset's: given, it keeps every group of the preset.
+    // The video preset has no SGM; given, it keeps every other group of the preset.
+    assert!(s.sgm.is_none());
     let s = spec(&sun3d, "000959", &["--similarity", "learned", "--sgm", "0.3,3"]).unwrap();
     assert_eq!(s.sgm.map(|g| g.to_string()).as_deref(), Some("0.3,3"));
     assert_eq!(s.box_filter, 31, "{}", s.learned_options());
@@ -194,7 +207,7 @@ fn the_default_learned_sweep_is_the_one_its_flags_give_and_records_its_preset() 
     let (preset, record, err) = run("preset", &[]);
     assert_eq!(record["preset"], "stills");
     assert!(err.contains("preset stills: --learned-cost margin"), "{err}");
-    let flags: Vec<&str> = "--preset paper --learned-cost margin --box-filter 15 --guided-eps 16 --textured-scene-filter 5 --blend-zncc 8 --blend-window 5 --consensus bestk:2 --feature-warp 1"
+    let flags: Vec<&str> = "--preset paper --learned-cost margin --box-filter 15 --guided-eps 16 --textured-scene-filter 5 --sgm 0.3,3,16 --blend-zncc 8 --blend-window 5 --consensus bestk:2 --feature-warp 1"
         .split(' ')
         .collect();
     let (explicit, record, _) = run("explicit", &flags);

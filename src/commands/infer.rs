@@ -117,9 +117,9 @@ pub struct SweepArgs {
     /// the volume's contrast (the median over pixels of mean − min of the cost curve), so one
     /// setting suits any similarity; with T > 0, P2 across a grey-level step ΔI is
     /// max(P1, P2 / (1 + ΔI / T)). Holds the volume (planes × W×H floats per depth map).
-    /// No preset sets it (docs/results.md, "Semi-global matching").
-    #[arg(long, value_name = "P1,P2[,T]")]
-    pub sgm: Option<crate::sweep::sgm::Sgm>,
+    /// `off`: none (the stills preset sets 0.3,3,16; the video preset none).
+    #[arg(long, value_name = "P1,P2[,T]|off")]
+    pub sgm: Option<crate::sweep::sgm::SgmFlag>,
     /// Depth range to sweep, in the scene's unit (default: the scene's own range).
     #[arg(long, num_args = 2, value_names = ["MIN", "MAX"], allow_negative_numbers = true)]
     pub depth_range: Option<Vec<f64>>,
@@ -316,7 +316,8 @@ impl SweepArgs {
                 filter,
                 min_share: self.textured_scene_share,
             }),
-            sgm: self.sgm,
+            sgm: self.sgm.and_then(|f| f.0),
+
             subpixel: !self.no_subpixel,
             model: self.model.clone(),
             backend: self.backend,
@@ -379,6 +380,7 @@ impl SweepArgs {
             consensus: self.consensus.is_some(),
             warp: self.feature_warp.is_some(),
             poses: self.align_sources.is_some(),
+            aggregation: self.sgm.is_some(),
         };
         preset.apply(spec, given);
         Ok(())

@@ -113,6 +113,15 @@ impl SweepOptions {
         Ok(())
     }
 
+    /// How many whole cost volumes the sweep keeps for SGM: with `sgm`, one per winner (the
+    /// sweep's own, a textured-scene filter's and each extra filter's); without, none.
+    pub fn sgm_volumes(&self) -> usize {
+        match self.sgm {
+            Some(_) => 1 + usize::from(self.textured_scene.is_some()) + self.extra_filters.len(),
+            None => 0,
+        }
+    }
+
     /// The sweep's own cost filter (`--box-filter N`, guided with `--guided-eps`).
     pub fn cost_filter(&self) -> CostFilter {
         CostFilter {
@@ -243,7 +252,7 @@ impl PlaneSweep {
         };
         let sgm = self.options.sgm;
         if sgm.is_some() {
-            check_sgm_memory(pixels, planes.len(), 1 + side_filters.len())?;
+            check_sgm_memory(pixels, planes.len(), self.options.sgm_volumes())?;
         }
         let mut volume = keep(sgm.is_some());
         let mut side_volumes: Vec<Vec<f32>> = side_filters.iter().map(|_| keep(sgm.is_some())).collect();

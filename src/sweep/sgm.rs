@@ -64,6 +64,21 @@ impl FromStr for Sgm {
     }
 }
 
+/// `--sgm`'s value: a setting, or `off` (no SGM, e.g. to turn off a preset's).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SgmFlag(pub Option<Sgm>);
+
+impl FromStr for SgmFlag {
+    type Err = Error;
+
+    fn from_str(s: &str) -> Result<Self> {
+        if s.eq_ignore_ascii_case("off") {
+            return Ok(SgmFlag(None));
+        }
+        s.parse().map(|sgm| SgmFlag(Some(sgm)))
+    }
+}
+
 impl std::fmt::Display for Sgm {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         // f32's Display is the shortest text that reads back the same (0.3, not 0.30000001…).
@@ -75,10 +90,12 @@ impl std::fmt::Display for Sgm {
     }
 }
 
-/// Bytes [`Sgm::aggregate`] holds beside its input for a `pixels` × `planes` volume: the
-/// pixel-major copy, the output, and a path buffer and a sum per worker.
-pub fn working_bytes(pixels: usize, planes: usize, workers: usize) -> u64 {
-    (pixels as u64) * (planes as u64) * 4 * (2 + 2 * workers as u64)
+/// Bytes [`Sgm::aggregate`] holds beside its input for a `pixels` × `planes` volume on `threads`
+/// rayon threads: the pixel-major copy, the output, and a path buffer and a sum per worker
+/// (one worker per group of paths: at most 8).
+pub fn working_bytes(pixels: usize, planes: usize, threads: usize) -> u64 {
+    let workers = threads.clamp(1, PATHS.len()) as u64;
+    (pixels as u64) * (planes as u64) * 4 * (2 + 2 * workers)
 }
 
 impl Sgm {
@@ -267,6 +284,9 @@ mod tests {
         for bad in ["", "1", "2,1", "1,2,3,4", "a,b", "-1,2", "1,inf"] {
             assert!(bad.parse::<Sgm>().is_err(), "{bad}");
         }
+        assert_eq!("off".parse::<SgmFlag>().unwrap(), SgmFlag(None));
+        assert_eq!("1,10".parse::<SgmFlag>().unwrap().0.unwrap().to_string(), "1,10");
+        assert!("of".parse::<SgmFlag>().is_err());
     }
 
     /// The aggregation against the recursion written out naively, per path, on random costs
