@@ -914,10 +914,10 @@ mod tests {
             ..base
         };
         assert!(m(&sift) > m(&base) + 463.0 * 370.0 * 513.0);
-        // --sgm: two kept volumes, and on the 2 threads a copy, the output and 2 × 2 buffers.
+        // --sgm: two kept volumes, and on the 2 threads a copy (then the output) and a sum each.
         let sgm = JobSizes { sgm_volumes: 2, ..base };
         let volume = 463.0 * 370.0 * base.planes as f64 * 4.0;
-        assert!((m(&sgm) - m(&base) - (2.0 + 2.0 + 2.0 * base.threads as f64) * volume).abs() < 1.0);
+        assert!((m(&sgm) - m(&base) - (2.0 + 1.0 + base.threads as f64) * volume).abs() < 1.0);
         // The cascade's candidate lists: 8 bytes per pixel and K.
         let pruned = |k| JobSizes {
             cost: CostShape::Learned {

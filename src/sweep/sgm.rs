@@ -91,11 +91,12 @@ impl std::fmt::Display for Sgm {
 }
 
 /// Bytes [`Sgm::aggregate`] holds beside its input for a `pixels` × `planes` volume on `threads`
-/// rayon threads: the pixel-major copy, the output, and a path buffer and a sum per worker
-/// (one worker per group of paths: at most 8).
+/// rayon threads: the pixel-major copy (which then takes the output) and a sum per worker (one
+/// worker per group of paths: at most 8; each also holds two image rows of its path, not
+/// counted).
 pub fn working_bytes(pixels: usize, planes: usize, threads: usize) -> u64 {
     let workers = threads.clamp(1, PATHS.len()) as u64;
-    (pixels as u64) * (planes as u64) * 4 * (2 + 2 * workers)
+    (pixels as u64) * (planes as u64) * 4 * (1 + workers)
 }
 
 impl Sgm {
@@ -160,21 +161,23 @@ impl Sgm {
             .par_iter()
             .map(|paths| {
                 let mut sum = vec![0f32; pixels * planes];
-                let mut path = vec![0f32; pixels * planes];
+                let mut rows = [vec![0f32; width * planes], vec![0f32; width * planes]];
+                let grid = Grid { width, height, planes };
                 for &direction in paths {
-                    let grid = Grid { width, height, planes };
-                    grid.path(direction, &costs, &scored, guide, penalties, &mut path);
-                    sum.iter_mut().zip(&path).for_each(|(s, l)| *s += l);
+                    grid.add_path(direction, &costs, &scored, guide, penalties, &mut rows, &mut sum);
                 }
                 sum
             })
             .collect();
-        let mut out = vec![f32::INFINITY; pixels * planes];
+        // The pixel-major copy is read no more: its memory takes the result.  // [D, W·H]
+        let mut out = costs;
         out.par_chunks_mut(pixels).enumerate().for_each(|(k, plane)| {
             for (p, o) in plane.iter_mut().enumerate() {
-                if volume[k * pixels + p].is_finite() {
-                    *o = sums.iter().map(|s| s[p * planes + k]).sum();
-                }
+                *o = if volume[k * pixels + p].is_finite() {
+                    sums.iter().map(|s| s[p * planes + k]).sum()
+                } else {
+                    f32::INFINITY
+                };
             }
         });
         out
@@ -207,50 +210,59 @@ struct Grid {
 }
 
 impl Grid {
-    /// L_r for the direction (dx, dy) into `out` (pixel-major, as `costs`): rows in the
-    /// direction's y order, pixels in its x order, so every predecessor p − r comes first.
-    fn path(
+    /// Adds L_r for the direction (dx, dy) into `sum` (pixel-major, as `costs`): rows in the
+    /// direction's y order, pixels in its x order, so every predecessor p − r comes first. Only
+    /// two rows of L_r are held: a predecessor lies in the row before (dy ≠ 0) or earlier in the
+    /// same row (dy = 0).
+    #[allow(clippy::too_many_arguments)]
+    fn add_path(
         &self,
         (dx, dy): (isize, isize),
         costs: &[f32],
         scored: &[bool],
         guide: &[f32],
         penalties: Penalties,
-        out: &mut [f32],
+        rows: &mut [Vec<f32>; 2],
+        sum: &mut [f32],
     ) {
         let (w, h, d) = (self.width as isize, self.height as isize, self.planes);
-        let rows: Vec<isize> = if dy >= 0 {
+        let ys: Vec<isize> = if dy >= 0 {
             (0..h).collect()
         } else {
             (0..h).rev().collect()
         };
-        let cols: Vec<isize> = if dx >= 0 {
+        let xs: Vec<isize> = if dx >= 0 {
             (0..w).collect()
         } else {
             (0..w).rev().collect()
         };
-        for &y in &rows {
-            for &x in &cols {
+        for &y in &ys {
+            let [before, current] = rows;
+            for &x in &xs {
                 let p = (y * w + x) as usize;
                 let (qx, qy) = (x - dx, y - dy);
                 let q = (qx >= 0 && qx < w && qy >= 0 && qy < h)
                     .then(|| (qy * w + qx) as usize)
-                    .filter(|&q| scored[q]);
+                    .filter(|&q| scored[q] && scored[p]);
                 let c = &costs[p * d..(p + 1) * d];
-                let Some(q) = q.filter(|_| scored[p]) else {
+                let at = x as usize * d;
+                let Some(q) = q else {
                     // No predecessor (the image border, an unscored pixel): the path starts here.
-                    out[p * d..(p + 1) * d].copy_from_slice(c);
+                    current[at..at + d].copy_from_slice(c);
+                    sum[p * d..(p + 1) * d].iter_mut().zip(c).for_each(|(s, l)| *s += l);
                     continue;
                 };
-                // q ≠ p: split `out` between their curves (q may lie on either side).
-                let (prev, here) = if q < p {
-                    let (a, b) = out.split_at_mut(p * d);
-                    (&a[q * d..(q + 1) * d], &mut b[..d])
+                let from = qx as usize * d;
+                // The predecessor's curve: the row before, or this row (split off this pixel's).
+                let (prev, here): (&[f32], &mut [f32]) = if dy != 0 {
+                    (&before[from..from + d], &mut current[at..at + d])
+                } else if from < at {
+                    let (a, b) = current.split_at_mut(at);
+                    (&a[from..from + d], &mut b[..d])
                 } else {
-                    let (a, b) = out.split_at_mut(q * d);
-                    (&b[..d], &mut a[p * d..(p + 1) * d])
+                    let (a, b) = current.split_at_mut(from);
+                    (&b[..d], &mut a[at..at + d])
                 };
-                let prev: &[f32] = prev;
                 let m = prev.iter().copied().fold(f32::INFINITY, f32::min);
                 let jump = m + penalties.p2(guide[p], guide[q]);
                 let p1 = penalties.p1;
@@ -264,7 +276,12 @@ impl Grid {
                     }
                     here[k] = c[k] + v - m;
                 }
+                sum[p * d..(p + 1) * d]
+                    .iter_mut()
+                    .zip(&*here)
+                    .for_each(|(s, l)| *s += l);
             }
+            rows.swap(0, 1);
         }
     }
 }
