@@ -259,7 +259,6 @@ impl DepthJobSpec {
         if let Some(s) = self.sgm {
             flags.push(format!("--sgm {s}"));
         }
-
         if let Some(w) = self.blend_zncc {
             flags.push(format!(
                 "--blend-zncc {} --blend-window {}",
@@ -1000,7 +999,6 @@ pub fn sweep(spec: &DepthJobSpec) -> Result<DepthJob> {
         guided_eps: spec.guided_eps,
         textured_scene: spec.textured_scene.map(|t| (t.filter.to_string(), t.min_share)),
         sgm: spec.sgm.map(|s| s.to_string()),
-
         distinct_share: result.scene_choice.map(|c| c.share),
         filter_used: result.scene_choice.map(|c| {
             if c.textured {

@@ -317,7 +317,6 @@ impl SweepArgs {
                 min_share: self.textured_scene_share,
             }),
             sgm: self.sgm.and_then(|f| f.0),
-
             subpixel: !self.no_subpixel,
             model: self.model.clone(),
             backend: self.backend,
