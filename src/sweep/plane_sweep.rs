@@ -351,9 +351,9 @@ impl PlaneSweep {
 /// Refuses an `--sgm` sweep whose volumes (one per winner: the sweep's own, a textured-scene
 /// filter's and each `--also-filters` one) and aggregation buffers would not fit in memory.
 pub fn check_sgm_memory(pixels: usize, planes: usize, winners: usize) -> Result<()> {
-    let workers = rayon::current_num_threads();
+    let threads = rayon::current_num_threads();
     let need = (pixels as u64) * (planes as u64) * 4 * winners as u64
-        + crate::sweep::sgm::working_bytes(pixels, planes, workers);
+        + crate::sweep::sgm::working_bytes(pixels, planes, threads);
     if let Some(total) = crate::limits::total_memory_bytes()
         && need > total / 4 * 3
     {
