@@ -34,7 +34,7 @@ use crate::sweep::plane_sweep::{PlaneSweep, SweepOptions, SweepResult};
 use crate::sweep::sad::Sad;
 use crate::sweep::sgm::Sgm;
 use crate::sweep::sift::Sift;
-use crate::sweep::texture_switch::TexturedScene;
+use crate::sweep::texture_switch::{TEXTURED_SHARE, TexturedScene};
 use crate::sweep::zncc::Zncc;
 use crate::sweep_preset::SweepPreset;
 use crate::view_selection::{ViewSelectionOptions, select_sources, sources_by_name};
@@ -102,7 +102,7 @@ pub struct DepthJobSpec {
     /// `--textured-scene-filter F --textured-scene-share S`: F instead of the cost filter
     /// when the scene's cost curves are distinctive on S % of the pixels.
     pub textured_scene: Option<TexturedScene>,
-    /// `--sgm P1,P2[,T]`: semi-global matching over the filtered volume before the winner.
+    /// `--sgm P1,P2[,T][,refine:R]`: semi-global matching over the filtered volume before the winner.
     pub sgm: Option<Sgm>,
     /// Whether `sgm` is a preset's, not given: a sweep whose volumes would not fit in memory
     /// then runs without SGM (and says so) instead of failing.
@@ -963,6 +963,18 @@ pub fn sweep(spec: &DepthJobSpec) -> Result<DepthJob> {
             }
         );
     }
+    if let (Some(c), Some(sgm)) = (result.sgm_refine, spec.sgm) {
+        eprintln!(
+            "sgm {sgm}: {:.1} % of pixels distinctive before SGM (textured from {} %): {}",
+            c.share,
+            spec.textured_scene.map_or(TEXTURED_SHARE, |t| t.min_share),
+            if c.refined {
+                "textured, depth refined on the unaggregated costs"
+            } else {
+                "not textured, SGM's depth"
+            }
+        );
+    }
     if let Some(gt) = &views.reference.gt_depth {
         let s = gt_summary(&result.depth, gt, &prep.planes);
         eprintln!(
@@ -1000,6 +1012,8 @@ pub fn sweep(spec: &DepthJobSpec) -> Result<DepthJob> {
         textured_scene: spec.textured_scene.map(|t| (t.filter.to_string(), t.min_share)),
         sgm: spec.sgm.map(|s| s.to_string()),
         distinct_share: result.scene_choice.map(|c| c.share),
+        sgm_refine_share: result.sgm_refine.map(|c| c.share),
+        sgm_refined: result.sgm_refine.map(|c| c.refined),
         filter_used: result.scene_choice.map(|c| {
             if c.textured {
                 "textured_scene".into()

@@ -84,7 +84,7 @@ const TEXTURED_SCENE: TexturedScene = TexturedScene {
         size: 5,
         guided_eps: None,
     },
-    min_share: 79.0,
+    min_share: crate::sweep::texture_switch::TEXTURED_SHARE,
 };
 
 impl SweepPreset {
@@ -128,13 +128,15 @@ impl SweepPreset {
                 sgm: None,
             },
             // docs/results.md, "SGM in the stills preset": the lowest bad-2 sum over the ten
-            // Middlebury validation maps, 95.37 against 117.98 without SGM.
+            // Middlebury validation maps, 95.37 against 117.98 without SGM; refine:1 ("SGM picks
+            // the basin, the data the depth") 92.98.
             SweepPreset::Auto | SweepPreset::Stills => PresetSetting {
                 best_k: Some(2),
                 sgm: Some(Sgm {
                     p1: 0.3,
                     p2: 3.0,
                     edge: 16.0,
+                    refine: Some(1),
                 }),
                 ..learned(15, 16.0, 8.0)
             },

@@ -589,6 +589,60 @@ fn sgm_beats_the_plain_winner_on_a_real_scene() {
     assert!(err.contains("--sgm") && err.contains("GiB"), "{err}");
 }
 
+/// `--sgm …,refine:R`: on a textured scene (Cloth1 view 1, half ThirdSize, 4 sources, ZNCC 5×5
+/// best-2, 5×5 box) the unaggregated winners are distinctive on most pixels, so each pixel's
+/// depth moves to the unaggregated costs' best within R planes of SGM's and bad-2 does not get
+/// worse; on a weakly textured one (Plastic view 1) they are not, and the map is SGM's bit for
+/// bit.
+#[test]
+fn sgm_refine_moves_depths_on_textured_scenes_only() {
+    use mpsim::eval::gt_check::gt_summary;
+    let options = |sgm: &str| SweepOptions {
+        box_filter: 5,
+        sgm: Some(sgm.parse().unwrap()),
+        ..SweepOptions::default()
+    };
+    let cost = PairwiseConsensus::new(Zncc::new(5).unwrap(), Consensus::BestK(2));
+    for (name, textured) in [("Cloth1", true), ("Plastic", false)] {
+        let scene = mpsim::readers::load_scene(
+            &common::shared_data().join("middlebury2006").join(name),
+            Some("middlebury2006"),
+        )
+        .unwrap()
+        .scaled(0.5);
+        let views = common::rig_views(&scene, "1", &["0", "2", "3", "4"]);
+        let planes = DepthPlanes::new(scene.depth_range.unwrap(), 128).unwrap();
+        let run = |o: SweepOptions| PlaneSweep::new(o).quiet().run(&views, &planes, &cost).unwrap();
+        let (sgm, refined) = (run(options("0.3,3,16")), run(options("0.3,3,16,refine:1")));
+        assert!(sgm.sgm_refine.is_none());
+        let choice = refined.sgm_refine.expect("refine reports its choice");
+        assert_eq!(choice.refined, textured, "{name}: {:.1} % distinctive", choice.share);
+        let gt = scene.views[scene.view_index("1").unwrap()].gt_depth.as_ref().unwrap();
+        let (a, b) = (
+            gt_summary(&sgm.depth, gt, &planes).bad2,
+            gt_summary(&refined.depth, gt, &planes).bad2,
+        );
+        eprintln!(
+            "{name}: {:.1} % distinctive; bad-2 SGM {:.2} %, refine:1 {:.2} %",
+            choice.share,
+            100.0 * a,
+            100.0 * b
+        );
+        if textured {
+            // Within one plane of SGM's winner, plus the parabola's half plane on either side.
+            for (r, s) in refined.plane.iter().zip(&sgm.plane) {
+                assert_eq!(r.is_finite(), s.is_finite());
+                if r.is_finite() {
+                    assert!((r - s).abs() <= 2.0 + 1e-4, "{r} vs {s}");
+                }
+            }
+            assert!(b <= a + 1e-9, "refine {b} vs SGM {a}");
+        } else {
+            assert_eq!(refined.depth.data, sgm.depth.data);
+        }
+    }
+}
+
 /// `--textured-scene-filter`: the scene picks its cost filter from its own cost curves. On a
 /// very textured Middlebury 2006 scene (Cloth1 view 1) most ZNCC 5×5 winners under a 5×5 box
 /// are distinctive and the depth map is the box's; on a weakly textured one (Plastic view 1)

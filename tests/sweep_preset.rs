@@ -46,11 +46,11 @@ fn the_shipped_model_starts_from_the_layouts_preset_and_a_given_flag_replaces_it
     assert_eq!((s.blend_zncc, s.blend_window), (Some(8.0), 5));
     assert_eq!(s.consensus, Consensus::BestK(2));
     assert_eq!(s.feature_warp, Some(1));
-    assert_eq!(s.sgm.map(|g| g.to_string()).as_deref(), Some("0.3,3,16"));
+    assert_eq!(s.sgm.map(|g| g.to_string()).as_deref(), Some("0.3,3,16,refine:1"));
     assert!(s.sgm_from_preset);
     assert_eq!(
         s.learned_options(),
-        "--learned-cost margin --box-filter 15 --guided-eps 16 --textured-scene-filter 5 --sgm 0.3,3,16 --blend-zncc 8 --blend-window 5 --consensus bestk:2 --feature-warp 1"
+        "--learned-cost margin --box-filter 15 --guided-eps 16 --textured-scene-filter 5 --sgm 0.3,3,16,refine:1 --blend-zncc 8 --blend-window 5 --consensus bestk:2 --feature-warp 1"
     );
 
     // A filter flag replaces the whole filter group: a plain 9×9 box, no guided ε, no switch.
@@ -207,7 +207,7 @@ fn the_default_learned_sweep_is_the_one_its_flags_give_and_records_its_preset() 
     let (preset, record, err) = run("preset", &[]);
     assert_eq!(record["preset"], "stills");
     assert!(err.contains("preset stills: --learned-cost margin"), "{err}");
-    let flags: Vec<&str> = "--preset paper --learned-cost margin --box-filter 15 --guided-eps 16 --textured-scene-filter 5 --sgm 0.3,3,16 --blend-zncc 8 --blend-window 5 --consensus bestk:2 --feature-warp 1"
+    let flags: Vec<&str> = "--preset paper --learned-cost margin --box-filter 15 --guided-eps 16 --textured-scene-filter 5 --sgm 0.3,3,16,refine:1 --blend-zncc 8 --blend-window 5 --consensus bestk:2 --feature-warp 1"
         .split(' ')
         .collect();
     let (explicit, record, _) = run("explicit", &flags);

@@ -110,15 +110,18 @@ pub struct SweepArgs {
     #[arg(long, value_name = "F", requires = "box_filter")]
     pub textured_scene_filter: Option<CostFilter>,
     /// Share (%) of distinctive pixels from which a scene counts as textured.
-    #[arg(long, value_name = "S", default_value_t = 79.0, requires = "textured_scene_filter")]
+    #[arg(long, value_name = "S", default_value_t = crate::sweep::texture_switch::TEXTURED_SHARE, requires = "textured_scene_filter")]
     pub textured_scene_share: f32,
     /// Beyond the paper: semi-global matching (Hirschmüller 2008) over the filtered cost volume
     /// before the winner, 8 paths: a ±1-plane step costs P1, a larger jump P2, both in units of
     /// the volume's contrast (the median over pixels of mean − min of the cost curve), so one
     /// setting suits any similarity; with T > 0, P2 across a grey-level step ΔI is
-    /// max(P1, P2 / (1 + ΔI / T)). Holds the volume (planes × W×H floats per depth map).
-    /// `off`: none (the stills preset sets 0.3,3,16; the video preset none).
-    #[arg(long, value_name = "P1,P2[,T]|off")]
+    /// max(P1, P2 / (1 + ΔI / T)). `,refine:R` at the end: on a textured map (its winners
+    /// before SGM distinctive on the --textured-scene-share of its pixels) SGM picks the basin
+    /// and the unaggregated costs the depth, their best plane within R of SGM's, parabola on
+    /// them. Holds the volume (planes × W×H floats per depth map). `off`: none (the stills
+    /// preset sets 0.3,3,16,refine:1; the video preset none).
+    #[arg(long, value_name = "P1,P2[,T][,refine:R]|off")]
     pub sgm: Option<crate::sweep::sgm::SgmFlag>,
     /// Depth range to sweep, in the scene's unit (default: the scene's own range).
     #[arg(long, num_args = 2, value_names = ["MIN", "MAX"], allow_negative_numbers = true)]

@@ -62,7 +62,7 @@ pub struct SweepRecord {
     /// `--textured-scene-filter F --textured-scene-share S` as [F, S].
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub textured_scene: Option<(String, f32)>,
-    /// `--sgm P1,P2[,T]`: semi-global matching over the filtered volume.
+    /// `--sgm P1,P2[,T][,refine:R]`: semi-global matching over the filtered volume.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sgm: Option<String>,
     /// The share (%) of distinctive pixels under the textured-scene filter.
@@ -71,6 +71,12 @@ pub struct SweepRecord {
     /// Which filter the depth map is from: "textured_scene" or "box_filter".
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub filter_used: Option<String>,
+    /// With `--sgm …,refine:R`: the share (%) of distinctive pixels on the unaggregated costs,
+    /// and whether the depth was therefore refined on them.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sgm_refine_share: Option<f32>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sgm_refined: Option<bool>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub subpixel: Option<bool>,
     /// Sweep time.

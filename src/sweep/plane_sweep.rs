@@ -13,7 +13,7 @@ use crate::sweep::cost::{PlaneCost, SweepViews};
 use crate::sweep::cost_filter::{CostFilter, TexturedBox, adaptive_box_filter_plane, texture_mask};
 use crate::sweep::depth_planes::DepthPlanes;
 use crate::sweep::sgm::Sgm;
-use crate::sweep::texture_switch::{SceneChoice, TexturedScene};
+use crate::sweep::texture_switch::{SceneChoice, TEXTURED_SHARE, TexturedScene, distinct_share};
 use crate::sweep::winner::{RunningWinner, WinnerMaps};
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
@@ -145,6 +145,8 @@ pub struct SweepResult {
     pub cost: Vec<f32>,
     /// With a textured-scene filter: what the scene's cost curves chose.
     pub scene_choice: Option<SceneChoice>,
+    /// With `--sgm …,refine:R`: whether this map's depth was refined on the unaggregated costs.
+    pub sgm_refine: Option<RefineChoice>,
     /// The depth maps under [`SweepOptions::extra_filters`], in their order: each exactly
     /// what a sweep with that filter alone gives.
     pub extra: Vec<SweepResult>,
@@ -170,9 +172,20 @@ impl SweepResult {
             plane: maps.plane,
             cost: maps.cost,
             scene_choice: None,
+            sgm_refine: None,
             extra: Vec::new(),
         }
     }
+}
+
+/// What `--sgm …,refine:R` found for one depth map.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RefineChoice {
+    /// Share (%) of the pixels whose winner on the unaggregated costs is distinctive.
+    pub share: f32,
+    /// Whether the map was textured enough (the share ≥ the textured-scene share) and so
+    /// refined.
+    pub refined: bool,
 }
 
 /// One cost call of a chunk: its first plane, its cost slices and the copies of them that the
@@ -317,33 +330,71 @@ impl PlaneSweep {
             start = end;
         }
         bar.finish_and_clear();
-        if let Some(sgm) = sgm {
-            let guide = &reference.image.data;
-            winner.fold(&sgm.aggregate(&volume, guide, w, h));
-            drop(volume);
-            for (side, kept) in side_winners.iter_mut().zip(side_volumes) {
-                side.fold(&sgm.aggregate(&kept, guide, w, h));
+        let subpixel = self.options.subpixel;
+        let (mut maps, side_maps) = match sgm {
+            Some(sgm) => {
+                let guide = &reference.image.data;
+                let refine_share = switch.map_or(TEXTURED_SHARE, |t| t.min_share);
+                let unaggregated_winner = |raw: &[f32]| {
+                    let mut winner = RunningWinner::new(pixels, planes.len());
+                    winner.fold(raw);
+                    winner.finish(false)
+                };
+                // Each volume is aggregated, and dropped, before the next one is: one
+                // aggregation's buffers at a time.
+                let settle = |mut winner: RunningWinner, raw: Vec<f32>| {
+                    winner.fold(&sgm.aggregate(&raw, guide, w, h));
+                    let Some(radius) = sgm.refine else {
+                        return (winner.finish(subpixel), None);
+                    };
+                    // refine:R on a textured map only: one whose unaggregated winners are
+                    // distinctive on the textured-scene share of its pixels.
+                    let share = distinct_share(&unaggregated_winner(&raw));
+                    let refined = share >= refine_share;
+                    let maps = if refined {
+                        let mut maps = winner.finish(false);
+                        maps.refine_on(&raw, radius as usize, subpixel);
+                        maps
+                    } else {
+                        winner.finish(subpixel)
+                    };
+                    (maps, Some(RefineChoice { share, refined }))
+                };
+                let maps = settle(winner, volume);
+                let sides: Vec<_> = side_winners
+                    .into_iter()
+                    .zip(side_volumes)
+                    .map(|(s, v)| settle(s, v))
+                    .collect();
+                (maps, sides)
             }
-        }
-        let mut maps = winner.finish(self.options.subpixel);
-        let mut side_maps = side_winners.into_iter().map(|s| s.finish(self.options.subpixel));
+            None => (
+                (winner.finish(subpixel), None),
+                side_winners.into_iter().map(|s| (s.finish(subpixel), None)).collect(),
+            ),
+        };
+        let mut side_maps = side_maps.into_iter();
         let mut scene_choice = None;
         if let Some(t) = switch
-            && let Some(mut textured_maps) = side_maps.next()
+            && let Some((mut textured_maps, textured_refine)) = side_maps.next()
         {
             let choice = t.choose(&textured_maps);
             if choice.textured {
                 // A small filter leaves the unscored border band (the network's window) empty
                 // that the large one reaches into: those pixels keep the large filter's winner.
-                textured_maps.fill_from(&maps);
-                maps = textured_maps;
+                textured_maps.fill_from(&maps.0);
+                maps = (textured_maps, textured_refine);
             }
             scene_choice = Some(choice);
         }
+        let result = |(maps, sgm_refine): (WinnerMaps, Option<RefineChoice>)| SweepResult {
+            sgm_refine,
+            ..SweepResult::from_maps(maps, planes, w, h)
+        };
         Ok(SweepResult {
             scene_choice,
-            extra: side_maps.map(|m| SweepResult::from_maps(m, planes, w, h)).collect(),
-            ..SweepResult::from_maps(maps, planes, w, h)
+            extra: side_maps.map(result).collect(),
+            ..result(maps)
         })
     }
 }

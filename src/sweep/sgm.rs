@@ -28,7 +28,7 @@ use std::str::FromStr;
 /// The 8 path directions (dx, dy).
 const PATHS: [(isize, isize); 8] = [(1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (-1, -1), (1, -1), (-1, 1)];
 
-/// `--sgm P1,P2[,T]`.
+/// `--sgm P1,P2[,T][,refine:R]`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Sgm {
     /// Penalty of a ±1-plane step, in units of the volume's contrast.
@@ -37,6 +37,12 @@ pub struct Sgm {
     pub p2: f32,
     /// Edge scale of the adaptive P2 in grey levels; 0 = constant P2.
     pub edge: f32,
+    /// `refine:R`: SGM picks the basin, the unaggregated costs the depth in it — the pixel's
+    /// plane is the best unaggregated cost within R planes of SGM's winner, and the parabola
+    /// is fitted to the unaggregated costs. Why: on textured surfaces SGM's sum of paths
+    /// flattens the curve's minimum towards the neighbours' planes (Cloth1 at v1: bad-1 4.5 →
+    /// 8.7 % with SGM, bad-4 almost unchanged), while the data alone already has it right.
+    pub refine: Option<u32>,
 }
 
 impl FromStr for Sgm {
@@ -45,12 +51,21 @@ impl FromStr for Sgm {
     fn from_str(s: &str) -> Result<Self> {
         let bad = |why: &str| {
             Error::config(format!(
-                "--sgm '{s}': {why}; expected P1,P2 or P1,P2,T (penalties in units of the cost volume's contrast, 0 ≤ P1 ≤ P2; T ≥ 0 grey levels, 0 = constant P2)"
+                "--sgm '{s}': {why}; expected P1,P2 or P1,P2,T, optionally followed by ',refine:R' (penalties in units of the cost volume's contrast, 0 ≤ P1 ≤ P2; T ≥ 0 grey levels, 0 = constant P2; refine:R: the depth is the unaggregated costs' best plane within R planes of SGM's winner)"
             ))
         };
-        let parts: Vec<f32> = s
-            .split(',')
-            .map(|p| p.trim().parse::<f32>().map_err(|_| bad("not a number")))
+        let mut tokens: Vec<&str> = s.split(',').map(str::trim).collect();
+        let mut refine = None;
+        if let Some(r) = tokens.last().and_then(|t| t.strip_prefix("refine:")) {
+            refine = Some(
+                r.parse::<u32>()
+                    .map_err(|_| bad("refine:R needs a whole number of planes"))?,
+            );
+            tokens.pop();
+        }
+        let parts: Vec<f32> = tokens
+            .iter()
+            .map(|p| p.parse::<f32>().map_err(|_| bad("not a number")))
             .collect::<Result<_>>()?;
         let (p1, p2, edge) = match parts[..] {
             [p1, p2] => (p1, p2, 0.0),
@@ -60,7 +75,7 @@ impl FromStr for Sgm {
         if !(p1.is_finite() && p2.is_finite() && edge.is_finite()) || p1 < 0.0 || p2 < p1 || edge < 0.0 {
             return Err(bad("out of range"));
         }
-        Ok(Sgm { p1, p2, edge })
+        Ok(Sgm { p1, p2, edge, refine })
     }
 }
 
@@ -85,6 +100,9 @@ impl std::fmt::Display for Sgm {
         write!(f, "{},{}", self.p1, self.p2)?;
         if self.edge > 0.0 {
             write!(f, ",{}", self.edge)?;
+        }
+        if let Some(r) = self.refine {
+            write!(f, ",refine:{r}")?;
         }
         Ok(())
     }
@@ -298,7 +316,27 @@ mod tests {
         let s: Sgm = "0.5,4,8".parse().unwrap();
         assert_eq!(s.to_string(), "0.5,4,8");
         assert_eq!("0.3,3".parse::<Sgm>().unwrap().to_string(), "0.3,3");
-        for bad in ["", "1", "2,1", "1,2,3,4", "a,b", "-1,2", "1,inf"] {
+        let s: Sgm = "0.3,3,16,refine:2".parse().unwrap();
+        assert_eq!((s.edge, s.refine), (16.0, Some(2)));
+        assert_eq!(s.to_string(), "0.3,3,16,refine:2");
+        assert_eq!("0.3,3,refine:0".parse::<Sgm>().unwrap().to_string(), "0.3,3,refine:0");
+        assert!("0.3,3,16".parse::<Sgm>().unwrap().refine.is_none());
+        for bad in [
+            "",
+            "1",
+            "2,1",
+            "1,2,3,4",
+            "a,b",
+            "-1,2",
+            "1,inf",
+            "refine:1",
+            "1,refine:1",
+            "1,2,refine:",
+            "1,2,refine:-1",
+            "1,2,refine:1.5",
+            "1,2,refine:1,refine:2",
+            "1,2,refine:1,3",
+        ] {
             assert!(bad.parse::<Sgm>().is_err(), "{bad}");
         }
         assert_eq!("off".parse::<SgmFlag>().unwrap(), SgmFlag(None));
@@ -329,6 +367,7 @@ mod tests {
             p1: 0.1,
             p2: 0.4,
             edge: 16.0,
+            refine: None,
         };
         let out = sgm.aggregate(&volume, &guide, w, h);
         // The contrast as aggregate defines it.
@@ -389,15 +428,17 @@ mod tests {
                     let prev = walk(qx, qy, dx, dy, w, h, d, l, cost, scored, guide, p1, p2, edge);
                     let m = prev.iter().copied().fold(f32::INFINITY, f32::min);
                     let big = (p2 / (1.0 + (guide[p] - guide[q]).abs() / edge)).max(p1);
+                    // The penalty of a step of j planes, every predecessor plane tried.
+                    let penalty = |j: usize| match j {
+                        0 => 0.0,
+                        1 => p1,
+                        _ => big,
+                    };
                     (0..d)
                         .map(|k| {
-                            let mut v = prev[k].min(m + big);
-                            if k > 0 {
-                                v = v.min(prev[k - 1] + p1);
-                            }
-                            if k + 1 < d {
-                                v = v.min(prev[k + 1] + p1);
-                            }
+                            let v = (0..d)
+                                .map(|j| prev[j] + penalty(j.abs_diff(k)))
+                                .fold(f32::INFINITY, f32::min);
                             c[k] + v - m
                         })
                         .collect()
@@ -449,6 +490,7 @@ mod tests {
             p1: 0.2,
             p2: 1.0,
             edge: 0.0,
+            refine: None,
         }
         .aggregate(&volume, &guide, w, h);
         let best = |v: &[f32], p: usize| {

@@ -24,6 +24,10 @@ use crate::sweep::winner::WinnerMaps;
 /// A pixel's winner counts as distinctive from this distinctiveness on.
 pub const DISTINCT_PIXEL: f32 = 0.3;
 
+/// `--textured-scene-share`'s default: a scene is textured from this share (%) of distinctive
+/// pixels on (chosen on the Middlebury validation scenes, see the module's text).
+pub const TEXTURED_SHARE: f32 = 79.0;
+
 /// `--textured-scene-filter F --textured-scene-share S`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct TexturedScene {

@@ -150,6 +150,41 @@ impl WinnerMaps {
     }
 }
 
+impl WinnerMaps {
+    /// Moves each pixel's plane to the best cost of `volume` (plane-major, [planes][W·H]: the
+    /// costs before SGM's aggregation) within `radius` planes of the plane it has (a whole
+    /// plane: `finish(false)`'s), parabola-refined on `volume` with `subpixel`. The winning
+    /// cost and the confidences stay those the maps were made from (SGM's: they say how sure
+    /// the basin is).
+    pub fn refine_on(&mut self, volume: &[f32], radius: usize, subpixel: bool) {
+        let n = self.plane.len();
+        if n == 0 {
+            return;
+        }
+        let planes = volume.len() / n;
+        let cost = |k: usize, p: usize| volume[k * n + p];
+        self.plane.par_iter_mut().enumerate().for_each(|(p, plane)| {
+            if !plane.is_finite() {
+                return;
+            }
+            let centre = plane.round() as usize;
+            let window = centre.saturating_sub(radius)..(centre + radius + 1).min(planes);
+            let Some(best) = window
+                .filter(|&k| cost(k, p).is_finite())
+                .min_by(|&a, &b| cost(a, p).total_cmp(&cost(b, p)))
+            else {
+                return;
+            };
+            let offset = if subpixel && best > 0 && best + 1 < planes {
+                parabola_offset(cost(best - 1, p), cost(best, p), cost(best + 1, p))
+            } else {
+                0.0
+            };
+            *plane = best as f32 + offset;
+        });
+    }
+}
+
 impl RunningWinner {
     pub fn new(pixels: usize, planes: usize) -> Self {
         RunningWinner {
@@ -396,5 +431,40 @@ mod tests {
             signed.confidence
         );
         assert_eq!(signed.confidence[1], 1.0);
+    }
+
+    /// `refine_on` moves a plane to the raw curve's best within the radius, fits the parabola
+    /// there, skips unscored planes, and leaves the cost, the confidences and empty pixels.
+    #[test]
+    fn refine_on_takes_the_raw_best_within_the_radius() {
+        let (n, d) = (3, 10);
+        // Pixel 0: raw minimum at 6 (two planes from SGM's 4), a lower one at 9 (too far);
+        // pixel 1: raw minimum at 4 itself, plane 3 unscored; pixel 2: no winner.
+        let mut volume = vec![1.0f32; n * d];
+        volume[6 * n] = 0.2;
+        volume[5 * n] = 0.5;
+        volume[7 * n] = 0.4;
+        volume[9 * n] = 0.0;
+        volume[4 * n + 1] = 0.3;
+        volume[3 * n + 1] = f32::INFINITY;
+        let mut maps = WinnerMaps {
+            plane: vec![4.0, 4.0, f32::NAN],
+            cost: vec![-1.0, -2.0, f32::INFINITY],
+            confidence: vec![0.7, 0.8, 0.0],
+            distinctiveness: vec![0.6, 0.5, 0.0],
+        };
+        let mut one = maps.clone();
+        one.refine_on(&volume, 1, false);
+        assert_eq!(one.plane[0], 5.0);
+        maps.refine_on(&volume, 2, true);
+        assert!((maps.plane[0] - (6.0 + parabola_offset(0.5, 0.2, 0.4))).abs() < 1e-6);
+        assert!(maps.plane[0] > 6.0);
+        // Plane 3's +∞ makes the parabola flat: no offset.
+        assert_eq!(maps.plane[1], 4.0);
+        assert!(maps.plane[2].is_nan());
+        assert_eq!(
+            (maps.cost[0], maps.confidence[0], maps.distinctiveness[1]),
+            (-1.0, 0.7, 0.5)
+        );
     }
 }
