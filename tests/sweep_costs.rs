@@ -589,6 +589,18 @@ fn sgm_beats_the_plain_winner_on_a_real_scene() {
     assert!(err.contains("--sgm") && err.contains("GiB"), "{err}");
 }
 
+/// A Middlebury 2006 scene at half its ThirdSize, with 128 planes over its depth range.
+fn middlebury2006_half_size(name: &str) -> (mpsim::scene::Scene, DepthPlanes) {
+    let scene = mpsim::readers::load_scene(
+        &common::shared_data().join("middlebury2006").join(name),
+        Some("middlebury2006"),
+    )
+    .unwrap()
+    .scaled(0.5);
+    let planes = DepthPlanes::new(scene.depth_range.unwrap(), 128).unwrap();
+    (scene, planes)
+}
+
 /// `--sgm …,refine:R`: on a textured scene (Cloth1 view 1, half ThirdSize, 4 sources, ZNCC 5×5
 /// best-2, 5×5 box) the unaggregated winners are distinctive on most pixels, so each pixel's
 /// depth moves to the unaggregated costs' best within R planes of SGM's and bad-2 does not get
@@ -604,14 +616,8 @@ fn sgm_refine_moves_depths_on_textured_scenes_only() {
     };
     let cost = PairwiseConsensus::new(Zncc::new(5).unwrap(), Consensus::BestK(2));
     for (name, textured) in [("Cloth1", true), ("Plastic", false)] {
-        let scene = mpsim::readers::load_scene(
-            &common::shared_data().join("middlebury2006").join(name),
-            Some("middlebury2006"),
-        )
-        .unwrap()
-        .scaled(0.5);
+        let (scene, planes) = middlebury2006_half_size(name);
         let views = common::rig_views(&scene, "1", &["0", "2", "3", "4"]);
-        let planes = DepthPlanes::new(scene.depth_range.unwrap(), 128).unwrap();
         let run = |o: SweepOptions| PlaneSweep::new(o).quiet().run(&views, &planes, &cost).unwrap();
         let (sgm, refined) = (run(options("0.3,3,16")), run(options("0.3,3,16,refine:1")));
         assert!(sgm.sgm_refine.is_none());
@@ -671,14 +677,8 @@ fn textured_scene_switch_picks_the_small_filter_on_texture_only() {
     let cost = PairwiseConsensus::new(Zncc::new(5).unwrap(), Consensus::BestK(2));
     let mut shares = Vec::new();
     for (name, textured) in [("Cloth1", true), ("Plastic", false)] {
-        let scene = mpsim::readers::load_scene(
-            &common::shared_data().join("middlebury2006").join(name),
-            Some("middlebury2006"),
-        )
-        .unwrap()
-        .scaled(0.5);
+        let (scene, planes) = middlebury2006_half_size(name);
         let views = common::rig_views(&scene, "1", &["0", "2", "3", "4"]);
-        let planes = DepthPlanes::new(scene.depth_range.unwrap(), 128).unwrap();
         let run = |o: &SweepOptions| PlaneSweep::new(o.clone()).quiet().run(&views, &planes, &cost).unwrap();
         let chosen = run(&switch);
         let choice = chosen.scene_choice.expect("the switch reports its choice");
