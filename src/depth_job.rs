@@ -34,7 +34,7 @@ use crate::sweep::plane_sweep::{PlaneSweep, SweepOptions, SweepResult};
 use crate::sweep::sad::Sad;
 use crate::sweep::sgm::Sgm;
 use crate::sweep::sift::Sift;
-use crate::sweep::texture_switch::{TEXTURED_SHARE, TexturedScene};
+use crate::sweep::texture_switch::TexturedScene;
 use crate::sweep::zncc::Zncc;
 use crate::sweep_preset::SweepPreset;
 use crate::view_selection::{ViewSelectionOptions, select_sources, sources_by_name};
@@ -942,6 +942,7 @@ pub fn sweep(spec: &DepthJobSpec) -> Result<DepthJob> {
         );
     }
     let t = Instant::now();
+    let textured_share = options.textured_share();
     let result = PlaneSweep::new(options).run(&views, &prep.planes, cost.as_ref())?;
     let seconds = t.elapsed().as_secs_f64();
     let evals = (w * h * prep.planes.len() * views.sources.len()) as f64;
@@ -967,7 +968,7 @@ pub fn sweep(spec: &DepthJobSpec) -> Result<DepthJob> {
         eprintln!(
             "sgm {sgm}: {:.1} % of pixels distinctive before SGM (textured from {} %): {}",
             c.share,
-            spec.textured_scene.map_or(TEXTURED_SHARE, |t| t.min_share),
+            textured_share,
             if c.refined {
                 "textured, depth refined on the unaggregated costs"
             } else {

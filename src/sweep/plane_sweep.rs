@@ -122,6 +122,12 @@ impl SweepOptions {
         }
     }
 
+    /// The share (%) of distinctive pixels from which a map counts as textured: the textured-scene
+    /// switch's, or its default without one (`--sgm …,refine:R` tests it too).
+    pub fn textured_share(&self) -> f32 {
+        self.textured_scene.map_or(TEXTURED_SHARE, |t| t.min_share)
+    }
+
     /// The sweep's own cost filter (`--box-filter N`, guided with `--guided-eps`).
     pub fn cost_filter(&self) -> CostFilter {
         CostFilter {
@@ -334,7 +340,7 @@ impl PlaneSweep {
         let (mut maps, side_maps) = match sgm {
             Some(sgm) => {
                 let guide = &reference.image.data;
-                let refine_share = switch.map_or(TEXTURED_SHARE, |t| t.min_share);
+                let refine_share = self.options.textured_share();
                 let unaggregated_winner = |raw: &[f32]| {
                     let mut winner = RunningWinner::new(pixels, planes.len());
                     winner.fold(raw);
