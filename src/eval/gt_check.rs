@@ -5,6 +5,7 @@
 //! prints and what the quality tests assert.
 
 use crate::depth_map::DepthMap;
+use crate::eval::depth_metrics::PLANE_STEP_TOLERANCE;
 use crate::sweep::depth_planes::DepthPlanes;
 
 /// Share of GT pixels off by more than 1, 2, 4 planes (no estimate counts as off).
@@ -30,9 +31,13 @@ pub fn gt_summary(depth: &DepthMap, gt: &DepthMap, planes: &DepthPlanes) -> GtSu
             miss += 1;
             f64::INFINITY
         };
-        b1 += (e > 1.0) as usize;
-        b2 += (e > 2.0) as usize;
-        b4 += (e > 4.0) as usize;
+        // The same tolerance as `mpsim eval`'s "≤ k planes": an error of exactly k planes (an
+        // unrefined winner against a GT on the plane lattice) is within k, whatever f32 rounding
+        // did to it, so this summary and eval's table agree.
+        let bad = |k: f64| (e > k + PLANE_STEP_TOLERANCE) as usize;
+        b1 += bad(1.0);
+        b2 += bad(2.0);
+        b4 += bad(4.0);
     }
     let f = |k: usize| if n > 0 { k as f64 / n as f64 } else { 0.0 };
     GtSummary {
