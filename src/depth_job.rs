@@ -969,7 +969,7 @@ pub fn sweep(spec: &DepthJobSpec) -> Result<DepthJob> {
             "sgm {sgm}: {:.1} % of pixels distinctive before SGM (textured from {} %): {}",
             c.share,
             textured_share,
-            if c.refined {
+            if c.textured {
                 "textured, depth refined on the unaggregated costs"
             } else {
                 "not textured, SGM's depth"
@@ -1014,7 +1014,7 @@ pub fn sweep(spec: &DepthJobSpec) -> Result<DepthJob> {
         sgm: spec.sgm.map(|s| s.to_string()),
         distinct_share: result.scene_choice.map(|c| c.share),
         sgm_refine_share: result.sgm_refine.map(|c| c.share),
-        sgm_refined: result.sgm_refine.map(|c| c.refined),
+        sgm_refined: result.sgm_refine.map(|c| c.textured),
         filter_used: result.scene_choice.map(|c| {
             if c.textured {
                 "textured_scene".into()

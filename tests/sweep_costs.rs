@@ -622,7 +622,7 @@ fn sgm_refine_moves_depths_on_textured_scenes_only() {
         let (sgm, refined) = (run(options("0.3,3,16")), run(options("0.3,3,16,refine:1")));
         assert!(sgm.sgm_refine.is_none());
         let choice = refined.sgm_refine.expect("refine reports its choice");
-        assert_eq!(choice.refined, textured, "{name}: {:.1} % distinctive", choice.share);
+        assert_eq!(choice.textured, textured, "{name}: {:.1} % distinctive", choice.share);
         let gt = scene.views[scene.view_index("1").unwrap()].gt_depth.as_ref().unwrap();
         let (a, b) = (
             gt_summary(&sgm.depth, gt, &planes).bad2,

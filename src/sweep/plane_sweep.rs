@@ -151,8 +151,9 @@ pub struct SweepResult {
     pub cost: Vec<f32>,
     /// With a textured-scene filter: what the scene's cost curves chose.
     pub scene_choice: Option<SceneChoice>,
-    /// With `--sgm …,refine:R`: whether this map's depth was refined on the unaggregated costs.
-    pub sgm_refine: Option<RefineChoice>,
+    /// With `--sgm …,refine:R`: the share of distinctive pixels on the unaggregated costs, and
+    /// whether that made the map textured, so its depth was refined on them.
+    pub sgm_refine: Option<SceneChoice>,
     /// The depth maps under [`SweepOptions::extra_filters`], in their order: each exactly
     /// what a sweep with that filter alone gives.
     pub extra: Vec<SweepResult>,
@@ -182,16 +183,6 @@ impl SweepResult {
             extra: Vec::new(),
         }
     }
-}
-
-/// What `--sgm …,refine:R` found for one depth map.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct RefineChoice {
-    /// Share (%) of the pixels whose winner on the unaggregated costs is distinctive.
-    pub share: f32,
-    /// Whether the map was textured enough (the share ≥ the textured-scene share) and so
-    /// refined.
-    pub refined: bool,
 }
 
 /// One cost call of a chunk: its first plane, its cost slices and the copies of them that the
@@ -356,15 +347,18 @@ impl PlaneSweep {
                     // refine:R on a textured map only: one whose unaggregated winners are
                     // distinctive on the textured-scene share of its pixels.
                     let share = distinct_share(&unaggregated_winner(&raw));
-                    let refined = share >= refine_share;
-                    let maps = if refined {
+                    let choice = SceneChoice {
+                        share,
+                        textured: share >= refine_share,
+                    };
+                    let maps = if choice.textured {
                         let mut maps = winner.finish(false);
                         maps.refine_on(&raw, radius as usize, subpixel);
                         maps
                     } else {
                         winner.finish(subpixel)
                     };
-                    (maps, Some(RefineChoice { share, refined }))
+                    (maps, Some(choice))
                 };
                 let maps = settle(winner, volume);
                 let sides: Vec<_> = side_winners
@@ -393,7 +387,7 @@ impl PlaneSweep {
             }
             scene_choice = Some(choice);
         }
-        let result = |(maps, sgm_refine): (WinnerMaps, Option<RefineChoice>)| SweepResult {
+        let result = |(maps, sgm_refine): (WinnerMaps, Option<SceneChoice>)| SweepResult {
             sgm_refine,
             ..SweepResult::from_maps(maps, planes, w, h)
         };

@@ -428,17 +428,15 @@ mod tests {
                     let prev = walk(qx, qy, dx, dy, w, h, d, l, cost, scored, guide, p1, p2, edge);
                     let m = prev.iter().copied().fold(f32::INFINITY, f32::min);
                     let big = (p2 / (1.0 + (guide[p] - guide[q]).abs() / edge)).max(p1);
-                    // The penalty of a step of j planes, every predecessor plane tried.
-                    let penalty = |j: usize| match j {
-                        0 => 0.0,
-                        1 => p1,
-                        _ => big,
-                    };
                     (0..d)
                         .map(|k| {
-                            let v = (0..d)
-                                .map(|j| prev[j] + penalty(j.abs_diff(k)))
-                                .fold(f32::INFINITY, f32::min);
+                            let mut v = prev[k].min(m + big);
+                            if k > 0 {
+                                v = v.min(prev[k - 1] + p1);
+                            }
+                            if k + 1 < d {
+                                v = v.min(prev[k + 1] + p1);
+                            }
                             c[k] + v - m
                         })
                         .collect()

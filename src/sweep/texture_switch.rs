@@ -37,12 +37,14 @@ pub struct TexturedScene {
     pub min_share: f32,
 }
 
-/// What the switch found for one depth map.
+/// What a texture test found for one depth map: the switch's (on the textured filter's
+/// winners), or `--sgm …,refine:R`'s (on the winners before SGM).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SceneChoice {
-    /// Share (%) of the pixels whose textured-filter winner is distinctive.
+    /// Share (%) of the pixels whose tested winner is distinctive.
     pub share: f32,
-    /// Whether the depth map is the textured filter's.
+    /// Whether the share reaches the textured-scene share: the switch then takes the textured
+    /// filter's map, the refinement refines the map.
     pub textured: bool,
 }
 
