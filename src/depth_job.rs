@@ -255,6 +255,10 @@ impl DepthJobSpec {
         }
         if let Some(t) = self.textured_scene {
             flags.push(format!("--textured-scene-filter {}", t.filter));
+            if t.min_share != crate::sweep::texture_switch::TEXTURED_SHARE {
+                let share = crate::limits::format_number(t.min_share as f64);
+                flags.push(format!("--textured-scene-share {share}"));
+            }
         }
         if let Some(s) = self.sgm {
             flags.push(format!("--sgm {s}"));

@@ -36,7 +36,7 @@ pub enum SweepPreset {
     /// image warped per plane.
     Paper,
     /// Photographs of a rig or a walk-around (chosen on Middlebury): the guided filter 15×15
-    /// ε 16, the 5×5 box for textured scenes, semi-global matching with P1 = 0.3, P2 = 3 and
+    /// ε 16, the 5×5 box for textured scenes (from 78 % distinctive winners), semi-global matching with P1 = 0.3, P2 = 3 and
     /// the intensity-adaptive P2 at T = 16, + 8 × ZNCC 5×5, best-2 of the pairs.
     Stills,
     /// Posed video (chosen on SUN3D and HoloLens): the guided filter 31×31 ε 4096, the 5×5 box
@@ -77,14 +77,27 @@ pub struct PresetSetting {
     pub sgm: Option<Sgm>,
 }
 
-/// The textured-scene switch both presets use: the 5×5 box where ≥ 79 % of the pixels' winners
-/// are distinctive (docs/results.md, "The scene picks its filter").
+/// The textured-scene switch of the video preset: the 5×5 box where ≥ 79 % of the pixels'
+/// winners are distinctive (docs/results.md, "The scene picks its filter").
 const TEXTURED_SCENE: TexturedScene = TexturedScene {
     filter: CostFilter {
         size: 5,
         guided_eps: None,
     },
     min_share: crate::sweep::texture_switch::TEXTURED_SHARE,
+};
+
+/// The stills preset's textured-scene share. 79 % was set between the Middlebury validation
+/// maps' shares without SGM (74 | 83 %). With the preset's SGM the switch reads more distinctive
+/// winners, and the gap on the same maps is Plastic 77.0 % (the guided filter is better: 14.00
+/// against 20.00 bad-2) | Midd1 78.8 % (the 5×5 box is better: 15.58 against 17.34); 78 % is its
+/// middle (docs/results.md, "The stills switch re-placed for SGM"). It also sets the SGM
+/// refinement's gate ([`crate::sweep::plane_sweep::SweepOptions::textured_share`]).
+pub const STILLS_TEXTURED_SHARE: f32 = 78.0;
+
+const STILLS_TEXTURED_SCENE: TexturedScene = TexturedScene {
+    min_share: STILLS_TEXTURED_SHARE,
+    ..TEXTURED_SCENE
 };
 
 impl SweepPreset {
@@ -138,6 +151,7 @@ impl SweepPreset {
                     edge: 16.0,
                     refine: Some(1),
                 }),
+                filter: (15, Some(16.0), Some(STILLS_TEXTURED_SCENE)),
                 ..learned(15, 16.0, 8.0)
             },
             SweepPreset::Video => PresetSetting {
