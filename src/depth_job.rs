@@ -259,6 +259,9 @@ impl DepthJobSpec {
                 let share = crate::limits::format_number(t.min_share as f64);
                 flags.push(format!("--textured-scene-share {share}"));
             }
+            if t.skip_clipped {
+                flags.push("--textured-scene-skip-clipped".into());
+            }
         }
         if let Some(s) = self.sgm {
             flags.push(format!("--sgm {s}"));
@@ -957,8 +960,9 @@ pub fn sweep(spec: &DepthJobSpec) -> Result<DepthJob> {
     );
     if let (Some(c), Some(t)) = (result.scene_choice, spec.textured_scene) {
         eprintln!(
-            "scene texture: {:.1} % of pixels distinctive under filter {} (textured from {} %): {}",
+            "scene texture: {:.1} % of {}pixels distinctive under filter {} (textured from {} %): {}",
             c.share,
+            if t.skip_clipped { "the unclipped " } else { "" },
             t.filter,
             t.min_share,
             if c.textured {
@@ -970,8 +974,13 @@ pub fn sweep(spec: &DepthJobSpec) -> Result<DepthJob> {
     }
     if let (Some(c), Some(sgm)) = (result.sgm_refine, spec.sgm) {
         eprintln!(
-            "sgm {sgm}: {:.1} % of pixels distinctive before SGM (textured from {} %): {}",
+            "sgm {sgm}: {:.1} % of {}pixels distinctive before SGM (textured from {} %): {}",
             c.share,
+            if spec.textured_scene.is_some_and(|t| t.skip_clipped) {
+                "the unclipped "
+            } else {
+                ""
+            },
             textured_share,
             if c.textured {
                 "textured, depth refined on the unaggregated costs"

@@ -85,6 +85,7 @@ const TEXTURED_SCENE: TexturedScene = TexturedScene {
         guided_eps: None,
     },
     min_share: crate::sweep::texture_switch::TEXTURED_SHARE,
+    skip_clipped: false,
 };
 
 /// The stills preset's textured-scene share. 79 % was set between the Middlebury validation
@@ -95,8 +96,12 @@ const TEXTURED_SCENE: TexturedScene = TexturedScene {
 /// refinement's gate ([`crate::sweep::plane_sweep::SweepOptions::textured_share`]).
 pub const STILLS_TEXTURED_SHARE: f32 = 78.0;
 
+/// The stills preset's switch: from [`STILLS_TEXTURED_SHARE`], clipped pixels not counted
+/// (`--textured-scene-skip-clipped`; [`crate::sweep::texture_switch`]'s docs: DTU's white
+/// backdrop).
 const STILLS_TEXTURED_SCENE: TexturedScene = TexturedScene {
     min_share: STILLS_TEXTURED_SHARE,
+    skip_clipped: true,
     ..TEXTURED_SCENE
 };
 

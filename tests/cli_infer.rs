@@ -322,3 +322,48 @@ fn textured_scene_switch_is_recorded_in_sweep_json() {
     let used = meta["filter_used"].as_str().unwrap();
     assert_eq!(used, if share >= 79.0 { "textured_scene" } else { "box_filter" });
 }
+
+/// `--textured-scene-skip-clipped` on DTU scan 24 (real images; 40 % of view 12 is the white
+/// backdrop at 255): the share counts only the unclipped pixels, so it rises, and the message
+/// says so. The depth maps differ only through the filter the share picks.
+#[test]
+fn textured_scene_share_skips_a_clipped_backdrop() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = |name: &str, extra: &[&str]| {
+        let out = dir.path().join(name);
+        let o = Command::new(common::mpsim_bin())
+            .args(["infer", "--ref", "12", "--scene"])
+            .arg(common::shared_data().join("dtu"))
+            .arg("--out")
+            .arg(&out)
+            .args([
+                "--similarity",
+                "zncc",
+                "--window",
+                "5",
+                "--planes",
+                "32",
+                "--scale",
+                "0.125",
+                "--box-filter",
+                "9",
+                "--guided-eps",
+                "16",
+                "--textured-scene-filter",
+                "3",
+            ])
+            .args(extra)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr).to_string();
+        assert!(o.status.success(), "{err}");
+        let meta: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("sweep.json")).unwrap()).unwrap();
+        (meta["distinct_share"].as_f64().unwrap(), err)
+    };
+    let (all, err) = run("all", &[]);
+    assert!(err.contains("% of pixels distinctive"), "{err}");
+    let (unclipped, err) = run("unclipped", &["--textured-scene-skip-clipped"]);
+    assert!(err.contains("% of the unclipped pixels distinctive"), "{err}");
+    assert!(unclipped > all + 5.0, "{unclipped} vs {all}");
+}

@@ -671,6 +671,7 @@ fn textured_scene_switch_picks_the_small_filter_on_texture_only() {
         textured_scene: Some(TexturedScene {
             filter: "5".parse::<CostFilter>().unwrap(),
             min_share: 79.0,
+            skip_clipped: false,
         }),
         ..guided.clone()
     };
@@ -706,6 +707,7 @@ fn textured_scene_switch_picks_the_small_filter_on_texture_only() {
                 guided_eps: Some(16.0),
             },
             min_share: 79.0,
+            skip_clipped: false,
         }),
         ..guided
     };

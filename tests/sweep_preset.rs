@@ -43,6 +43,7 @@ fn the_shipped_model_starts_from_the_layouts_preset_and_a_given_flag_replaces_it
     assert_eq!((s.box_filter, s.guided_eps), (15, Some(16.0)));
     let t = s.textured_scene.expect("textured-scene switch");
     assert_eq!((t.filter.size, t.filter.guided_eps, t.min_share), (5, None, 78.0));
+    assert!(t.skip_clipped);
     assert_eq!((s.blend_zncc, s.blend_window), (Some(8.0), 5));
     assert_eq!(s.consensus, Consensus::BestK(2));
     assert_eq!(s.feature_warp, Some(1));
@@ -50,7 +51,7 @@ fn the_shipped_model_starts_from_the_layouts_preset_and_a_given_flag_replaces_it
     assert!(s.sgm_from_preset);
     assert_eq!(
         s.learned_options(),
-        "--learned-cost margin --box-filter 15 --guided-eps 16 --textured-scene-filter 5 --textured-scene-share 78 --sgm 0.3,3,16,refine:1 --blend-zncc 8 --blend-window 5 --consensus bestk:2 --feature-warp 1"
+        "--learned-cost margin --box-filter 15 --guided-eps 16 --textured-scene-filter 5 --textured-scene-share 78 --textured-scene-skip-clipped --sgm 0.3,3,16,refine:1 --blend-zncc 8 --blend-window 5 --consensus bestk:2 --feature-warp 1"
     );
 
     // A filter flag replaces the whole filter group: a plain 9×9 box, no guided ε, no switch.
@@ -97,7 +98,10 @@ fn the_shipped_model_starts_from_the_layouts_preset_and_a_given_flag_replaces_it
     );
     assert_eq!(s.consensus, Consensus::Mean);
     // Video keeps the switch's default share (it has no SGM); stills moved to 78 % with SGM.
-    assert_eq!(s.textured_scene.map(|t| t.min_share), Some(79.0));
+    assert_eq!(
+        s.textured_scene.map(|t| (t.min_share, t.skip_clipped)),
+        Some((79.0, false))
+    );
     let s = art(&["--similarity", "learned", "--preset", "paper"]);
     let bare = DepthJobSpec::new(art_sample(), "1", mpsim::depth_job::Similarity::Learned);
     assert_eq!(s.preset, Some(SweepPreset::Paper));
@@ -209,7 +213,7 @@ fn the_default_learned_sweep_is_the_one_its_flags_give_and_records_its_preset() 
     let (preset, record, err) = run("preset", &[]);
     assert_eq!(record["preset"], "stills");
     assert!(err.contains("preset stills: --learned-cost margin"), "{err}");
-    let flags: Vec<&str> = "--preset paper --learned-cost margin --box-filter 15 --guided-eps 16 --textured-scene-filter 5 --textured-scene-share 78 --sgm 0.3,3,16,refine:1 --blend-zncc 8 --blend-window 5 --consensus bestk:2 --feature-warp 1"
+    let flags: Vec<&str> = "--preset paper --learned-cost margin --box-filter 15 --guided-eps 16 --textured-scene-filter 5 --textured-scene-share 78 --textured-scene-skip-clipped --sgm 0.3,3,16,refine:1 --blend-zncc 8 --blend-window 5 --consensus bestk:2 --feature-warp 1"
         .split(' ')
         .collect();
     let (explicit, record, _) = run("explicit", &flags);

@@ -112,6 +112,11 @@ pub struct SweepArgs {
     /// Share (%) of distinctive pixels from which a scene counts as textured.
     #[arg(long, value_name = "S", default_value_t = crate::sweep::texture_switch::TEXTURED_SHARE, requires = "textured_scene_filter")]
     pub textured_scene_share: f32,
+    /// The textured-scene test (and `--sgm …,refine:R`'s) counts only pixels that are not
+    /// clipped (grey ≤ 1 or ≥ 254): a saturated backdrop measures nothing and says nothing
+    /// about the scene's texture. The stills preset sets it.
+    #[arg(long, requires = "textured_scene_filter")]
+    pub textured_scene_skip_clipped: bool,
     /// Beyond the paper: semi-global matching (Hirschmüller 2008) over the filtered cost volume
     /// before the winner, 8 paths: a ±1-plane step costs P1, a larger jump P2, both in units of
     /// the volume's contrast (the median over pixels of mean − min of the cost curve), so one
@@ -318,6 +323,7 @@ impl SweepArgs {
             textured_scene: self.textured_scene_filter.map(|filter| TexturedScene {
                 filter,
                 min_share: self.textured_scene_share,
+                skip_clipped: self.textured_scene_skip_clipped,
             }),
             sgm: self.sgm.and_then(|f| f.0),
             subpixel: !self.no_subpixel,

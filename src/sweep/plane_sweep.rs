@@ -13,7 +13,7 @@ use crate::sweep::cost::{PlaneCost, SweepViews};
 use crate::sweep::cost_filter::{CostFilter, TexturedBox, adaptive_box_filter_plane, texture_mask};
 use crate::sweep::depth_planes::DepthPlanes;
 use crate::sweep::sgm::Sgm;
-use crate::sweep::texture_switch::{SceneChoice, TEXTURED_SHARE, TexturedScene, distinct_share};
+use crate::sweep::texture_switch::{SceneChoice, TEXTURED_SHARE, TexturedScene, counted_pixels, distinct_share};
 use crate::sweep::winner::{RunningWinner, WinnerMaps};
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
@@ -328,6 +328,12 @@ impl PlaneSweep {
         }
         bar.finish_and_clear();
         let subpixel = self.options.subpixel;
+        // The pixels the texture tests count: all, or with --textured-scene-skip-clipped those
+        // not clipped (texture_switch's docs).
+        let counted = match switch {
+            Some(t) if t.skip_clipped => counted_pixels(&reference.image),
+            _ => vec![true; pixels],
+        };
         let (mut maps, side_maps) = match sgm {
             Some(sgm) => {
                 let guide = &reference.image.data;
@@ -346,11 +352,8 @@ impl PlaneSweep {
                     };
                     // refine:R on a textured map only: one whose unaggregated winners are
                     // distinctive on the textured-scene share of its pixels.
-                    let share = distinct_share(&unaggregated_winner(&raw));
-                    let choice = SceneChoice {
-                        share,
-                        textured: share >= refine_share,
-                    };
+                    let share = distinct_share(&unaggregated_winner(&raw), &counted);
+                    let choice = SceneChoice::at(share, refine_share);
                     let maps = if choice.textured {
                         let mut maps = winner.finish(false);
                         maps.refine_on(&raw, radius as usize, subpixel);
@@ -378,7 +381,7 @@ impl PlaneSweep {
         if let Some(t) = switch
             && let Some((mut textured_maps, textured_refine)) = side_maps.next()
         {
-            let choice = t.choose(&textured_maps);
+            let choice = t.choose(&textured_maps, &counted);
             if choice.textured {
                 // A small filter leaves the unscored border band (the network's window) empty
                 // that the large one reaches into: those pixels keep the large filter's winner.

@@ -16,8 +16,18 @@
 //! It is read off the costs, not the grey levels: the grey-level texture rule of
 //! `--textured-box` did not predict the better box. Per pixel the same test did not help
 //! (validation sum 34.79 → 34.40 at best): the choice is the scene's.
+//!
+//! With `--textured-scene-skip-clipped` (the stills preset) clipped pixels (grey ≥
+//! [`CLIPPED_HIGH`] or ≤ [`CLIPPED_LOW`], [`counted_pixels`]) do not count: they measured
+//! nothing, so no filter can match them, and they say nothing about the scene's texture. DTU's
+//! white backdrop is 40–44 % of a view's pixels at 255 (no GT there); it made scan 24 read as
+//! weakly textured (61.8 %; 90.6 % without them). The Middlebury validation and held-out views
+//! have no clipped pixel, so the stills preset's choices there are unchanged. The video preset
+//! counts every pixel: its 79 % was set on frames whose black borders (HoloLens: 0–11 % of a
+//! frame at 0) counted, and no validation frame lies where skipping them would move it.
 
 use crate::error::{Error, Result};
+use crate::gray_image::GrayImage;
 use crate::sweep::cost_filter::CostFilter;
 use crate::sweep::winner::WinnerMaps;
 
@@ -28,6 +38,20 @@ pub const DISTINCT_PIXEL: f32 = 0.3;
 /// pixels on (chosen on the Middlebury validation scenes, see the module's text).
 pub const TEXTURED_SHARE: f32 = 79.0;
 
+/// Grey levels from which a pixel counts as clipped white (the 0–255 scale of [`GrayImage`]).
+pub const CLIPPED_HIGH: f32 = 254.0;
+/// Grey levels up to which a pixel counts as clipped black.
+pub const CLIPPED_LOW: f32 = 1.0;
+
+/// The pixels a texture test counts: those not clipped (module docs).
+pub fn counted_pixels(image: &GrayImage) -> Vec<bool> {
+    image
+        .data
+        .iter()
+        .map(|&g| g > CLIPPED_LOW && g < CLIPPED_HIGH)
+        .collect()
+}
+
 /// `--textured-scene-filter F --textured-scene-share S`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct TexturedScene {
@@ -35,6 +59,9 @@ pub struct TexturedScene {
     pub filter: CostFilter,
     /// Share of distinctive pixels (%, 0–100) from which a scene counts as textured.
     pub min_share: f32,
+    /// `--textured-scene-skip-clipped`: the share over the pixels that are not clipped
+    /// ([`counted_pixels`]), for this test and `--sgm …,refine:R`'s; else over all pixels.
+    pub skip_clipped: bool,
 }
 
 /// What a texture test found for one depth map: the switch's (on the textured filter's
@@ -65,28 +92,41 @@ impl TexturedScene {
         Ok(())
     }
 
-    /// Decides from the textured filter's winners.
-    pub fn choose(&self, textured: &WinnerMaps) -> SceneChoice {
-        let share = distinct_share(textured);
+    /// Decides from the textured filter's winners, over the `counted` pixels.
+    pub fn choose(&self, textured: &WinnerMaps, counted: &[bool]) -> SceneChoice {
+        SceneChoice::at(distinct_share(textured, counted), self.min_share)
+    }
+}
+
+impl SceneChoice {
+    /// A share and whether it reaches `min_share`.
+    pub fn at(share: f32, min_share: f32) -> SceneChoice {
         SceneChoice {
             share,
-            textured: share >= self.min_share,
+            textured: share >= min_share,
         }
     }
 }
 
-/// Share (%) of all pixels whose winner has a depth and a distinctiveness ≥ [`DISTINCT_PIXEL`].
-pub fn distinct_share(maps: &WinnerMaps) -> f32 {
-    let n = maps.plane.len();
-    if n == 0 {
-        return 0.0;
-    }
-    let distinct = maps
+/// Share (%) of the `counted` pixels whose winner has a depth and a distinctiveness ≥
+/// [`DISTINCT_PIXEL`]; 0 where none is counted.
+pub fn distinct_share(maps: &WinnerMaps, counted: &[bool]) -> f32 {
+    let (mut n, mut distinct) = (0usize, 0usize);
+    for ((p, d), _) in maps
         .plane
         .iter()
         .zip(&maps.distinctiveness)
-        .filter(|(p, d)| p.is_finite() && **d >= DISTINCT_PIXEL)
-        .count();
+        .zip(counted)
+        .filter(|(_, c)| **c)
+    {
+        n += 1;
+        if p.is_finite() && *d >= DISTINCT_PIXEL {
+            distinct += 1;
+        }
+    }
+    if n == 0 {
+        return 0.0;
+    }
     100.0 * distinct as f32 / n as f32
 }
 
@@ -96,6 +136,16 @@ mod tests {
     use crate::sweep::winner::RunningWinner;
 
     #[test]
+    fn clipped_pixels_are_not_counted() {
+        let image = GrayImage {
+            width: 5,
+            height: 1,
+            data: vec![0.0, 1.0, 1.5, 253.9, 255.0],
+        };
+        assert_eq!(counted_pixels(&image), vec![false, false, true, true, false]);
+    }
+
+    #[test]
     fn the_share_of_clear_minima_decides() {
         // Pixel 0: one clear minimum; pixel 1: two equal minima; pixel 2: flat.
         let curves = [[0.9, 0.1, 0.9, 0.9, 0.9], [0.9, 0.1, 0.9, 0.1, 0.9], [0.5; 5]];
@@ -103,16 +153,23 @@ mod tests {
         let mut w = RunningWinner::new(3, 5);
         w.fold(&vol);
         let maps = w.finish(false);
-        assert!((distinct_share(&maps) - 100.0 / 3.0).abs() < 1e-4);
+        let all = [true; 3];
+        assert!((distinct_share(&maps, &all) - 100.0 / 3.0).abs() < 1e-4);
+        // A pixel that is not counted (clipped) is out of both the count and the total.
+        assert!((distinct_share(&maps, &[true, false, true]) - 50.0).abs() < 1e-4);
+        assert!((distinct_share(&maps, &[false, true, true])).abs() < 1e-4);
+        assert_eq!(distinct_share(&maps, &[false; 3]), 0.0);
         let switch = |min_share| TexturedScene {
             filter: CostFilter {
                 size: 5,
                 guided_eps: None,
             },
             min_share,
+            skip_clipped: false,
         };
-        assert!(switch(30.0).choose(&maps).textured);
-        assert!(!switch(40.0).choose(&maps).textured);
+        assert!(switch(30.0).choose(&maps, &all).textured);
+        assert!(!switch(40.0).choose(&maps, &all).textured);
+        assert!(switch(40.0).choose(&maps, &[true, false, true]).textured);
         let primary = CostFilter {
             size: 15,
             guided_eps: Some(16.0),
@@ -122,7 +179,8 @@ mod tests {
         assert!(
             TexturedScene {
                 filter: primary,
-                min_share: 79.0
+                min_share: 79.0,
+                skip_clipped: false,
             }
             .validate(primary)
             .is_err()
