@@ -1024,6 +1024,7 @@ pub fn sweep(spec: &DepthJobSpec) -> Result<DepthJob> {
         textured_box: spec.textured_box.map(|t| (t.size, t.min_std)),
         guided_eps: spec.guided_eps,
         textured_scene: spec.textured_scene.map(|t| (t.filter.to_string(), t.min_share)),
+        textured_scene_skip_clipped: spec.textured_scene.is_some_and(|t| t.skip_clipped),
         sgm: spec.sgm.map(|s| s.to_string()),
         distinct_share: result.scene_choice.map(|c| c.share),
         sgm_refine_share: result.sgm_refine.map(|c| c.share),
@@ -1055,6 +1056,7 @@ pub fn record_for_filter(record: &SweepRecord, filter: CostFilter) -> SweepRecor
         guided_eps: filter.guided_eps,
         textured_box: None,
         textured_scene: None,
+        textured_scene_skip_clipped: false,
         distinct_share: None,
         filter_used: None,
         ..record.clone()

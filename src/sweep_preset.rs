@@ -36,8 +36,9 @@ pub enum SweepPreset {
     /// image warped per plane.
     Paper,
     /// Photographs of a rig or a walk-around (chosen on Middlebury): the guided filter 15×15
-    /// ε 16, the 5×5 box for textured scenes (from 78 % distinctive winners), semi-global matching with P1 = 0.3, P2 = 3 and
-    /// the intensity-adaptive P2 at T = 16, + 8 × ZNCC 5×5, best-2 of the pairs.
+    /// ε 16, the 5×5 box for textured scenes (from 78 % distinctive winners, clipped pixels not
+    /// counted), semi-global matching with P1 = 0.3, P2 = 3 and the intensity-adaptive P2 at
+    /// T = 16, + 8 × ZNCC 5×5, best-2 of the pairs.
     Stills,
     /// Posed video (chosen on SUN3D and HoloLens): the guided filter 31×31 ε 4096, the 5×5 box
     /// for textured scenes, + 8 × ZNCC 5×5, the mean of the pairs, the sources' baselines
@@ -126,9 +127,9 @@ impl SweepPreset {
 
     /// The options of a resolved preset (`auto` is resolved as `stills`).
     pub fn setting(self) -> PresetSetting {
-        let learned = |box_filter, eps, weight| PresetSetting {
+        let learned = |box_filter, eps, switch, weight| PresetSetting {
             learned_cost: ScoreCost::Margin,
-            filter: (box_filter, Some(eps), Some(TEXTURED_SCENE)),
+            filter: (box_filter, Some(eps), Some(switch)),
             blend: Some((weight, 5)),
             best_k: None,
             feature_warp: Some(1),
@@ -156,12 +157,11 @@ impl SweepPreset {
                     edge: 16.0,
                     refine: Some(1),
                 }),
-                filter: (15, Some(16.0), Some(STILLS_TEXTURED_SCENE)),
-                ..learned(15, 16.0, 8.0)
+                ..learned(15, 16.0, STILLS_TEXTURED_SCENE, 8.0)
             },
             SweepPreset::Video => PresetSetting {
                 align_sources: true,
-                ..learned(31, 4096.0, 8.0)
+                ..learned(31, 4096.0, TEXTURED_SCENE, 8.0)
             },
         }
     }

@@ -359,11 +359,14 @@ fn textured_scene_share_skips_a_clipped_backdrop() {
         assert!(o.status.success(), "{err}");
         let meta: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(out.join("sweep.json")).unwrap()).unwrap();
-        (meta["distinct_share"].as_f64().unwrap(), err)
+        let skipped = meta.get("textured_scene_skip_clipped").cloned();
+        (meta["distinct_share"].as_f64().unwrap(), skipped, err)
     };
-    let (all, err) = run("all", &[]);
+    let (all, skipped, err) = run("all", &[]);
     assert!(err.contains("% of pixels distinctive"), "{err}");
-    let (unclipped, err) = run("unclipped", &["--textured-scene-skip-clipped"]);
+    assert_eq!(skipped, None);
+    let (unclipped, skipped, err) = run("unclipped", &["--textured-scene-skip-clipped"]);
     assert!(err.contains("% of the unclipped pixels distinctive"), "{err}");
+    assert_eq!(skipped, Some(serde_json::Value::Bool(true)));
     assert!(unclipped > all + 5.0, "{unclipped} vs {all}");
 }

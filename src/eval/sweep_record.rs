@@ -62,6 +62,9 @@ pub struct SweepRecord {
     /// `--textured-scene-filter F --textured-scene-share S` as [F, S].
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub textured_scene: Option<(String, f32)>,
+    /// `--textured-scene-skip-clipped`: the texture tests counted only unclipped pixels.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub textured_scene_skip_clipped: bool,
     /// `--sgm P1,P2[,T][,refine:R]`: semi-global matching over the filtered volume.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sgm: Option<String>,
