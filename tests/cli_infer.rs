@@ -7,15 +7,35 @@ use std::process::Command;
 
 /// `mpsim infer` on Middlebury Art view 1 with `extra` options (later options override earlier).
 fn infer(extra: &[&str], out: &Path) -> std::process::Output {
+    infer_on("middlebury2005/Art", "1", extra, out)
+}
+
+/// `mpsim infer` on view `reference` of the shared data's `scene` with `extra` options.
+fn infer_on(scene: &str, reference: &str, extra: &[&str], out: &Path) -> std::process::Output {
     Command::new(common::mpsim_bin())
-        .args(["infer", "--ref", "1", "--scene"])
-        .arg(common::shared_data().join("middlebury2005/Art"))
+        .args(["infer", "--ref", reference, "--scene"])
+        .arg(common::shared_data().join(scene))
         .arg("--out")
         .arg(out)
         .args(extra)
         .output()
         .unwrap()
 }
+
+/// A ZNCC 5×5 sweep with the guided 9 ε 16 filter and the textured-scene switch to the 3×3 box
+/// (planes and scale left to each test).
+const SWITCH_SWEEP: [&str; 10] = [
+    "--similarity",
+    "zncc",
+    "--window",
+    "5",
+    "--box-filter",
+    "9",
+    "--guided-eps",
+    "16",
+    "--textured-scene-filter",
+    "3",
+];
 
 #[test]
 fn infer_on_art_writes_every_output_and_a_valid_sweep_json() {
@@ -293,22 +313,7 @@ fn textured_scene_switch_is_recorded_in_sweep_json() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("switch");
     let o = infer(
-        &[
-            "--similarity",
-            "zncc",
-            "--window",
-            "5",
-            "--planes",
-            "64",
-            "--scale",
-            "0.2",
-            "--box-filter",
-            "9",
-            "--guided-eps",
-            "16",
-            "--textured-scene-filter",
-            "3",
-        ],
+        &[&SWITCH_SWEEP[..], &["--planes", "64", "--scale", "0.2"]].concat(),
         &out,
     );
     let err = String::from_utf8_lossy(&o.stderr);
@@ -331,30 +336,8 @@ fn textured_scene_share_skips_a_clipped_backdrop() {
     let dir = tempfile::tempdir().unwrap();
     let run = |name: &str, extra: &[&str]| {
         let out = dir.path().join(name);
-        let o = Command::new(common::mpsim_bin())
-            .args(["infer", "--ref", "12", "--scene"])
-            .arg(common::shared_data().join("dtu"))
-            .arg("--out")
-            .arg(&out)
-            .args([
-                "--similarity",
-                "zncc",
-                "--window",
-                "5",
-                "--planes",
-                "32",
-                "--scale",
-                "0.125",
-                "--box-filter",
-                "9",
-                "--guided-eps",
-                "16",
-                "--textured-scene-filter",
-                "3",
-            ])
-            .args(extra)
-            .output()
-            .unwrap();
+        let args = [&SWITCH_SWEEP[..], &["--planes", "32", "--scale", "0.125"], extra].concat();
+        let o = infer_on("dtu", "12", &args, &out);
         let err = String::from_utf8_lossy(&o.stderr).to_string();
         assert!(o.status.success(), "{err}");
         let meta: serde_json::Value =
