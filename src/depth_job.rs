@@ -958,11 +958,16 @@ pub fn sweep(spec: &DepthJobSpec) -> Result<DepthJob> {
         evals / seconds / 1e6,
         rayon::current_num_threads()
     );
+    // Which pixels both texture tests counted (texture_switch's docs).
+    let counted = if spec.textured_scene.is_some_and(|t| t.skip_clipped) {
+        "the unclipped "
+    } else {
+        ""
+    };
     if let (Some(c), Some(t)) = (result.scene_choice, spec.textured_scene) {
         eprintln!(
-            "scene texture: {:.1} % of {}pixels distinctive under filter {} (textured from {} %): {}",
+            "scene texture: {:.1} % of {counted}pixels distinctive under filter {} (textured from {} %): {}",
             c.share,
-            if t.skip_clipped { "the unclipped " } else { "" },
             t.filter,
             t.min_share,
             if c.textured {
@@ -974,13 +979,8 @@ pub fn sweep(spec: &DepthJobSpec) -> Result<DepthJob> {
     }
     if let (Some(c), Some(sgm)) = (result.sgm_refine, spec.sgm) {
         eprintln!(
-            "sgm {sgm}: {:.1} % of {}pixels distinctive before SGM (textured from {} %): {}",
+            "sgm {sgm}: {:.1} % of {counted}pixels distinctive before SGM (textured from {} %): {}",
             c.share,
-            if spec.textured_scene.is_some_and(|t| t.skip_clipped) {
-                "the unclipped "
-            } else {
-                ""
-            },
             textured_share,
             if c.textured {
                 "textured, depth refined on the unaggregated costs"
