@@ -91,7 +91,11 @@ pub struct DepthJobSpec {
     pub depth_range: Option<DepthRange>,
     /// Matching window (None: the similarity's default, see [`DepthJobSpec::window`]).
     pub window: Option<usize>,
+    /// `--scale`: the views' resolution relative to the files (ignored with `working_side`).
     pub scale: f64,
+    /// `--working-side N` (the `video` preset's 400): instead of `scale`, the views are halved
+    /// until the reference's longer side is at most N pixels ([`DepthJobSpec::scale_for`]).
+    pub working_side: Option<usize>,
     pub consensus: Consensus,
     pub box_filter: usize,
     /// `--textured-box M --texture-std T`: box M instead of `box_filter` on textured pixels.
@@ -209,6 +213,7 @@ impl DepthJobSpec {
             depth_range: None,
             window: None,
             scale: 1.0,
+            working_side: None,
             consensus: Consensus::Mean,
             box_filter: 0,
             textured_box: None,
@@ -280,6 +285,9 @@ impl DepthJobSpec {
         if self.align_sources {
             flags.push("--align-sources".into());
         }
+        if let Some(n) = self.working_side {
+            flags.push(format!("--working-side {n}"));
+        }
         flags.join(" ")
     }
 
@@ -291,6 +299,31 @@ impl DepthJobSpec {
             Similarity::Descriptor => crate::learned::descriptor::DescriptorNetConfig::new().patch,
             _ => 32,
         })
+    }
+
+    /// The image scale of a sweep whose reference is `full` (width, height) pixels as loaded:
+    /// `scale`, or with `working_side` N the largest 2⁻ᵏ (k ≥ 0) that brings the longer side to at
+    /// most N. Halving, not an exact fit: the video preset was validated at half resolution of
+    /// both of its sensors (640×480 and 540×360, i.e. 320 and 270 pixels wide), and halving keeps
+    /// every such sensor on those scales.
+    pub fn scale_for(&self, full: (usize, usize)) -> f64 {
+        let Some(n) = self.working_side else { return self.scale };
+        let side = full.0.max(full.1) as f64;
+        let mut scale = 1.0;
+        while side * scale > n as f64 {
+            scale *= 0.5;
+        }
+        scale
+    }
+
+    /// This spec with `scale` fixed for a reference of `full` pixels and `working_side` cleared,
+    /// for jobs that need one scale for several sweeps (a reconstruction resolves it once).
+    pub fn at_scale_for(&self, full: (usize, usize)) -> DepthJobSpec {
+        DepthJobSpec {
+            scale: self.scale_for(full),
+            working_side: None,
+            ..self.clone()
+        }
     }
 
     /// Checks what does not need the scene, so a typo fails before loading (messages name the
@@ -318,6 +351,13 @@ impl DepthJobSpec {
         check_window(self.window())?;
         if !(self.scale.is_finite() && self.scale > 0.0 && self.scale <= 4.0) {
             return Err(Error::config(format!("--scale must be in (0, 4], got {}", self.scale)));
+        }
+        if let Some(n) = self.working_side
+            && n < MIN_WORKING_SIDE
+        {
+            return Err(Error::config(format!(
+                "--working-side must be at least {MIN_WORKING_SIDE} pixels, got {n}"
+            )));
         }
         if self.sources.is_none() && self.views < 2 {
             return Err(Error::config(format!(
@@ -595,6 +635,8 @@ pub struct PreparedSweep {
     pub planes: DepthPlanes,
     /// What `--align-sources` found and applied (None: not asked for, or fewer than 2 sources).
     pub source_scales: Option<crate::source_scale::SourceScales>,
+    /// The views' scale relative to the files (`--scale`, or what `--working-side` chose).
+    pub scale: f64,
 }
 
 impl PreparedSweep {
@@ -650,6 +692,14 @@ pub fn prepare_scene(spec: &DepthJobSpec, full: Scene) -> Result<PreparedSweep> 
     let planes = DepthPlanes::new(range, spec.planes).map_err(Error::config)?;
     // Memory and time from the sizes, before anything is scaled or swept.
     let (fw, fh) = (full.views[r].image.width, full.views[r].image.height);
+    let scale = spec.scale_for((fw, fh));
+    if let Some(side) = spec.working_side {
+        let (w, h) = crate::eval::resolution::scaled_size(fw, fh, scale);
+        eprintln!(
+            "working side {side}: --scale {} ({fw}×{fh} → {w}×{h}; --scale S sets it instead)",
+            crate::limits::format_number(scale)
+        );
+    }
     let sizes = job_sizes(spec, (fw, fh), full.views.len(), 1 + sources.len(), 0.0)?;
     check_resources(spec, &sizes, crate::limits::total_memory_bytes())?;
     // Only the views that take part are scaled (a DTU scan has 49).
@@ -662,10 +712,10 @@ pub fn prepare_scene(spec: &DepthJobSpec, full: Scene) -> Result<PreparedSweep> 
     drop(all);
     let n = views.len();
     let scene = Scene { views, ..full };
-    let scene = if (spec.scale - 1.0).abs() < 1e-12 {
+    let scene = if (scale - 1.0).abs() < 1e-12 {
         scene
     } else {
-        scene.scaled(spec.scale)
+        scene.scaled(scale)
     };
     let reference = &scene.views[0].image;
     check_window_fits(spec.window(), reference.width, reference.height)?;
@@ -684,6 +734,7 @@ pub fn prepare_scene(spec: &DepthJobSpec, full: Scene) -> Result<PreparedSweep> 
         range,
         planes,
         source_scales,
+        scale,
     })
 }
 
@@ -726,11 +777,12 @@ pub fn job_sizes(
     views: usize,
     resident_bytes: f64,
 ) -> Result<JobSizes> {
+    let scale = spec.scale_for(full);
     let scaled = |n: usize| {
-        if (spec.scale - 1.0).abs() < 1e-12 {
+        if (scale - 1.0).abs() < 1e-12 {
             n
         } else {
-            ((n as f64 * spec.scale).round() as usize).max(1)
+            ((n as f64 * scale).round() as usize).max(1)
         }
     };
     let window = spec.window();
@@ -818,6 +870,10 @@ fn descriptor_config(spec: &DepthJobSpec) -> Result<crate::learned::descriptor::
     Ok(config)
 }
 
+/// The smallest `--working-side`: a side below it leaves too few pixels for the network's
+/// 32-pixel receptive field and most windows.
+pub const MIN_WORKING_SIDE: usize = 32;
+
 /// Sweeps estimated to take longer than this print the estimate before they start.
 pub const ANNOUNCE_SECONDS: f64 = 10.0;
 
@@ -832,7 +888,7 @@ pub fn check_resources(spec: &DepthJobSpec, sizes: &JobSizes, memory: Option<u64
             spec.similarity.name(),
             sizes.width,
             sizes.height,
-            crate::limits::format_number(spec.scale),
+            crate::limits::format_number(spec.scale_for((sizes.full_width, sizes.full_height))),
             sizes.views,
             sizes.planes,
             sizes.threads
@@ -877,7 +933,7 @@ pub fn check_reconstruction(spec: &DepthJobSpec, scene: &Scene, views: &[&str], 
             "reconstruct: the largest depth map ({}×{}, --scale {}, --planes {}, --threads {}) with the loaded scene: {why}",
             sizes.width,
             sizes.height,
-            crate::limits::format_number(spec.scale),
+            crate::limits::format_number(spec.scale_for((sizes.full_width, sizes.full_height))),
             sizes.planes,
             sizes.threads
         ))
@@ -1011,7 +1067,7 @@ pub fn sweep(spec: &DepthJobSpec) -> Result<DepthJob> {
             .source_scales
             .as_ref()
             .map(|s| (0..s.factors.len()).map(|k| s.moved_by(k)).collect()),
-        scale: Some(spec.scale),
+        scale: Some(prep.scale),
         planes: Some(prep.planes.len()),
         depth_min: Some(prep.range.min),
         depth_max: Some(prep.range.max),
@@ -1180,6 +1236,30 @@ mod tests {
         let mut v = vec!["mpsim", "--scene", "/s", "--ref", "a", "--out", "/o", "--window", "3"];
         v.extend_from_slice(extra);
         Wrap::parse_from(v).args.spec().unwrap()
+    }
+
+    /// `--working-side N` halves until the longer side fits, landscape or portrait; without it
+    /// `--scale` stands, and the sizes the estimates read follow the same scale.
+    #[test]
+    fn working_side_picks_the_largest_halving_that_fits() {
+        let side = |n| DepthJobSpec {
+            working_side: n,
+            scale: 0.7,
+            ..DepthJobSpec::new("/s", "a", Similarity::Zncc)
+        };
+        let video = side(Some(400));
+        assert_eq!(video.scale_for((640, 480)), 0.5, "SUN3D");
+        assert_eq!(video.scale_for((540, 360)), 0.5, "HoloLens");
+        assert_eq!(video.scale_for((360, 540)), 0.5, "portrait");
+        assert_eq!(video.scale_for((400, 300)), 1.0, "already fits");
+        assert_eq!(video.scale_for((1280, 720)), 0.25, "720p: 320×180");
+        assert_eq!(video.scale_for((1920, 1080)), 0.125, "1080p: 240×135");
+        assert_eq!(side(None).scale_for((1920, 1080)), 0.7);
+        let fixed = video.at_scale_for((640, 480));
+        assert_eq!((fixed.scale, fixed.working_side), (0.5, None));
+        let sizes = job_sizes(&video, (640, 480), 10, 5, 0.0).unwrap();
+        assert_eq!((sizes.width, sizes.height), (320, 240));
+        assert!(side(Some(MIN_WORKING_SIDE - 1)).validate().is_err());
     }
 
     /// A preset's SGM that would not fit in memory is dropped with the reason; the user's is not

@@ -90,6 +90,7 @@ impl std::str::FromStr for Shard {
 
 /// Everything one reconstruction needs. `sweep` carries the per-view sweep settings
 /// (`reference` and `out` are filled in per view).
+#[derive(Clone)]
 pub struct ReconstructJob {
     pub sweep: DepthJobSpec,
     pub refs: ViewList,
@@ -186,6 +187,23 @@ impl ReconstructJob {
         if names.len() < 2 {
             return Err(Error::config("a reconstruction needs at least 2 views (--refs)"));
         }
+        // One scale for every depth map (fusion and the skip test read `sweep.scale`): what
+        // `--working-side` picks for the first listed view.
+        if self.sweep.working_side.is_some()
+            && let Some(first) = scene.view_index(&names[0])
+        {
+            let im = &scene.views[first].image;
+            let job = ReconstructJob {
+                sweep: self.sweep.at_scale_for((im.width, im.height)),
+                ..self.clone()
+            };
+            return job.run_loaded(&scene, &names);
+        }
+        self.run_loaded(&scene, &names)
+    }
+
+    /// [`ReconstructJob::run`] on the loaded scene and its listed views (`sweep.scale` fixed).
+    fn run_loaded(&self, scene: &Scene, names: &[String]) -> Result<ReconstructSummary> {
         std::fs::create_dir_all(self.depth_dir()).map_err(|e| Error::io(self.depth_dir(), e))?;
         let mine: Vec<&String> = names
             .iter()
@@ -201,7 +219,7 @@ impl ReconstructJob {
                 .filter(|n| self.force || !self.is_done(n))
                 .map(|n| n.as_str())
                 .collect();
-            crate::depth_job::check_reconstruction(&self.sweep, &scene, &todo, crate::limits::total_memory_bytes())?;
+            crate::depth_job::check_reconstruction(&self.sweep, scene, &todo, crate::limits::total_memory_bytes())?;
             let cost = build_cost(&self.sweep, self.sweep.views.saturating_sub(1).max(1))?;
             let progress = indicatif::ProgressBar::new(mine.len() as u64);
             progress.set_style(
@@ -218,7 +236,7 @@ impl ReconstructJob {
                     progress.inc(1);
                     continue;
                 }
-                let seconds = self.depth_map(&scene, name, cost.as_ref())?;
+                let seconds = self.depth_map(scene, name, cost.as_ref())?;
                 per_view.push(json!({"view": name, "seconds": seconds}));
                 progress.inc(1);
             }
@@ -246,8 +264,8 @@ impl ReconstructJob {
                     .join(", ")
             )));
         }
-        self.check_fusion_memory(&scene, &names)?;
-        let loaded = self.load_depth_maps(&scene, &names)?;
+        self.check_fusion_memory(scene, names)?;
+        let loaded = self.load_depth_maps(scene, names)?;
         let t = Instant::now();
         let summary = self.fuse_views(&loaded)?;
         let fusion_seconds = t.elapsed().as_secs_f64();

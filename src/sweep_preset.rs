@@ -2,7 +2,7 @@
 //! of scene, so `mpsim infer --similarity learned` on a scene nobody tuned for gets the validated
 //! setting and not the paper's bare sweep.
 //!
-//! A preset sets five groups of options. A flag the user gives replaces its whole group (so
+//! A preset sets eight groups of options. A flag the user gives replaces its whole group (so
 //! `--box-filter 9` is a plain 9×9 box, not a 9×9 guided filter with the preset's ε):
 //!
 //! | group | flags |
@@ -14,6 +14,7 @@
 //! | warp | `--feature-warp` |
 //! | poses | `--align-sources` |
 //! | aggregation | `--sgm` |
+//! | resolution | `--scale`, `--working-side` |
 //!
 //! The settings were chosen for the shipped model (docs/results.md): `stills` on the Middlebury
 //! validation views, `video` on the SUN3D and HoloLens validation frames.
@@ -42,7 +43,8 @@ pub enum SweepPreset {
     Stills,
     /// Posed video (chosen on SUN3D and HoloLens): the guided filter 31×31 ε 4096, the 5×5 box
     /// for textured scenes, + 8 × ZNCC 5×5, the mean of the pairs, the sources' baselines
-    /// aligned to each other (filter and blend re-chosen with the alignment on). No SGM: it won
+    /// aligned to each other (filter and blend re-chosen with the alignment on), the views halved
+    /// until the longer side is at most 400 pixels (640×480 → 320×240). No SGM: it won
     /// on the validation frames and lost on the held-out ones (docs/results.md, "Semi-global
     /// matching").
     Video,
@@ -58,6 +60,7 @@ pub struct GivenGroups {
     pub warp: bool,
     pub poses: bool,
     pub aggregation: bool,
+    pub resolution: bool,
 }
 
 /// The options of one preset, by group.
@@ -76,7 +79,15 @@ pub struct PresetSetting {
     pub align_sources: bool,
     /// `--sgm`: semi-global matching over the filtered volumes ([`Sgm`]).
     pub sgm: Option<Sgm>,
+    /// `--working-side`: the views halved until the longer side is at most this (None: the
+    /// files' resolution, or the `--scale` given).
+    pub working_side: Option<usize>,
 }
+
+/// The video preset's working side: half resolution of both validation sensors (SUN3D 640×480,
+/// HoloLens 540×360) beat full and quarter resolution on both (docs/results.md, "The video
+/// preset's working resolution").
+pub const VIDEO_WORKING_SIDE: usize = 400;
 
 /// The textured-scene switch of the video preset: the 5×5 box where ≥ 79 % of the pixels'
 /// winners are distinctive (docs/results.md, "The scene picks its filter").
@@ -135,6 +146,7 @@ impl SweepPreset {
             feature_warp: Some(1),
             align_sources: false,
             sgm: None,
+            working_side: None,
         };
         match self {
             SweepPreset::Paper => PresetSetting {
@@ -145,6 +157,7 @@ impl SweepPreset {
                 feature_warp: None,
                 align_sources: false,
                 sgm: None,
+                working_side: None,
             },
             // docs/results.md, "SGM in the stills preset": the lowest bad-2 sum over the ten
             // Middlebury validation maps, 95.37 against 117.98 without SGM; refine:1 ("SGM picks
@@ -161,6 +174,7 @@ impl SweepPreset {
             },
             SweepPreset::Video => PresetSetting {
                 align_sources: true,
+                working_side: Some(VIDEO_WORKING_SIDE),
                 ..learned(31, 4096.0, TEXTURED_SCENE, 8.0)
             },
         }
@@ -205,6 +219,9 @@ impl SweepPreset {
         if !given.aggregation {
             spec.sgm = s.sgm;
             spec.sgm_from_preset = s.sgm.is_some();
+        }
+        if !given.resolution {
+            spec.working_side = s.working_side;
         }
     }
 }

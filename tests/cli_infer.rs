@@ -353,3 +353,58 @@ fn textured_scene_share_skips_a_clipped_backdrop() {
     assert_eq!(skipped, Some(serde_json::Value::Bool(true)));
     assert!(unclipped > all + 5.0, "{unclipped} vs {all}");
 }
+
+/// `--working-side N` on SUN3D's 640×480 frames: the views are halved to 320×240 (the longer
+/// side at most 400), depth.pfm and sweep.json say so, and a side the reference already fits
+/// leaves the files' resolution.
+#[test]
+fn working_side_halves_video_frames_until_they_fit() {
+    let dir = tempfile::tempdir().unwrap();
+    let sweep = |name: &str, side: &str| {
+        let out = dir.path().join(name);
+        let o = infer_on(
+            "sun3d/fragment-1",
+            "000959",
+            &[
+                "--similarity",
+                "zncc",
+                "--window",
+                "5",
+                "--views",
+                "3",
+                "--planes",
+                "8",
+                "--working-side",
+                side,
+            ],
+            &out,
+        );
+        let err = String::from_utf8_lossy(&o.stderr).to_string();
+        assert!(o.status.success(), "{err}");
+        let meta: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("sweep.json")).unwrap()).unwrap();
+        let depth = read_pfm(&out.join("depth.pfm")).unwrap();
+        ((depth.width, depth.height), meta["scale"].as_f64(), err)
+    };
+    let (size, scale, err) = sweep("half", "400");
+    assert_eq!((size, scale), ((320, 240), Some(0.5)));
+    assert!(
+        err.contains("working side 400: --scale 0.5 (640×480 → 320×240"),
+        "{err}"
+    );
+    let (size, scale, _) = sweep("full", "640");
+    assert_eq!((size, scale), ((640, 480), Some(1.0)));
+    let out = dir.path().join("tiny");
+    let o = infer_on(
+        "sun3d/fragment-1",
+        "000959",
+        &["--similarity", "zncc", "--working-side", "8"],
+        &out,
+    );
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && err.contains("--working-side must be at least 32"),
+        "{err}"
+    );
+    assert!(!out.exists());
+}

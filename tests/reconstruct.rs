@@ -221,6 +221,18 @@ fn fused_cloud_is_more_complete_and_no_less_accurate_than_one_view_and_restarts_
     // Changed settings are not "done": the views are recomputed.
     let o = reconstruct(&scene, &out, &["--box-filter", "3", "--refs", "1,2,3"]);
     assert!(String::from_utf8_lossy(&o.stderr).contains("3 depth maps computed, 0 skipped"));
+    // --working-side picks one scale for every view (160×128 → 80×64), which fusion then uses.
+    let o = reconstruct(&scene, &out, &["--working-side", "100", "--refs", "1,2,3"]);
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        o.status.success() && e.contains("3 depth maps computed, 0 skipped"),
+        "{e}"
+    );
+    let depth = read_pfm(&out.join("depth/2.pfm")).unwrap();
+    assert_eq!((depth.width, depth.height), (80, 64));
+    let record: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("reconstruct.json")).unwrap()).unwrap();
+    assert_eq!(record["settings"]["scale"], 0.5, "{record}");
 }
 
 #[test]

@@ -39,6 +39,11 @@ fn the_shipped_model_starts_from_the_layouts_preset_and_a_given_flag_replaces_it
     // Middlebury 2005 (the bundled sample): stills.
     let s = art(&["--similarity", "learned"]);
     assert_eq!(s.preset, Some(SweepPreset::Stills));
+    assert_eq!(
+        (s.working_side, s.scale),
+        (None, 1.0),
+        "stills keep the files' resolution"
+    );
     assert_eq!(s.learned_cost, ScoreCost::Margin);
     assert_eq!((s.box_filter, s.guided_eps), (15, Some(16.0)));
     let t = s.textured_scene.expect("textured-scene switch");
@@ -132,8 +137,29 @@ fn posed_video_gets_the_video_preset_and_other_models_or_similarities_none() {
     assert_eq!(s.preset, Some(SweepPreset::Video));
     assert_eq!(
         s.learned_options(),
-        "--learned-cost margin --box-filter 31 --guided-eps 4096 --textured-scene-filter 5 --blend-zncc 8 --blend-window 5 --consensus mean --feature-warp 1 --align-sources"
+        "--learned-cost margin --box-filter 31 --guided-eps 4096 --textured-scene-filter 5 --blend-zncc 8 --blend-window 5 --consensus mean --feature-warp 1 --align-sources --working-side 400"
     );
+    // The resolution group: SUN3D's 640×480 is swept at half resolution unless told otherwise.
+    assert_eq!((s.working_side, s.scale_for((640, 480))), (Some(400), 0.5));
+    let s = spec(&sun3d, "000959", &["--similarity", "learned", "--scale", "1"]).unwrap();
+    assert_eq!((s.working_side, s.scale_for((640, 480))), (None, 1.0));
+    assert_eq!(s.box_filter, 31, "{}", s.learned_options());
+    let s = spec(&sun3d, "000959", &["--similarity", "learned", "--working-side", "200"]).unwrap();
+    assert_eq!((s.working_side, s.scale_for((640, 480))), (Some(200), 0.25));
+    let e = Wrap::try_parse_from([
+        "mpsim",
+        "--scene",
+        "s",
+        "--ref",
+        "r",
+        "--out",
+        "/o",
+        "--scale",
+        "1",
+        "--working-side",
+        "400",
+    ]);
+    assert!(e.is_err(), "--scale and --working-side both given");
     // The video preset has no SGM; given, it keeps every other group of the preset.
     assert!(s.sgm.is_none());
     let s = spec(&sun3d, "000959", &["--similarity", "learned", "--sgm", "0.3,3"]).unwrap();

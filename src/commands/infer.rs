@@ -79,9 +79,14 @@ pub struct SweepArgs {
     /// default 32, for sift 64 (the SIFT patch, as in the paper).
     #[arg(long)]
     pub window: Option<usize>,
-    /// Image scale (0.5 = half resolution); depth.pfm is at this resolution.
-    #[arg(long, default_value_t = 1.0)]
-    pub scale: f64,
+    /// Image scale (0.5 = half resolution); depth.pfm is at this resolution. Default 1, or
+    /// the --preset's working side.
+    #[arg(long, conflicts_with = "working_side")]
+    pub scale: Option<f64>,
+    /// Halve the views until the reference's longer side is at most N pixels (the video
+    /// preset's 400: 640×480 video is swept at 320×240); depth.pfm is at that resolution.
+    #[arg(long, value_name = "N")]
+    pub working_side: Option<usize>,
     /// Pairwise consensus: "mean" or "bestk:K" (mean of the K best pairs); default mean, or
     /// the --preset's.
     #[arg(long)]
@@ -312,7 +317,8 @@ impl SweepArgs {
             planes: self.planes,
             depth_range,
             window: self.window,
-            scale: self.scale,
+            scale: self.scale.unwrap_or(1.0),
+            working_side: self.working_side,
             consensus: self.consensus.as_deref().unwrap_or("mean").parse()?,
             box_filter: self.box_filter.unwrap_or(0),
             textured_box: self.textured_box.map(|size| TexturedBox {
@@ -389,6 +395,7 @@ impl SweepArgs {
             warp: self.feature_warp.is_some(),
             poses: self.align_sources.is_some(),
             aggregation: self.sgm.is_some(),
+            resolution: self.scale.is_some() || self.working_side.is_some(),
         };
         preset.apply(spec, given);
         Ok(())
