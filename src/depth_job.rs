@@ -637,6 +637,8 @@ pub struct PreparedSweep {
     pub source_scales: Option<crate::source_scale::SourceScales>,
     /// The views' scale relative to the files (`--scale`, or what `--working-side` chose).
     pub scale: f64,
+    /// Why the preset's SGM does not fit ([`preset_sgm_refused`]); the sweep then runs without.
+    pub sgm_dropped: Option<String>,
 }
 
 impl PreparedSweep {
@@ -700,8 +702,13 @@ pub fn prepare_scene(spec: &DepthJobSpec, full: Scene) -> Result<PreparedSweep> 
             crate::limits::format_number(scale)
         );
     }
-    let sizes = job_sizes(spec, (fw, fh), full.views.len(), 1 + sources.len(), 0.0)?;
-    check_resources(spec, &sizes, crate::limits::total_memory_bytes())?;
+    let mut sizes = job_sizes(spec, (fw, fh), full.views.len(), 1 + sources.len(), 0.0)?;
+    let memory = crate::limits::total_memory_bytes();
+    let sgm_dropped = preset_sgm_refused(spec, &sizes, memory);
+    if sgm_dropped.is_some() {
+        sizes.sgm_volumes = 0;
+    }
+    check_resources(spec, &sizes, memory)?;
     // Only the views that take part are scaled (a DTU scan has 49).
     let mut full = full;
     let mut all: Vec<Option<crate::scene::View>> = std::mem::take(&mut full.views).into_iter().map(Some).collect();
@@ -735,6 +742,7 @@ pub fn prepare_scene(spec: &DepthJobSpec, full: Scene) -> Result<PreparedSweep> 
         planes,
         source_scales,
         scale,
+        sgm_dropped,
     })
 }
 
@@ -905,11 +913,9 @@ pub fn check_resources(spec: &DepthJobSpec, sizes: &JobSizes, memory: Option<u64
     Ok(time)
 }
 
-/// A reconstruction's depth maps of `views` (names in `scene`) before the first one starts: the
-/// memory of the largest with the whole loaded scene resident (refused like
-/// [`check_resources`]), and the estimated time per view and in total, printed when the total
-/// exceeds [`ANNOUNCE_SECONDS`]. Returns the total seconds.
-pub fn check_reconstruction(spec: &DepthJobSpec, scene: &Scene, views: &[&str], memory: Option<u64>) -> Result<f64> {
+/// The sizes of the largest of a reconstruction's depth maps of `views` (the loaded scene
+/// resident) and the estimated seconds of all of them.
+fn reconstruction_sizes(spec: &DepthJobSpec, scene: &Scene, views: &[&str]) -> Result<(Option<JobSizes>, f64)> {
     let resident = scene.resident_bytes();
     let per_view = spec
         .sources
@@ -927,6 +933,26 @@ pub fn check_reconstruction(spec: &DepthJobSpec, scene: &Scene, views: &[&str], 
             largest = Some(sizes);
         }
     }
+    Ok((largest, total))
+}
+
+/// [`preset_sgm_refused`] for the largest of a reconstruction's depth maps of `views`.
+pub fn reconstruction_sgm_refused(
+    spec: &DepthJobSpec,
+    scene: &Scene,
+    views: &[&str],
+    memory: Option<u64>,
+) -> Result<Option<String>> {
+    let (largest, _) = reconstruction_sizes(spec, scene, views)?;
+    Ok(largest.and_then(|sizes| preset_sgm_refused(spec, &sizes, memory)))
+}
+
+/// A reconstruction's depth maps of `views` (names in `scene`) before the first one starts: the
+/// memory of the largest with the whole loaded scene resident (refused like
+/// [`check_resources`]), and the estimated time per view and in total, printed when the total
+/// exceeds [`ANNOUNCE_SECONDS`]. Returns the total seconds.
+pub fn check_reconstruction(spec: &DepthJobSpec, scene: &Scene, views: &[&str], memory: Option<u64>) -> Result<f64> {
+    let (largest, total) = reconstruction_sizes(spec, scene, views)?;
     let Some(sizes) = largest else { return Ok(0.0) };
     estimate_memory(&sizes).check(memory).map_err(|why| {
         Error::config(format!(
@@ -949,16 +975,44 @@ pub fn check_reconstruction(spec: &DepthJobSpec, scene: &Scene, views: &[&str], 
     Ok(total)
 }
 
-/// Why a preset's SGM would not fit in memory for a `pixels` × `planes` sweep (`None`: it fits,
-/// or the SGM is the user's, whose sweep then fails by name as any too large job does).
-fn preset_sgm_refused(spec: &DepthJobSpec, pixels: usize, planes: usize) -> Option<String> {
-    let volumes = spec.sweep_options().sgm_volumes();
-    if !spec.sgm_from_preset || volumes == 0 {
+/// Why a preset's SGM is left out of a sweep of these `sizes` on a machine with `memory` bytes
+/// (`None`: it fits, the job does not fit even without it, or the SGM is the user's, whose sweep
+/// then fails by name as any too large job does): its volumes alone over the sweep's own limit
+/// ([`crate::sweep::plane_sweep::check_sgm_memory`]), or the job's estimate over `memory` with
+/// them and within it without. Decided before the estimate refuses the job, so the preset's SGM
+/// never makes a job fail that runs without it.
+pub fn preset_sgm_refused(spec: &DepthJobSpec, sizes: &JobSizes, memory: Option<u64>) -> Option<String> {
+    if !spec.sgm_from_preset || sizes.sgm_volumes == 0 {
         return None;
     }
-    crate::sweep::plane_sweep::check_sgm_memory(pixels, planes, volumes)
-        .err()
-        .map(|e| e.to_string())
+    let without = JobSizes {
+        sgm_volumes: 0,
+        ..*sizes
+    };
+    if estimate_memory(&without).check(memory).is_err() {
+        return None;
+    }
+    if let Err(e) =
+        crate::sweep::plane_sweep::check_sgm_memory(sizes.width * sizes.height, sizes.planes, sizes.sgm_volumes)
+    {
+        return Some(e.to_string());
+    }
+    estimate_memory(sizes).check(memory).err().map(|why| {
+        format!(
+            "--sgm at {}×{}, --planes {}: {why}",
+            sizes.width, sizes.height, sizes.planes
+        )
+    })
+}
+
+/// `spec` without the preset's SGM (the message says why and how to leave it out up front).
+pub fn without_preset_sgm(spec: &DepthJobSpec, why: &str) -> DepthJobSpec {
+    eprintln!("preset: {why}. Sweeping without the preset's SGM instead (`--sgm off` leaves it out up front).");
+    DepthJobSpec {
+        sgm: None,
+        sgm_from_preset: false,
+        ..spec.clone()
+    }
 }
 
 /// One depth map: prepares the views, builds the cost, sweeps (printing the workload, the time
@@ -968,14 +1022,9 @@ pub fn sweep(spec: &DepthJobSpec) -> Result<DepthJob> {
     let views = prep.views();
     let (w, h) = (views.reference.image.width, views.reference.image.height);
     let without_sgm;
-    let spec = match preset_sgm_refused(spec, w * h, prep.planes.len()) {
+    let spec = match &prep.sgm_dropped {
         Some(why) => {
-            eprintln!("preset: {why}. Sweeping without the preset's SGM instead (`--sgm off` leaves it out up front).");
-            without_sgm = DepthJobSpec {
-                sgm: None,
-                sgm_from_preset: false,
-                ..spec.clone()
-            };
+            without_sgm = without_preset_sgm(spec, why);
             &without_sgm
         }
         None => spec,
@@ -1262,27 +1311,48 @@ mod tests {
         assert!(side(Some(MIN_WORKING_SIDE - 1)).validate().is_err());
     }
 
-    /// A preset's SGM that would not fit in memory is dropped with the reason; the user's is not
-    /// (its sweep fails by name instead), and a volume that fits keeps it.
+    /// A preset's SGM that would not fit in memory is dropped with the reason, before the job's
+    /// estimate would refuse the whole job; the user's is not (the estimate names it instead), a
+    /// volume that fits keeps it, and a job too large without SGM is left to the estimate.
     #[test]
     fn a_presets_sgm_too_large_for_memory_is_left_out_and_the_users_is_not() {
-        let sgm = Some("0.3,3,16".parse().unwrap());
+        const GIB: u64 = 1 << 30;
         let preset = DepthJobSpec {
-            sgm,
+            sgm: Some("0.3,3,16".parse().unwrap()),
             sgm_from_preset: true,
-            ..DepthJobSpec::new("/s", "a", Similarity::Learned)
+            window: Some(5),
+            ..DepthJobSpec::new("/s", "a", Similarity::Zncc)
         };
-        let why = preset_sgm_refused(&preset, 1 << 30, 8192).expect("1 G pixels × 8192 planes do not fit");
+        let sizes = |spec: &DepthJobSpec, full, planes| {
+            job_sizes(&DepthJobSpec { planes, ..spec.clone() }, full, 5, 5, 0.0).unwrap()
+        };
+        // DTU at full size with 4096 planes: ~29 GiB of volume.
+        let dtu = sizes(&preset, (1600, 1200), 4096);
+        let why = preset_sgm_refused(&preset, &dtu, Some(16 * GIB)).expect("the volume does not fit");
         assert!(why.contains("--sgm") && why.contains("GiB"), "{why}");
         assert!(
-            preset_sgm_refused(&preset, 100 * 100, 64).is_none(),
+            check_resources(&preset, &dtu, Some(16 * GIB)).is_err(),
+            "with SGM the job is refused"
+        );
+        let without = JobSizes { sgm_volumes: 0, ..dtu };
+        assert!(
+            check_resources(&preset, &without, Some(16 * GIB)).is_ok(),
+            "without it it runs"
+        );
+        let small = sizes(&preset, (100, 100), 64);
+        assert!(
+            preset_sgm_refused(&preset, &small, Some(16 * GIB)).is_none(),
             "a small volume fits"
+        );
+        assert!(
+            preset_sgm_refused(&preset, &dtu, Some(1 << 20)).is_none(),
+            "too large without SGM too: the estimate refuses it by name"
         );
         let given = DepthJobSpec {
             sgm_from_preset: false,
             ..preset
         };
-        assert!(preset_sgm_refused(&given, 1 << 30, 8192).is_none());
+        assert!(preset_sgm_refused(&given, &dtu, Some(16 * GIB)).is_none());
     }
 
     /// Two 16×12 views 1 unit apart, without a depth range (like Strecha's fountain).

@@ -219,7 +219,16 @@ impl ReconstructJob {
                 .filter(|n| self.force || !self.is_done(n))
                 .map(|n| n.as_str())
                 .collect();
-            crate::depth_job::check_reconstruction(&self.sweep, scene, &todo, crate::limits::total_memory_bytes())?;
+            let memory = crate::limits::total_memory_bytes();
+            // The preset's SGM left out of every map where the largest would not fit with it.
+            if let Some(why) = crate::depth_job::reconstruction_sgm_refused(&self.sweep, scene, &todo, memory)? {
+                let job = ReconstructJob {
+                    sweep: crate::depth_job::without_preset_sgm(&self.sweep, &why),
+                    ..self.clone()
+                };
+                return job.run_loaded(scene, names);
+            }
+            crate::depth_job::check_reconstruction(&self.sweep, scene, &todo, memory)?;
             let cost = build_cost(&self.sweep, self.sweep.views.saturating_sub(1).max(1))?;
             let progress = indicatif::ProgressBar::new(mine.len() as u64);
             progress.set_style(

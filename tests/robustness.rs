@@ -756,4 +756,32 @@ fn a_reconstruction_is_estimated_per_view_and_in_total() {
         e.contains("reconstruct: the largest depth map") && e.contains("of memory"),
         "{e}"
     );
+    // A preset's SGM whose volumes do not fit beside the scene is left out (the job then runs);
+    // with room for them, or the user's own SGM, it stays.
+    use mpsim::depth_job::reconstruction_sgm_refused;
+    let sgm = mpsim::depth_job::DepthJobSpec {
+        sgm: Some("0.3,3".parse().unwrap()),
+        sgm_from_preset: true,
+        ..spec.clone()
+    };
+    let with = job_sizes(&sgm, (463, 370), 7, 5, resident).unwrap();
+    let between = (mpsim::resources::estimate_memory(&with).total() + resident + alone) as u64 / 2;
+    assert!(check_reconstruction(&spec, &scene, &views, Some(between)).is_ok());
+    assert!(check_reconstruction(&sgm, &scene, &views, Some(between)).is_err());
+    let why = reconstruction_sgm_refused(&sgm, &scene, &views, Some(between)).unwrap();
+    assert!(why.is_some_and(|w| w.contains("--sgm")));
+    assert!(
+        reconstruction_sgm_refused(&sgm, &scene, &views, Some(1 << 40))
+            .unwrap()
+            .is_none()
+    );
+    let given = mpsim::depth_job::DepthJobSpec {
+        sgm_from_preset: false,
+        ..sgm
+    };
+    assert!(
+        reconstruction_sgm_refused(&given, &scene, &views, Some(between))
+            .unwrap()
+            .is_none()
+    );
 }
