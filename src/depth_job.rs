@@ -879,7 +879,7 @@ fn descriptor_config(spec: &DepthJobSpec) -> Result<crate::learned::descriptor::
 }
 
 /// The smallest `--working-side`: a side below it leaves too few pixels for the network's
-/// 32-pixel receptive field and most windows.
+/// 32-pixel windows (the paper's patch) and the cost filters.
 pub const MIN_WORKING_SIDE: usize = 32;
 
 /// Sweeps estimated to take longer than this print the estimate before they start.

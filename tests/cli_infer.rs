@@ -394,6 +394,22 @@ fn working_side_halves_video_frames_until_they_fit() {
     );
     let (size, scale, _) = sweep("full", "640");
     assert_eq!((size, scale), ((640, 480), Some(1.0)));
+    // `mpsim figure` shows the runs at the scale their sweep.json records, and refuses a mix.
+    let figure = |runs: &[&str]| {
+        Command::new(common::mpsim_bin())
+            .args(["figure", "--ref", "000959", "--scene"])
+            .arg(common::shared_data().join("sun3d/fragment-1"))
+            .arg("--out")
+            .arg(dir.path().join("figure.png"))
+            .args(runs.iter().map(|r| format!("{r}={}", dir.path().join(r).display())))
+            .output()
+            .unwrap()
+    };
+    let o = figure(&["half"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = figure(&["half", "full"]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("made at --scale 1, but"), "{err}");
     let out = dir.path().join("tiny");
     let o = infer_on(
         "sun3d/fragment-1",

@@ -4,6 +4,7 @@
 
 use crate::depth_job::default_error_threshold;
 use crate::error::Error;
+use crate::eval::sweep_record::SweepRecord;
 use crate::io::pfm::read_pfm;
 use crate::output::depth_png::{colorize_depth, write_png};
 use crate::output::error_png::error_image;
@@ -21,9 +22,10 @@ pub struct FigureArgs {
     /// Reference view.
     #[arg(long = "ref")]
     pub reference: String,
-    /// Scale the runs were made at (the panels are shown at it).
-    #[arg(long, default_value_t = 1.0)]
-    pub scale: f64,
+    /// Scale the runs were made at (the panels are shown at it); default: the one their
+    /// sweep.json records (e.g. the video preset's 0.5), else 1.
+    #[arg(long)]
+    pub scale: Option<f64>,
     /// Runs to show, as LABEL=DIR (an `mpsim infer` output folder), in order.
     #[arg(required = true)]
     pub runs: Vec<String>,
@@ -37,12 +39,55 @@ pub struct FigureArgs {
     pub error_threshold: Option<f64>,
 }
 
+/// The `LABEL=DIR` pairs of `--runs`, in order.
+fn parse_runs(runs: &[String]) -> Result<Vec<(&str, PathBuf)>, Error> {
+    runs.iter()
+        .map(|run| {
+            let (label, dir) = run
+                .split_once('=')
+                .ok_or_else(|| Error::config(format!("'{run}': expected LABEL=DIR")))?;
+            Ok((label, PathBuf::from(dir)))
+        })
+        .collect()
+}
+
+/// The scale the runs' sweep.json files record (None: none records one); runs made at
+/// different scales cannot share the figure's GT panel, so they are refused by name.
+fn recorded_scale(runs: &[(&str, PathBuf)]) -> Result<Option<f64>, Error> {
+    let mut found: Option<(f64, PathBuf)> = None;
+    for (_, dir) in runs {
+        let Some(record) = SweepRecord::beside(&dir.join("depth.pfm"))? else {
+            continue;
+        };
+        let Some(scale) = record.scale else { continue };
+        match &found {
+            Some((first, path)) if (first - scale).abs() > 1e-9 => {
+                return Err(Error::invalid(
+                    &record.path,
+                    format!(
+                        "made at --scale {scale}, but {} at {first}: one figure shows runs of one scale",
+                        path.display()
+                    ),
+                ));
+            }
+            Some(_) => {}
+            None => found = Some((scale, record.path.clone())),
+        }
+    }
+    Ok(found.map(|(s, _)| s))
+}
+
 pub fn run(args: FigureArgs) -> anyhow::Result<()> {
+    let runs = parse_runs(&args.runs)?;
+    let scale = match args.scale {
+        Some(s) => s,
+        None => recorded_scale(&runs)?.unwrap_or(1.0),
+    };
     let scene = load_scene(&args.scene, args.format.as_deref())?;
-    let scene = if (args.scale - 1.0).abs() < 1e-12 {
+    let scene = if (scale - 1.0).abs() < 1e-12 {
         scene
     } else {
-        scene.scaled(args.scale)
+        scene.scaled(scale)
     };
     let r = scene.view_index(&args.reference).ok_or_else(|| {
         Error::config(format!(
@@ -75,11 +120,7 @@ pub fn run(args: FigureArgs) -> anyhow::Result<()> {
     let threshold = args
         .error_threshold
         .unwrap_or_else(|| default_error_threshold(&scene.unit, range));
-    for run in &args.runs {
-        let (label, dir) = run
-            .split_once('=')
-            .ok_or_else(|| Error::config(format!("'{run}': expected LABEL=DIR")))?;
-        let dir = PathBuf::from(dir);
+    for (label, dir) in &runs {
         panels.push(Panel {
             image: open(&dir.join("depth.png"))?,
             label: format!("{label}: depth"),
@@ -96,7 +137,7 @@ pub fn run(args: FigureArgs) -> anyhow::Result<()> {
                         &pfm,
                         format!(
                             "{}×{} depth map, but the reference's GT at --scale {} is {}×{}: pass the --scale the run was made at",
-                            depth.width, depth.height, args.scale, gt.width, gt.height
+                            depth.width, depth.height, scale, gt.width, gt.height
                         ),
                     )
                     .into());

@@ -23,6 +23,9 @@ pub struct ErrorLegend {
 const LABEL_H: u32 = 24;
 const GAP: u32 = 6;
 const LEGEND_H: u32 = 54;
+/// Room left of the legend bar for its label, and right of it for the last tick (13 px text).
+const LEGEND_LABEL_W: u32 = 200;
+const LEGEND_TICK_W: u32 = 40;
 
 /// Composes `panels` row by row, `columns` per row (each cell as large as the largest panel),
 /// with `title` on top and the legend, if any, at the bottom.
@@ -66,9 +69,13 @@ pub fn compose(panels: &[Panel], columns: usize, title: &str, legend: Option<&Er
             }
         }
         if let Some(l) = legend {
-            // A log-scaled bar with ticks at 0, thr/10, thr/2 and thr.
-            let bar_w = (width.saturating_sub(4 * GAP)).min(600);
-            let (bx, by) = ((width - bar_w) / 2, height - LEGEND_H + 4);
+            // A log-scaled bar with ticks at 0, thr/10, thr/2 and thr; room on its left for the
+            // label and on its right for the last tick, so a two-column figure of 320-pixel
+            // panels (video at half resolution) does not clip them.
+            let (label_w, tick_w) = (LEGEND_LABEL_W, LEGEND_TICK_W);
+            let bar_w = width.saturating_sub(label_w + tick_w).clamp(1, 600);
+            let bx = label_w + width.saturating_sub(label_w + tick_w + bar_w) / 2;
+            let by = height - LEGEND_H + 4;
             for x in 0..bar_w {
                 let e = l.threshold * x as f64 / (bar_w - 1).max(1) as f64;
                 let [r, g, b] = jet(log_error_scale(e, l.threshold));
