@@ -101,7 +101,8 @@ for entry in "${scenes[@]}"; do
     echo "$tag $label done" >&2
   done
   # Video depths are metres over 1–7 m rooms: the figure saturates at 0.2 m (≈ 5 % of a 4 m
-  # depth, the video metric), not infer's 0.02 m default, which colours nearly every pixel red.
+  # depth, the video metric) on every frame alike, not at the default's 5 % of each frame's
+  # depth-range middle.
   fig_args=()
   [ -z "$fmt" ] && fig_args=(--error-threshold "${VIDEO_ERROR_THRESHOLD:-0.2}")
   "$MPSIM" figure --scene "$dir" "${fmt_args[@]}" "${fig_args[@]}" --ref "$ref" --scale "$scale" \

@@ -1168,8 +1168,14 @@ pub fn record_for_filter(record: &SweepRecord, filter: CostFilter) -> SweepRecor
     }
 }
 
-/// The paper's 20 mm in the scene's unit, or 1 % of the depth range when the unit is unknown.
-pub fn default_error_threshold(unit: &str, range: DepthRange) -> f64 {
+/// The error at which error maps saturate: for posed video (`format` "video") 5 % of the middle
+/// of the depth range, the video metric's tolerance at a typical depth (the paper's 20 mm
+/// saturates nearly every pixel of a 1–5 m room); otherwise the paper's 20 mm in the scene's
+/// unit, or 1 % of the depth range when the unit is unknown.
+pub fn default_error_threshold(format: &str, unit: &str, range: DepthRange) -> f64 {
+    if format == "video" {
+        return 0.05 * (range.min + range.max) / 2.0;
+    }
     match unit {
         "mm" => 20.0,
         "cm" => 2.0,
@@ -1285,6 +1291,17 @@ mod tests {
         let mut v = vec!["mpsim", "--scene", "/s", "--ref", "a", "--out", "/o", "--window", "3"];
         v.extend_from_slice(extra);
         Wrap::parse_from(v).args.spec().unwrap()
+    }
+
+    /// Error maps saturate at the video metric's 5 % of a typical depth on posed video and at the
+    /// paper's 20 mm elsewhere.
+    #[test]
+    fn error_maps_saturate_at_the_scenes_tolerance() {
+        let range = DepthRange { min: 1.0, max: 5.0 };
+        assert!((default_error_threshold("video", "m", range) - 0.15).abs() < 1e-12);
+        assert_eq!(default_error_threshold("strecha", "m", range), 0.02);
+        assert_eq!(default_error_threshold("dtu", "mm", range), 20.0);
+        assert!((default_error_threshold("middlebury2005", "px", range) - 0.04).abs() < 1e-12);
     }
 
     /// `--working-side N` halves until the longer side fits, landscape or portrait; without it

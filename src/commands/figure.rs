@@ -34,7 +34,8 @@ pub struct FigureArgs {
     pub out: PathBuf,
     #[arg(long, default_value = "")]
     pub title: String,
-    /// The error maps' saturation (default: infer's, 20 mm / 0.02 m / 1 % of the range).
+    /// The error maps' saturation (default: infer's: on posed video 5 % of the depth range's
+    /// middle, else 20 mm / 0.02 m / 1 % of the range).
     #[arg(long)]
     pub error_threshold: Option<f64>,
 }
@@ -119,7 +120,7 @@ pub fn run(args: FigureArgs) -> anyhow::Result<()> {
     };
     let threshold = args
         .error_threshold
-        .unwrap_or_else(|| default_error_threshold(&scene.unit, range));
+        .unwrap_or_else(|| default_error_threshold(&scene.format, &scene.unit, range));
     for (label, dir) in &runs {
         panels.push(Panel {
             image: open(&dir.join("depth.png"))?,

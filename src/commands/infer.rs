@@ -37,7 +37,9 @@ pub struct InferArgs {
     #[arg(long, value_delimiter = ',')]
     pub sources: Option<Vec<String>>,
     /// Error at which error.png saturates (dark red), in the scene's unit
-    /// (default: 20 mm as in the paper, i.e. 20 for mm scenes, 0.02 for m; 1 % of the range otherwise).
+    /// (default: on posed video 5 % of the depth range's middle, the video metric's tolerance at
+    /// a typical depth; else 20 mm as in the paper, i.e. 20 for mm scenes, 0.02 for m; 1 % of
+    /// the range otherwise).
     #[arg(long)]
     pub error_threshold: Option<f64>,
     /// Leave pixels with confidence below this out of points.ply.
@@ -416,7 +418,7 @@ pub fn run(args: InferArgs) -> anyhow::Result<()> {
         let job = sweep(&spec)?;
         let threshold = spec
             .error_threshold
-            .unwrap_or_else(|| default_error_threshold(&job.prep.scene.unit, job.prep.range));
+            .unwrap_or_else(|| default_error_threshold(&job.prep.scene.format, &job.prep.scene.unit, job.prep.range));
         // Each folder is one transaction; the main one last.
         for ((out, filter), result) in also_outs.iter().zip(&spec.also_filters).zip(&job.result.extra) {
             let record = record_for_filter(&job.record, *filter);
