@@ -718,12 +718,7 @@ pub fn prepare_scene(spec: &DepthJobSpec, full: Scene) -> Result<PreparedSweep> 
         .collect();
     drop(all);
     let n = views.len();
-    let scene = Scene { views, ..full };
-    let scene = if (scale - 1.0).abs() < 1e-12 {
-        scene
-    } else {
-        scene.scaled(scale)
-    };
+    let scene = Scene { views, ..full }.into_scaled(scale);
     let reference = &scene.views[0].image;
     check_window_fits(spec.window(), reference.width, reference.height)?;
     spec.given_sweep_options()
@@ -785,14 +780,7 @@ pub fn job_sizes(
     views: usize,
     resident_bytes: f64,
 ) -> Result<JobSizes> {
-    let scale = spec.scale_for(full);
-    let scaled = |n: usize| {
-        if (scale - 1.0).abs() < 1e-12 {
-            n
-        } else {
-            ((n as f64 * scale).round() as usize).max(1)
-        }
-    };
+    let (width, height) = crate::eval::resolution::scaled_size(full.0, full.1, spec.scale_for(full));
     let window = spec.window();
     let cost = match spec.similarity {
         Similarity::Sad => CostShape::Sad { window },
@@ -829,8 +817,8 @@ pub fn job_sizes(
     Ok(JobSizes {
         full_width: full.0,
         full_height: full.1,
-        width: scaled(full.0),
-        height: scaled(full.1),
+        width,
+        height,
         loaded_views,
         views,
         planes: spec.planes,
@@ -1173,7 +1161,7 @@ pub fn record_for_filter(record: &SweepRecord, filter: CostFilter) -> SweepRecor
 /// saturates nearly every pixel of a 1–5 m room); otherwise the paper's 20 mm in the scene's
 /// unit, or 1 % of the depth range when the unit is unknown.
 pub fn default_error_threshold(format: &str, unit: &str, range: DepthRange) -> f64 {
-    if format == "video" {
+    if format == crate::readers::Format::Video.name() {
         return 0.05 * (range.min + range.max) / 2.0;
     }
     match unit {

@@ -168,4 +168,9 @@ impl Scene {
         let views = self.views.iter().map(|v| v.scaled(s)).collect();
         Scene { views, ..self.clone() }
     }
+
+    /// [`Scene::scaled`] of an owned scene: at `s` = 1 the scene itself, without a copy.
+    pub fn into_scaled(self, s: f64) -> Scene {
+        if (s - 1.0).abs() < 1e-12 { self } else { self.scaled(s) }
+    }
 }

@@ -84,12 +84,7 @@ pub fn run(args: FigureArgs) -> anyhow::Result<()> {
         Some(s) => s,
         None => recorded_scale(&runs)?.unwrap_or(1.0),
     };
-    let scene = load_scene(&args.scene, args.format.as_deref())?;
-    let scene = if (scale - 1.0).abs() < 1e-12 {
-        scene
-    } else {
-        scene.scaled(scale)
-    };
+    let scene = load_scene(&args.scene, args.format.as_deref())?.into_scaled(scale);
     let r = scene.view_index(&args.reference).ok_or_else(|| {
         Error::config(format!(
             "--ref: no view named '{}'; views are {}",
