@@ -379,6 +379,29 @@ mod tests {
         pts
     }
 
+    /// The test references' depth planes: 256 over 5–20 units.
+    const RANGE: PlaneSpacing = PlaneSpacing {
+        min_depth: 5.0,
+        max_depth: 20.0,
+        planes: 256,
+    };
+
+    /// Reference 0 of scene 0 at `r` with these sources, over [`RANGE`].
+    fn reference_input<'a>(r: &'a PinholeCamera, sources: Vec<(u16, &'a PinholeCamera)>) -> ReferenceInput<'a> {
+        ReferenceInput {
+            scene: 0,
+            reference: 0,
+            camera: r,
+            sources,
+            planes: RANGE,
+        }
+    }
+
+    /// Reference `r` with the one source `s` (view 1).
+    fn two_views<'a>(r: &'a PinholeCamera, s: &'a PinholeCamera) -> ReferenceInput<'a> {
+        reference_input(r, vec![(1, s)])
+    }
+
     fn opts(positives: usize) -> SamplingOptions {
         SamplingOptions {
             window: 16,
@@ -393,17 +416,10 @@ mod tests {
     #[test]
     fn negatives_switch_side_at_the_range_ends_and_windows_fit() {
         let (r, s) = (camera(0.0), camera(0.5));
-        let planes = PlaneSpacing {
-            min_depth: 5.0,
-            max_depth: 20.0,
-            planes: 256,
-        };
+        let planes = RANGE;
         let input = ReferenceInput {
             scene: 1,
-            reference: 0,
-            camera: &r,
-            sources: vec![(1, &s)],
-            planes,
+            ..two_views(&r, &s)
         };
         // A plane 5 planes behind the nearest one: only the farther side is in range.
         let z = 1.0 / (1.0 / 5.0 - 5.0 * planes.inverse_step());
@@ -432,11 +448,7 @@ mod tests {
 
     /// A fronto-parallel plane `index` planes behind the nearest one, seen by `r` and `s`.
     fn mid_plane_setup(index: f64) -> (PlaneSpacing, Vec<Point3<f64>>) {
-        let planes = PlaneSpacing {
-            min_depth: 5.0,
-            max_depth: 20.0,
-            planes: 256,
-        };
+        let planes = RANGE;
         let z = 1.0 / (1.0 / 5.0 - index * planes.inverse_step());
         (planes, plane_points(&camera(0.0), z))
     }
@@ -463,13 +475,7 @@ mod tests {
         let (r, s) = (camera(0.0), camera(0.5));
         let (planes, cloud) = mid_plane_setup(100.0);
         let all: Vec<usize> = (0..cloud.len()).collect();
-        let input = ReferenceInput {
-            scene: 0,
-            reference: 0,
-            camera: &r,
-            sources: vec![(1, &s)],
-            planes,
-        };
+        let input = two_views(&r, &s);
         let list = [1, 2, 3, 5, 8, 15];
         let out = sample_reference(&input, &cloud, &all, &offsets_opts(&list, &[], 11)).unwrap();
         assert!(out.pairs() > 300, "{out:?}");
@@ -511,13 +517,7 @@ mod tests {
         let (r, s) = (camera(0.0), camera(0.5));
         let (planes, cloud) = mid_plane_setup(100.0);
         let all: Vec<usize> = (0..cloud.len()).collect();
-        let input = ReferenceInput {
-            scene: 0,
-            reference: 0,
-            camera: &r,
-            sources: vec![(1, &s)],
-            planes,
-        };
+        let input = two_views(&r, &s);
         let out = sample_reference(&input, &cloud, &all, &offsets_opts(&[1, 15], &[1.0, 3.0], 5)).unwrap();
         let steps = drawn_offsets(&planes, &out.samples);
         let hard = steps.iter().filter(|s| (s.abs() - 1.0).abs() < 1e-3).count();
@@ -538,15 +538,9 @@ mod tests {
     #[test]
     fn bad_offset_lists_are_rejected_with_the_reason() {
         let (r, s) = (camera(0.0), camera(0.5));
-        let (planes, cloud) = mid_plane_setup(100.0);
+        let (_, cloud) = mid_plane_setup(100.0);
         let all: Vec<usize> = (0..cloud.len()).collect();
-        let input = ReferenceInput {
-            scene: 0,
-            reference: 0,
-            camera: &r,
-            sources: vec![(1, &s)],
-            planes,
-        };
+        let input = two_views(&r, &s);
         let err = |offsets: &[usize], weights: &[f64]| {
             sample_reference(&input, &cloud, &all, &offsets_opts(offsets, weights, 0))
                 .unwrap_err()
@@ -563,20 +557,9 @@ mod tests {
     #[test]
     fn no_samples_outside_the_depth_range_or_with_a_bad_source_list() {
         let (r, s) = (camera(0.0), camera(0.5));
-        let planes = PlaneSpacing {
-            min_depth: 5.0,
-            max_depth: 20.0,
-            planes: 256,
-        };
         let far = plane_points(&r, 25.0);
         let all: Vec<usize> = (0..far.len()).collect();
-        let input = ReferenceInput {
-            scene: 0,
-            reference: 0,
-            camera: &r,
-            sources: vec![(1, &s)],
-            planes,
-        };
+        let input = two_views(&r, &s);
         let out = sample_reference(&input, &far, &all, &opts(10)).unwrap();
         assert_eq!((out.candidates, out.pairs()), (0, 0));
         let own = ReferenceInput {
@@ -599,18 +582,7 @@ mod tests {
     #[test]
     fn pixel_offsets_move_the_widest_source_by_that_many_pixels() {
         let (r, near, far) = (camera(0.0), camera(0.2), camera(0.5));
-        let planes = PlaneSpacing {
-            min_depth: 5.0,
-            max_depth: 20.0,
-            planes: 256,
-        };
-        let input = ReferenceInput {
-            scene: 0,
-            reference: 0,
-            camera: &r,
-            sources: vec![(1, &near), (2, &far)],
-            planes,
-        };
+        let input = reference_input(&r, vec![(1, &near), (2, &far)]);
         let cloud = plane_points(&r, 9.0);
         let all: Vec<usize> = (0..cloud.len()).collect();
         let opts = SamplingOptions {
