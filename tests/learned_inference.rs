@@ -248,39 +248,40 @@ fn dense_scores_equal_training_patches(normalization_window: usize, fusion: Fusi
     for (k, &s) in sources.iter().enumerate() {
         src[k] = s as u16;
     }
-    let mut checked = 0;
-    // Odd pixels too (no anchor grid), tile seams (118 scores per 128² tile) and image borders.
-    for &(x, y) in &[
-        (0usize, 0usize),
-        (117, 118),
-        (118, 117),
-        (333, 251),
-        (w - 1, h - 1),
-        (601, 499),
-    ] {
-        let spec = SampleSpec {
-            scene: 0,
-            reference: r as u16,
-            source_count: 4,
-            sources: src,
-            x: x as f32,
-            y: y as f32,
-            depth: planes.depth(first) as f32,
-            label: 0,
-        };
-        let mut patches = vec![0f32; 5 * 11 * 11];
-        cut_tuple(&source, &spec, 11, &mut patches);
-        let logits = model.forward(Tensor::from_data(TensorData::new(patches, [1, 5, 11, 11]), &device));
-        let want = -to_vec(log_softmax(logits.reshape([1, 2]), 1)).unwrap()[1];
-        let got = out[y * w + x];
-        if got.is_finite() {
-            assert!(
-                (got - want).abs() < 1e-4 * want.abs().max(1.0),
-                "({x},{y}): tile {got} vs patch {want}"
-            );
-            checked += 1;
+    // How many of `pixels` have a score in `map`, each checked against the per-patch network
+    // on the same tuple of `views` (the reference and the first `views − 1` sources).
+    let agree = |map: &[f32], pixels: &[(usize, usize)], views: usize, what: &str| {
+        let mut checked = 0;
+        for &(x, y) in pixels {
+            let spec = SampleSpec {
+                scene: 0,
+                reference: r as u16,
+                source_count: (views - 1) as u8,
+                sources: src,
+                x: x as f32,
+                y: y as f32,
+                depth: planes.depth(first) as f32,
+                label: 0,
+            };
+            let mut patches = vec![0f32; views * 11 * 11];
+            cut_tuple(&source, &spec, 11, &mut patches);
+            let input = TensorData::new(patches, [1, views, 11, 11]);
+            let logits = model.forward(Tensor::from_data(input, &device));
+            let want = -to_vec(log_softmax(logits.reshape([1, 2]), 1)).unwrap()[1];
+            let got = map[y * w + x];
+            if got.is_finite() {
+                assert!(
+                    (got - want).abs() < 1e-4 * want.abs().max(1.0),
+                    "{what} ({x},{y}): {got} vs patch {want}"
+                );
+                checked += 1;
+            }
         }
-    }
+        checked
+    };
+    // Odd pixels too (no anchor grid), tile seams (118 scores per 128² tile) and image borders.
+    let pixels = [(0, 0), (117, 118), (118, 117), (333, 251), (w - 1, h - 1), (601, 499)];
+    let checked = agree(&out, &pixels, 5, "tile");
     assert!(checked >= 4, "only {checked} comparisons had a score");
 
     // The pairwise path (learned-stereo): reference and one source as a 2-view tuple.
@@ -293,30 +294,6 @@ fn dense_scores_equal_training_patches(normalization_window: usize, fusion: Fusi
         &mut pair,
     )
     .unwrap();
-    let mut checked = 0;
-    for &(x, y) in &[(117usize, 118usize), (333, 251), (601, 499)] {
-        let spec = SampleSpec {
-            scene: 0,
-            reference: r as u16,
-            source_count: 1,
-            sources: src,
-            x: x as f32,
-            y: y as f32,
-            depth: planes.depth(first) as f32,
-            label: 0,
-        };
-        let mut patches = vec![0f32; 2 * 11 * 11];
-        cut_tuple(&source, &spec, 11, &mut patches);
-        let logits = model.forward(Tensor::from_data(TensorData::new(patches, [1, 2, 11, 11]), &device));
-        let want = -to_vec(log_softmax(logits.reshape([1, 2]), 1)).unwrap()[1];
-        let got = pair[y * w + x];
-        if got.is_finite() {
-            assert!(
-                (got - want).abs() < 1e-4 * want.abs().max(1.0),
-                "pair ({x},{y}): {got} vs {want}"
-            );
-            checked += 1;
-        }
-    }
+    let checked = agree(&pair, &[(117, 118), (333, 251), (601, 499)], 2, "pair");
     assert!(checked >= 2, "only {checked} pair comparisons had a score");
 }
