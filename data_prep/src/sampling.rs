@@ -416,13 +416,12 @@ mod tests {
     #[test]
     fn negatives_switch_side_at_the_range_ends_and_windows_fit() {
         let (r, s) = (camera(0.0), camera(0.5));
-        let planes = RANGE;
         let input = ReferenceInput {
             scene: 1,
             ..two_views(&r, &s)
         };
         // A plane 5 planes behind the nearest one: only the farther side is in range.
-        let z = 1.0 / (1.0 / 5.0 - 5.0 * planes.inverse_step());
+        let z = 1.0 / (1.0 / 5.0 - 5.0 * RANGE.inverse_step());
         let cloud = plane_points(&r, z);
         let all: Vec<usize> = (0..cloud.len()).collect();
         let out = sample_reference(&input, &cloud, &all, &opts(10_000)).unwrap();
@@ -434,7 +433,7 @@ mod tests {
         for pair in out.samples.chunks_exact(2) {
             let (p, n) = (pair[0], pair[1]);
             assert_eq!((p.label, n.label, p.x, p.y), (1, 0, n.x, n.y));
-            let steps = planes.index_of(n.depth as f64) - planes.index_of(p.depth as f64);
+            let steps = RANGE.index_of(n.depth as f64) - RANGE.index_of(p.depth as f64);
             assert!((steps - 15.0).abs() < 1e-3, "{steps}");
             assert!(r.contains(p.x as f64, p.y as f64, 7.5));
             assert!(window_in_view(&r, &s, p.x as f64, p.y as f64, 7.5, n.depth as f64));
@@ -446,11 +445,11 @@ mod tests {
         );
     }
 
-    /// A fronto-parallel plane `index` planes behind the nearest one, seen by `r` and `s`.
-    fn mid_plane_setup(index: f64) -> (PlaneSpacing, Vec<Point3<f64>>) {
-        let planes = RANGE;
-        let z = 1.0 / (1.0 / 5.0 - index * planes.inverse_step());
-        (planes, plane_points(&camera(0.0), z))
+    /// A fronto-parallel plane `index` planes of [`RANGE`] behind the nearest one, seen by `r`
+    /// and `s`.
+    fn mid_plane_cloud(index: f64) -> Vec<Point3<f64>> {
+        let z = 1.0 / (1.0 / 5.0 - index * RANGE.inverse_step());
+        plane_points(&camera(0.0), z)
     }
 
     fn offsets_opts(offsets: &[usize], weights: &[f64], seed: u64) -> SamplingOptions {
@@ -463,17 +462,17 @@ mod tests {
     }
 
     /// Offset (in planes, signed: + = farther) of every pair's negative from its positive.
-    fn drawn_offsets(planes: &PlaneSpacing, samples: &[SampleSpec]) -> Vec<f64> {
+    fn drawn_offsets(samples: &[SampleSpec]) -> Vec<f64> {
         samples
             .chunks_exact(2)
-            .map(|p| planes.index_of(p[1].depth as f64) - planes.index_of(p[0].depth as f64))
+            .map(|p| RANGE.index_of(p[1].depth as f64) - RANGE.index_of(p[0].depth as f64))
             .collect()
     }
 
     #[test]
     fn each_negative_is_one_of_the_listed_offsets_away_and_every_offset_appears() {
         let (r, s) = (camera(0.0), camera(0.5));
-        let (planes, cloud) = mid_plane_setup(100.0);
+        let cloud = mid_plane_cloud(100.0);
         let all: Vec<usize> = (0..cloud.len()).collect();
         let input = two_views(&r, &s);
         let list = [1, 2, 3, 5, 8, 15];
@@ -481,7 +480,7 @@ mod tests {
         assert!(out.pairs() > 300, "{out:?}");
         let mut counts = [0usize; 6];
         let (mut nearer, mut farther) = (0, 0);
-        for (pair, steps) in out.samples.chunks_exact(2).zip(drawn_offsets(&planes, &out.samples)) {
+        for (pair, steps) in out.samples.chunks_exact(2).zip(drawn_offsets(&out.samples)) {
             assert_eq!(
                 (pair[0].label, pair[1].label, pair[0].x, pair[0].y),
                 (1, 0, pair[1].x, pair[1].y)
@@ -506,20 +505,17 @@ mod tests {
         let again = sample_reference(&input, &cloud, &all, &offsets_opts(&list, &[], 11)).unwrap();
         assert_eq!(again.samples, out.samples);
         let other = sample_reference(&input, &cloud, &all, &offsets_opts(&list, &[], 12)).unwrap();
-        assert_ne!(
-            drawn_offsets(&planes, &other.samples),
-            drawn_offsets(&planes, &out.samples)
-        );
+        assert_ne!(drawn_offsets(&other.samples), drawn_offsets(&out.samples));
     }
 
     #[test]
     fn weights_set_the_offset_frequencies() {
         let (r, s) = (camera(0.0), camera(0.5));
-        let (planes, cloud) = mid_plane_setup(100.0);
+        let cloud = mid_plane_cloud(100.0);
         let all: Vec<usize> = (0..cloud.len()).collect();
         let input = two_views(&r, &s);
         let out = sample_reference(&input, &cloud, &all, &offsets_opts(&[1, 15], &[1.0, 3.0], 5)).unwrap();
-        let steps = drawn_offsets(&planes, &out.samples);
+        let steps = drawn_offsets(&out.samples);
         let hard = steps.iter().filter(|s| (s.abs() - 1.0).abs() < 1e-3).count();
         let far = steps.iter().filter(|s| (s.abs() - 15.0).abs() < 1e-3).count();
         assert_eq!(hard + far, steps.len());
@@ -538,7 +534,7 @@ mod tests {
     #[test]
     fn bad_offset_lists_are_rejected_with_the_reason() {
         let (r, s) = (camera(0.0), camera(0.5));
-        let (_, cloud) = mid_plane_setup(100.0);
+        let cloud = mid_plane_cloud(100.0);
         let all: Vec<usize> = (0..cloud.len()).collect();
         let input = two_views(&r, &s);
         let err = |offsets: &[usize], weights: &[f64]| {
